@@ -1,0 +1,10 @@
+"""ManiSkill tasks of gleam-ms (installed as ``gleam_ms.tasks``)."""
+
+try:  # DEVTEMP: modules of the ops/scene work land in parallel; remove this guard once they exist
+    from gleam_ms.tasks.explore import GleamExploreEnv
+except ModuleNotFoundError as _err:  # pragma: no cover
+    if "gleam_ms" not in str(_err):
+        raise
+    GleamExploreEnv = None
+
+__all__ = ["GleamExploreEnv"]

@@ -1,0 +1,25 @@
+# `make demo` and `make test` set up a fresh machine first (renderer, .venv, package).
+VENV ?= .venv
+PY := $(VENV)/bin/python
+
+.PHONY: setup demo test bench device-check clean
+setup: $(VENV)/.installed
+$(VENV)/.installed: pyproject.toml scripts/setup.sh
+	VENV=$(VENV) bash scripts/setup.sh
+	touch $@
+
+demo: setup
+	$(PY) examples/explore.py
+
+test: setup
+	$(PY) -m pytest -q
+
+bench: setup
+	$(PY) benchmarks/bench_step.py
+	$(PY) benchmarks/bench_ops.py
+
+device-check: setup
+	$(PY) scripts/device_check.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info

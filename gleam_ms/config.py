@@ -1,0 +1,150 @@
+"""Every number of the ``GLEAM-Explore-v0`` task in one dataclass, with the paper's defaults.
+
+Any field can be overridden through ``gym.make("GLEAM-Explore-v0", field=value, ...)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, Optional
+
+
+@dataclass
+class ExploreConfig:
+    """Configuration of the exploration task (sensor rig, action, maps, reward, termination)."""
+
+    # --- sensor rig -------------------------------------------------------------------------
+    camera_width: int = 256
+    """Pixels per depth camera, horizontally (the paper: 256; the reference code: 256)."""
+    camera_height: int = 256
+    """Pixels per depth camera, vertically (the paper: 256; the reference code: 32)."""
+    camera_hfov_deg: float = 90.0
+    """Horizontal field of view of each of the four cameras; the vertical one follows from the
+    aspect ratio with square pixels (256 x 32 at 90 deg gives 14.25 deg vertically)."""
+    camera_near_m: float = 0.05
+    camera_far_m: float = 20.0
+    """Maximum depth range. ManiSkill's int16-millimetre depth cannot hold more than 32.767 m."""
+    flight_height_m: float = 1.5
+    """Height of the rig (and of the 2D maps) above the floor."""
+    drone_radius_m: float = 0.1
+    """Collision radius of the Crazyflie (GLEAM/GenNBV use a 0.1 m cylinder)."""
+
+    # --- action ----------------------------------------------------------------------------
+    translation_range_m: float = 6.4
+    """``goal_se2``: an action of +-1 moves up to this far along each agent axis."""
+    rotation_range_rad: float = math.pi
+    """``goal_se2``: an action of +-1 turns by up to this much."""
+    max_path_length_m: float = 20.0
+    """A goal whose planned path is longer than this is rejected (stay, penalty)."""
+    path_connectivity: int = 8
+    """4 or 8: grid connectivity of the planner."""
+
+    # --- maps --------------------------------------------------------------------------------
+    map_cell_size_m: float = 0.1
+    """Cell size of the global probabilistic map."""
+    map_height_band_m: float = 0.25
+    """Depth points within +-band of the flight height are obstacle hits (see gleam_ms.mapping)."""
+    ego_map_size: int = 128
+    ego_cell_size_m: float = 0.1
+    frontier_variant: str = "yamauchi"
+    """"yamauchi" (free cells next to unknown) or "gleam_reference" (the reference code's rule)."""
+    pose_history_length: int = 30
+    """K: number of previous keyframe poses in the observation."""
+
+    # --- reward and termination --------------------------------------------------------------
+    coverage_reward_scale: float = 100.0
+    """Reward per unit of coverage gain (coverage is a fraction, so 100 = one point per percent)."""
+    collision_penalty: float = -1.0
+    """Added on a collision and on a rejected goal (known obstacle, unreachable, too long)."""
+    termination_bonus: float = 1.0
+    termination_bonus_coverage: float = 0.75
+    """The bonus is paid when an episode ends (terminated or at the budget) above this coverage."""
+    success_coverage: float = 0.90
+    """Coverage at which an episode ends as a success."""
+    terminate_on_collision: bool = True
+    stagnation_keyframes: Optional[int] = None
+    """If set (the paper uses 10): end the episode when coverage gained over that many keyframes
+    is below ``stagnation_min_gain``. Off by default, as in the reference evaluation."""
+    stagnation_min_gain: float = 0.01
+    coverage_protocol: str = "layout"
+    """"layout": observable obstacle outline at flight height (default); "reference": the GLEAM
+    code's hollow layout map, for comparison with published numbers."""
+
+    # --- scenes and starts ---------------------------------------------------------------------
+    scene_update_prob: float = 1.0
+    """Paper's p: probability that a reset (on CPU) loads another scene from the pool."""
+    start_margin_m: float = 0.3
+    """Random starts keep this distance from obstacles (on top of the drone radius)."""
+
+    # --- sensor noise (evaluation of robustness) ---------------------------------------------
+    depth_noise_std_m: float = 0.0
+    pose_noise_std_m: float = 0.0
+    pose_noise_mode: str = "cumulative"
+    """"cumulative" (drift that persists) or "per-step" (fresh each keyframe)."""
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise ValueError naming the field and the fix for values that cannot work."""
+        positive = ["camera_width", "camera_height", "camera_hfov_deg", "camera_near_m", "camera_far_m",
+                    "flight_height_m", "translation_range_m", "max_path_length_m", "map_cell_size_m",
+                    "ego_map_size", "ego_cell_size_m", "pose_history_length"]
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ValueError(f"ExploreConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.camera_far_m > 32.0:
+            raise ValueError(f"camera_far_m={self.camera_far_m} exceeds 32 m, the range ManiSkill's int16 "
+                             "millimetre depth can represent; use a value <= 32")
+        if self.camera_near_m >= self.camera_far_m:
+            raise ValueError("camera_near_m must be smaller than camera_far_m")
+        if not 0 < self.camera_hfov_deg < 180:
+            raise ValueError(f"camera_hfov_deg must be in (0, 180), got {self.camera_hfov_deg}")
+        if self.path_connectivity not in (4, 8):
+            raise ValueError(f"path_connectivity must be 4 or 8, got {self.path_connectivity}")
+        if self.frontier_variant not in ("yamauchi", "gleam_reference"):
+            raise ValueError(f"frontier_variant must be 'yamauchi' or 'gleam_reference', got {self.frontier_variant!r}")
+        if self.coverage_protocol not in ("layout", "reference"):
+            raise ValueError(f"coverage_protocol must be 'layout' or 'reference', got {self.coverage_protocol!r}")
+        if self.pose_noise_mode not in ("cumulative", "per-step"):
+            raise ValueError(f"pose_noise_mode must be 'cumulative' or 'per-step', got {self.pose_noise_mode!r}")
+        if not 0.0 <= self.scene_update_prob <= 1.0:
+            raise ValueError(f"scene_update_prob must be in [0, 1], got {self.scene_update_prob}")
+        if self.depth_noise_std_m < 0 or self.pose_noise_std_m < 0:
+            raise ValueError("noise standard deviations must be >= 0")
+        if self.stagnation_keyframes is not None and self.stagnation_keyframes < 1:
+            raise ValueError("stagnation_keyframes must be None or >= 1")
+
+    @property
+    def camera_vfov_rad(self) -> float:
+        """Vertical field of view with square pixels."""
+        half_h = math.tan(math.radians(self.camera_hfov_deg) / 2) * self.camera_height / self.camera_width
+        return 2 * math.atan(half_h)
+
+    @classmethod
+    def field_names(cls) -> set[str]:
+        return {f.name for f in fields(cls)}
+
+    @classmethod
+    def from_kwargs(cls, config: "ExploreConfig | dict | None", kwargs: dict[str, Any]) -> "ExploreConfig":
+        """Build a config from an optional base plus the keyword arguments that name config fields.
+
+        Matching keys are removed from ``kwargs`` (the rest goes to ManiSkill's BaseEnv).
+        """
+        if config is None:
+            base: dict[str, Any] = {}
+        elif isinstance(config, ExploreConfig):
+            base = dataclasses.asdict(config)
+        elif isinstance(config, dict):
+            unknown = set(config) - cls.field_names()
+            if unknown:
+                raise ValueError(f"unknown ExploreConfig fields {sorted(unknown)}; valid: {sorted(cls.field_names())}")
+            base = dict(config)
+        else:
+            raise TypeError(f"config must be an ExploreConfig, a dict or None, got {type(config).__name__}")
+        for name in list(kwargs):
+            if name in cls.field_names():
+                base[name] = kwargs.pop(name)
+        return cls(**base)

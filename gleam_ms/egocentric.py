@@ -1,0 +1,107 @@
+"""The egocentric map M_t: a square crop of the global map, centred on the agent and turned to its heading.
+
+Convention (the task's discrete goal action relies on it): ego cell (r, c) of a ``size`` x ``size`` map
+with cell edge ``ego_cell_size_m`` sits at agent-frame offset
+
+    x_fwd  = (r - size // 2) * ego_cell_size_m   (along the agent's heading)
+    y_left = (c - size // 2) * ego_cell_size_m   (to the agent's left)
+
+so the agent is in cell (size // 2, size // 2), and in the world at
+``agent_xy + R(yaw) @ (x_fwd, y_left)`` with R the counter-clockwise rotation by ``yaw``.
+
+Frontiers are found on the global map at its own resolution and then sampled, which is exact (a crop
+cannot invent unknown cells at its rim the way running the rule on the resampled crop would). Sampling
+is nearest-cell: each ego cell reads the global cell containing its centre; outside the global map
+reads UNKNOWN. A direct gather is used instead of ``grid_sample`` because it is exact (no half-cell
+rounding ambiguity) and cheaper.
+"""
+
+from __future__ import annotations
+
+from typing import Union
+
+import torch
+
+from gleam_ms.constants import FRONTIER, UNKNOWN
+from gleam_ms.frontier import frontier_mask
+
+__all__ = ["egocentric_map", "ego_cell_to_agent_offset", "ego_cell_to_world"]
+
+
+def ego_cell_to_agent_offset(
+    r: torch.Tensor, c: torch.Tensor, size: int, ego_cell_size_m: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Agent-frame offset (x_fwd, y_left) in metres of ego cells (r, c) (any equal shapes, ints or floats)."""
+    half = size // 2
+    return (r - half) * ego_cell_size_m, (c - half) * ego_cell_size_m
+
+
+def ego_cell_to_world(
+    r: torch.Tensor,
+    c: torch.Tensor,
+    agent_xy: torch.Tensor,
+    agent_yaw: torch.Tensor,
+    size: int,
+    ego_cell_size_m: float,
+) -> torch.Tensor:
+    """World xy (B, ..., 2) of ego cells (r, c) (B, ...) for agents at ``agent_xy`` (B, 2), ``agent_yaw`` (B,)."""
+    x_fwd, y_left = ego_cell_to_agent_offset(r, c, size, ego_cell_size_m)
+    extra = (1,) * (x_fwd.dim() - 1)
+    cos = torch.cos(agent_yaw).view(-1, *extra)
+    sin = torch.sin(agent_yaw).view(-1, *extra)
+    world_x = agent_xy[:, 0].view(-1, *extra) + cos * x_fwd - sin * y_left
+    world_y = agent_xy[:, 1].view(-1, *extra) + sin * x_fwd + cos * y_left
+    return torch.stack((world_x, world_y), dim=-1)
+
+
+def egocentric_map(
+    state: torch.Tensor,
+    origin_xy: torch.Tensor,
+    cell_size_m: float,
+    agent_xy: torch.Tensor,
+    agent_yaw: torch.Tensor,
+    size: int = 128,
+    ego_cell_size_m: float = 0.1,
+    frontier_variant: str = "yamauchi",
+) -> torch.Tensor:
+    """Agent-centred, heading-aligned crop of the global maps with frontiers marked.
+
+    Args:
+        state: (B, H, W) uint8 global map codes (UNKNOWN / FREE / OCCUPIED).
+        origin_xy: (B, 2) world xy of the global maps' cell (0, 0) corner, metres.
+        cell_size_m: global cell edge, metres.
+        agent_xy: (B, 2) agent world xy, metres.
+        agent_yaw: (B,) agent heading, radians (0 = world +x, counter-clockwise).
+        size: ego map edge in cells.
+        ego_cell_size_m: ego cell edge, metres.
+        frontier_variant: rule passed to :func:`gleam_ms.frontier.frontier_mask`.
+
+    Returns:
+        (B, size, size) uint8 codes UNKNOWN / FREE / OCCUPIED / FRONTIER (layout: module doc).
+    """
+    if state.dim() != 3 or state.dtype != torch.uint8:
+        raise ValueError(f"state must be a (B, H, W) uint8 map, got {tuple(state.shape)} {state.dtype}")
+    B, H, W = state.shape
+    if origin_xy.shape != (B, 2) or agent_xy.shape != (B, 2) or agent_yaw.shape != (B,):
+        raise ValueError("origin_xy and agent_xy must be (B, 2) and agent_yaw (B,)")
+    if size < 1:
+        raise ValueError(f"size must be positive, got {size}")
+    device = state.device
+    global_codes = torch.where(frontier_mask(state, frontier_variant), FRONTIER, state).to(torch.uint8)
+
+    steps = torch.arange(size, device=device, dtype=torch.float32)
+    r, c = torch.meshgrid(steps, steps, indexing="ij")
+    world = ego_cell_to_world(
+        r.expand(B, size, size),
+        c.expand(B, size, size),
+        agent_xy.to(device, torch.float32),
+        agent_yaw.to(device, torch.float32),
+        size,
+        ego_cell_size_m,
+    )
+    cell = torch.floor((world - origin_xy.to(device, torch.float32).view(B, 1, 1, 2)) / cell_size_m).long()
+    i, j = cell[..., 0], cell[..., 1]
+    inside = (i >= 0) & (i < H) & (j >= 0) & (j < W)
+    flat_index = (i.clamp(0, H - 1) * W + j.clamp(0, W - 1)).view(B, size * size)
+    sampled = torch.gather(global_codes.view(B, H * W), 1, flat_index).view(B, size, size)
+    return torch.where(inside, sampled, torch.full_like(sampled, UNKNOWN))

@@ -1,0 +1,74 @@
+"""Per-env ground-truth tensors for a batch of (possibly different) scenes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from gleam_ms.planning import inflate_obstacles
+from gleam_ms.scene import SceneGroundTruth
+
+
+@dataclass
+class EnvGroundTruth:
+    """Ground truth of the scene each env runs, padded to a common (H, W)."""
+
+    origin_xy: torch.Tensor
+    """(B, 2) float32 world xy of cell (0, 0) per env."""
+    layout: torch.Tensor
+    """(B, H, W) bool coverage target."""
+    collision: torch.Tensor
+    """(B, H, W) bool cells where the drone's centre would touch geometry (occupancy dilated by its radius)."""
+    start_cells: torch.Tensor
+    """(B, N, 2) long candidate start cells, padded by repeating the first one."""
+    start_counts: torch.Tensor
+    """(B,) long number of valid start cells."""
+    layout_counts: torch.Tensor
+    """(B,) float number of coverage-target cells."""
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return tuple(self.layout.shape[1:])  # type: ignore[return-value]
+
+
+def _pad(grid: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    out = np.zeros(shape, dtype=grid.dtype)
+    out[: grid.shape[0], : grid.shape[1]] = grid
+    return out
+
+
+def stack_ground_truth(per_env: Sequence[SceneGroundTruth], *, coverage_protocol: str, drone_radius_m: float,
+                       device: torch.device | str) -> EnvGroundTruth:
+    """Stack one :class:`SceneGroundTruth` per env into padded batch tensors."""
+    if not per_env:
+        raise ValueError("stack_ground_truth needs at least one scene")
+    for gt in per_env:
+        if not gt.start_area.any():
+            raise ValueError(f"a scene has no start area (no navigable cell {drone_radius_m} m away from obstacles); "
+                             "check the scene geometry or lower start_margin_m")
+    cell = per_env[0].cell_size_m
+    if any(abs(gt.cell_size_m - cell) > 1e-9 for gt in per_env):
+        raise ValueError("all scenes in a batch must share one map cell size")
+    shape = (max(gt.shape[0] for gt in per_env), max(gt.shape[1] for gt in per_env))
+    layout_key = "layout" if coverage_protocol == "layout" else "layout_reference"
+    layout = np.stack([_pad(getattr(gt, layout_key), shape) for gt in per_env])
+    occupancy = np.stack([_pad(gt.occupancy, shape) for gt in per_env])
+    starts = [np.argwhere(gt.start_area) for gt in per_env]
+    n = max(len(s) for s in starts)
+    start_cells = np.stack([np.concatenate([s, np.repeat(s[:1], n - len(s), 0)]) for s in starts])
+
+    occupancy_t = torch.as_tensor(occupancy, device=device)
+    radius_cells = int(np.ceil(drone_radius_m / cell - 1e-9))
+    collision = inflate_obstacles(occupancy_t, radius_cells) if radius_cells > 0 else occupancy_t
+    layout_t = torch.as_tensor(layout, device=device)
+    return EnvGroundTruth(
+        origin_xy=torch.as_tensor(np.stack([gt.origin_xy for gt in per_env]), dtype=torch.float32, device=device),
+        layout=layout_t,
+        collision=collision,
+        start_cells=torch.as_tensor(start_cells, dtype=torch.long, device=device),
+        start_counts=torch.as_tensor([len(s) for s in starts], dtype=torch.long, device=device),
+        layout_counts=layout_t.flatten(1).sum(1).float(),
+    )

@@ -1,0 +1,505 @@
+"""``GLEAM-Explore-v0``: a Crazyflie with four depth cameras maps a multi-room indoor scene."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Optional, Sequence, Union
+
+import gymnasium as gym
+import numpy as np
+import sapien
+import torch
+from gymnasium.vector.utils import batch_space
+from transforms3d.euler import euler2quat
+
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.pose import Pose
+from mani_skill.utils.structs.types import SimConfig
+
+from gleam_ms.config import ExploreConfig
+from gleam_ms.constants import OCCUPIED
+from gleam_ms.depth import PoseNoise, add_depth_noise, depth_to_points
+from gleam_ms.egocentric import egocentric_map
+from gleam_ms.mapping import OccupancyGrid
+from gleam_ms.metrics import SurfaceCoverage3D, layout_coverage
+from gleam_ms.navigation import (
+    decode_goal_cell,
+    decode_goal_se2,
+    first_collision,
+    plan_moves,
+    wrap_angle,
+)
+from gleam_ms.registration import ENV_ID
+from gleam_ms.scene import Scene
+from gleam_ms.scene_builders.catalog import SceneSource, resolve_scenes
+from gleam_ms.scene_builders.ground_truth import GroundTruthConfig
+from gleam_ms.scene_builders.sapien_builder import GleamSceneBuilder
+from gleam_ms.scene_tensors import EnvGroundTruth, stack_ground_truth
+from gleam_ms.tasks.crazyflie import build_crazyflie
+from gleam_ms.tasks.rendering import ExploreRenderingMixin
+
+CONTROL_MODES = ("goal_se2", "goal_cell")
+
+
+@register_env(ENV_ID, max_episode_steps=50)
+class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
+    """**Task Description:**
+    A floating Crazyflie 2.1 carrying four depth cameras (yaw 0/90/180/270 deg, 256 x 256, 90 deg
+    FOV by default) explores a multi-room indoor scene at a fixed flight height (1.5 m). Each step
+    the policy picks a long-term goal; the agent plans a path through cells its own map knows to be
+    free (obstacles inflated by the drone radius), flies it, and takes one keyframe of four depth
+    images at the goal. The images are fused into a global log-odds occupancy map (2D Bresenham
+    ray casting in a height band around the flight height).
+
+    **Observation** (``obs_mode="state_dict"``): ``agent/pose_history`` (K, 3) float32 poses of the
+    last K keyframes relative to the current one (forward m, left m, yaw rad; zeros before the
+    episode start) and ``extra/ego_map`` (128, 128) uint8 egocentric map at 0.1 m aligned with the
+    heading (codes ``UNKNOWN=0 FREE=1 OCCUPIED=2 FRONTIER=3`` from :mod:`gleam_ms.constants`; row
+    index grows along the agent's forward axis, column index along its left axis, the agent sits in
+    cell (64, 64)). ``obs_mode="depth"`` adds the four int16-millimetre depth images.
+
+    **Action** (``control_mode``): ``goal_se2`` (default, the paper's) is Box(-1, 1, (3,)) scaled to
+    (forward, left, turn) = (6.4 m, 6.4 m, pi); ``goal_cell`` is Discrete(128 * 128): a cell of the
+    egocentric map, heading kept. Out-of-range actions are clipped to the space; NaN or inf raise.
+
+    **Reward** (``reward_mode="dense"``): 100 x coverage gain (coverage as a fraction), -1 on a
+    collision or a rejected goal (known obstacle, unreachable, path longer than 20 m: the agent
+    stays and the keyframe is used), +1 when the episode ends with coverage > 0.75.
+
+    **Randomizations:**
+    - the scene: one from the ``scenes`` pool per env; on CPU a reset draws a new one with
+      probability ``scene_update_prob`` (the paper's p, default 1)
+    - the start pose: uniform over the scene's navigable area eroded by ``start_margin_m``, and a
+      uniform heading; fixed starts via ``reset(options={"start_pose": (x, y, yaw)})``
+
+    **Success Conditions:**
+    - coverage (2D layout cells at flight height observed as occupied) >= 0.90
+
+    **Fail Conditions:**
+    - the planned path touches the real geometry (privileged check; ends the episode by default)
+    - optional stagnation: coverage gain below 1 point over ``stagnation_keyframes`` keyframes
+    """
+
+    SUPPORTED_ROBOTS = ["none"]
+    SUPPORTED_OBS_MODES = ("state_dict", "depth", "none")
+    SUPPORTED_REWARD_MODES = ("dense", "none")
+    CAMERA_NAMES = tuple(f"depth_cam_{i}" for i in range(4))
+
+    def __init__(self, *args, robot_uids: str = "none", scenes: Union[str, Sequence[str]] = "default",
+                 config: Union[ExploreConfig, dict, None] = None, control_mode: Optional[str] = None,
+                 drone_visual_scale: float = 1.0, **kwargs):
+        self.cfg = ExploreConfig.from_kwargs(config, kwargs)
+        control_mode = control_mode or CONTROL_MODES[0]
+        if control_mode not in CONTROL_MODES:
+            raise ValueError(f"unknown control_mode {control_mode!r}; choose one of {CONTROL_MODES}")
+        obs_mode = kwargs.get("obs_mode")
+        if obs_mode is not None and obs_mode not in self.SUPPORTED_OBS_MODES:
+            raise ValueError(f"unknown obs_mode {obs_mode!r} for {ENV_ID}; choose one of {self.SUPPORTED_OBS_MODES}")
+        if robot_uids not in (None, "none"):
+            raise ValueError(f"{ENV_ID} has its own camera agent; robot_uids must be 'none', got {robot_uids!r}")
+        self.scene_sources: list[SceneSource] = resolve_scenes(scenes)
+        if not self.scene_sources:
+            raise ValueError(f"scene spec {scenes!r} resolved to no scenes")
+        self.gt_config = GroundTruthConfig(cell_size_m=self.cfg.map_cell_size_m,
+                                           flight_height_m=self.cfg.flight_height_m,
+                                           drone_radius_m=self.cfg.drone_radius_m,
+                                           start_margin_m=self.cfg.start_margin_m)
+        self.drone_visual_scale = drone_visual_scale
+        self._loaded_scenes: dict[int, Scene] = {}
+        self._scene_rng = np.random.RandomState(0)
+        self._control_mode_name = control_mode
+        kwargs.setdefault("reconfiguration_freq", 0)
+        super().__init__(*args, robot_uids="none", control_mode=control_mode, **kwargs)
+        self.single_action_space = self._make_action_space()
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._orig_single_action_space = self.single_action_space
+
+    # ------------------------------------------------------------------ configuration
+    @property
+    def _default_sim_config(self):
+        # No dynamics are integrated: one physx step per env step, sub-scenes far apart.
+        return SimConfig(sim_freq=20, control_freq=20, spacing=60)
+
+    @property
+    def _default_sensor_configs(self):
+        cfg = self.cfg
+        return [
+            CameraConfig(name, sapien.Pose(q=euler2quat(0, 0, i * math.pi / 2)), cfg.camera_width, cfg.camera_height,
+                         fov=cfg.camera_vfov_rad, near=cfg.camera_near_m, far=cfg.camera_far_m, mount=self.rig,
+                         shader_pack="minimal")
+            for i, name in enumerate(self.CAMERA_NAMES)
+        ]
+
+    @property
+    def control_mode(self) -> str:
+        return self._control_mode_name
+
+    def _make_action_space(self) -> gym.Space:
+        if self._control_mode_name == "goal_se2":
+            return gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+        return gym.spaces.Discrete(self.cfg.ego_map_size ** 2)
+
+    # ------------------------------------------------------------------ scene
+    def _load_agent(self, options: dict):
+        super()._load_agent(options)  # robot_uids="none" -> self.agent = None
+
+    def _scene(self, idx: int) -> Scene:
+        if idx not in self._loaded_scenes:
+            self._loaded_scenes[idx] = self.scene_sources[idx].load(gt_config=self.gt_config)
+        return self._loaded_scenes[idx]
+
+    def _pick_scene_idxs(self, options: dict) -> list[int]:
+        requested = options.get("build_config_idxs")
+        if requested is not None:
+            idxs = [int(i) for i in np.atleast_1d(requested)]
+            if len(idxs) == 1 and self.num_envs > 1:
+                idxs = idxs * self.num_envs
+            bad = [i for i in idxs if not 0 <= i < len(self.scene_sources)]
+            if len(idxs) != self.num_envs or bad:
+                raise ValueError(f"build_config_idxs must give {self.num_envs} indices in [0, {len(self.scene_sources)}), "
+                                 f"got {requested!r}")
+            return idxs
+        n = len(self.scene_sources)
+        return [int(i) for i in self._batched_episode_rng.randint(0, n)]
+
+    def _load_scene(self, options: dict):
+        self.scene_idxs = self._pick_scene_idxs(options)
+        scenes = [self._scene(i) for i in range(len(self.scene_sources)) if i in set(self.scene_idxs)]
+        by_idx = {i: self._scene(i) for i in set(self.scene_idxs)}
+        self.scene_builder = GleamSceneBuilder(self, [by_idx[i] for i in sorted(by_idx)])
+        local = {i: k for k, i in enumerate(sorted(by_idx))}
+        self.scene_builder.build([local[i] for i in self.scene_idxs])
+        bounds = np.stack([s.geometry.bounds for s in scenes])
+        self._scene_extent_xy = (bounds[:, 1, :2] - bounds[:, 0, :2]).max(0)
+
+        height = self.cfg.flight_height_m
+        rig_builder = self.scene.create_actor_builder()
+        rig_builder.initial_pose = sapien.Pose(p=[0, 0, height])
+        self.rig = rig_builder.build_kinematic(name="camera_rig")  # shape-less: cameras mount here
+        self.drone = build_crazyflie(self.scene, name="crazyflie", scale=self.drone_visual_scale, initial_z=height)
+        self._hidden_objects.append(self.drone)  # never the rig: hiding moves actors on GPU
+
+    def _after_reconfigure(self, options: dict):
+        """(Re)allocate the per-env maps for the scenes just built."""
+        cfg, device = self.cfg, self.device
+        self.gt: EnvGroundTruth = stack_ground_truth([self._scene(i).ground_truth for i in self.scene_idxs],
+                                                     coverage_protocol=cfg.coverage_protocol,
+                                                     drone_radius_m=cfg.drone_radius_m, device=device)
+        b = self.num_envs
+        self.map = OccupancyGrid(b, self.gt.shape, cell_size_m=cfg.map_cell_size_m, device=device)
+        gts = [self._scene(i).ground_truth for i in self.scene_idxs]
+        self.surface_coverage = SurfaceCoverage3D.from_ground_truth(gts, device=device)
+        self.pose_noise = PoseNoise(b, std_xy_m=cfg.pose_noise_std_m, mode=cfg.pose_noise_mode, device=device)
+        self.agent_xy = torch.zeros(b, 2, device=device)
+        self.agent_yaw = torch.zeros(b, device=device)
+        self.goal_xy = torch.zeros(b, 2, device=device)
+        self.pose_history = torch.zeros(b, cfg.pose_history_length, 3, device=device)
+        self.history_filled = torch.zeros(b, dtype=torch.long, device=device)
+        self.covered = torch.zeros(b, *self.gt.shape, dtype=torch.bool, device=device)
+        self.coverage = torch.zeros(b, device=device)
+        self.coverage_gain = torch.zeros(b, device=device)
+        stag = cfg.stagnation_keyframes or 1
+        self.coverage_window = torch.zeros(b, stag + 1, device=device)
+        self.keyframes = torch.zeros(b, dtype=torch.long, device=device)
+        self.trajectory_length = torch.zeros(b, device=device)
+        self.collision = torch.zeros(b, dtype=torch.bool, device=device)
+        self.rejected_goal = torch.zeros(b, dtype=torch.long, device=device)
+        self.last_path = torch.full((b, 0, 2), -1, dtype=torch.long, device=device)
+        self.last_path_lengths = torch.zeros(b, dtype=torch.long, device=device)
+        self._dirty = torch.zeros(b, dtype=torch.bool, device=device)
+        self._first_keyframe = torch.zeros(b, dtype=torch.bool, device=device)
+        self._depth_cache: Optional[dict] = None
+
+    # ------------------------------------------------------------------ episodes
+    def reset(self, seed=None, options=None):
+        options = dict(options or {})
+        partial = "env_idx" in options and len(options["env_idx"]) != self.num_envs
+        if (not partial and not options.get("reconfigure") and self.num_envs == 1 and len(self.scene_sources) > 1
+                and hasattr(self, "gt")):
+            rng = np.random.RandomState(seed) if seed is not None else self._scene_rng
+            if rng.rand() < self.cfg.scene_update_prob:
+                options["reconfigure"] = True
+        return super().reset(seed=seed, options=options)
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        with torch.device(self.device):
+            n = len(env_idx)
+            start = options.get("start_pose")
+            if start is not None:
+                start = torch.as_tensor(np.asarray(start, np.float32), device=self.device).reshape(-1, 3)
+                if start.shape[0] == 1 and n > 1:
+                    start = start.expand(n, 3)
+                if start.shape[0] != n or not torch.isfinite(start).all():
+                    raise ValueError(f"start_pose must be finite (x, y, yaw) for each of the {n} envs reset, got {start.shape}")
+                xy, yaw = start[:, :2], start[:, 2]
+                self._check_start(env_idx, xy)
+            else:
+                xy, yaw = self._sample_starts(env_idx)
+            self.agent_xy[env_idx] = xy
+            self.agent_yaw[env_idx] = wrap_angle(yaw)
+            self.goal_xy[env_idx] = xy
+            self.map.reset(env_idx, self.gt.origin_xy[env_idx])
+            self.surface_coverage.reset(env_idx)
+            self.pose_noise.reset(env_idx)
+            for buf in (self.pose_history, self.covered, self.coverage, self.coverage_gain, self.coverage_window,
+                        self.trajectory_length):
+                buf[env_idx] = 0
+            for buf in (self.history_filled, self.keyframes, self.rejected_goal):
+                buf[env_idx] = 0
+            self.collision[env_idx] = False
+            self.last_path_lengths[env_idx] = 0
+            self._set_rig_pose(env_idx)
+            self._dirty[env_idx] = True
+            self._first_keyframe[env_idx] = True
+
+    def _sample_starts(self, env_idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        # The per-env numpy RNG makes starts independent of num_envs and of CPU vs GPU.
+        idx_np = env_idx.cpu().numpy()
+        u = torch.as_tensor(self._batched_episode_rng[idx_np].rand(), dtype=torch.float32, device=self.device).reshape(-1)
+        jitter = torch.as_tensor(self._batched_episode_rng[idx_np].rand(2), dtype=torch.float32,
+                                 device=self.device).reshape(-1, 2)
+        yaw_u = torch.as_tensor(self._batched_episode_rng[idx_np].rand(), dtype=torch.float32, device=self.device).reshape(-1)
+        counts = self.gt.start_counts[env_idx]
+        pick = torch.minimum((u * counts).long(), counts - 1)
+        cells = self.gt.start_cells[env_idx, pick]
+        xy = self.gt.origin_xy[env_idx] + (cells.float() + 0.25 + 0.5 * jitter) * self.cfg.map_cell_size_m
+        return xy, (yaw_u * 2 - 1) * math.pi
+
+    def _check_start(self, env_idx: torch.Tensor, xy: torch.Tensor) -> None:
+        cells = torch.floor((xy - self.gt.origin_xy[env_idx]) / self.cfg.map_cell_size_m).long()
+        h, w = self.gt.shape
+        inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+        if not inside.all():
+            raise ValueError(f"start_pose {xy.tolist()} lies outside the scene's map")
+        hits = self.gt.collision[env_idx, cells[:, 0], cells[:, 1]]
+        if hits.any():
+            raise ValueError(f"start_pose {xy[hits].tolist()} is inside or too close to an obstacle")
+
+    def _set_rig_pose(self, env_idx: Optional[torch.Tensor] = None) -> None:
+        idx = slice(None) if env_idx is None else env_idx
+        xy, yaw = self.agent_xy[idx], self.agent_yaw[idx]
+        z = torch.full_like(yaw, self.cfg.flight_height_m)
+        half = yaw / 2
+        q = torch.stack([torch.cos(half), torch.zeros_like(half), torch.zeros_like(half), torch.sin(half)], -1)
+        pose = Pose.create_from_pq(torch.cat([xy, z[:, None]], -1), q)
+        self.rig.set_pose(pose)
+        self.drone.set_pose(pose)
+
+    # ------------------------------------------------------------------ step
+    def _validate_action(self, action) -> torch.Tensor:
+        if action is None:
+            raise ValueError(f"{ENV_ID} needs an action every step")
+        action = torch.as_tensor(np.asarray(action) if not isinstance(action, torch.Tensor) else action,
+                                 device=self.device)
+        if self._control_mode_name == "goal_se2":
+            action = action.float()
+            if action.ndim == 1:
+                action = action[None]
+            if action.shape != (self.num_envs, 3):
+                raise ValueError(f"goal_se2 actions must have shape (3,) or ({self.num_envs}, 3), got {tuple(action.shape)}")
+            if not torch.isfinite(action).all():
+                raise ValueError("action contains NaN or inf; goal_se2 actions must be finite numbers in [-1, 1]")
+            return action.clamp(-1.0, 1.0)  # documented: out-of-range actions are clipped
+        if action.is_floating_point():
+            if not torch.isfinite(action).all():
+                raise ValueError("action contains NaN or inf; goal_cell actions are integer cell indices")
+            action = action.round()
+        action = action.long().reshape(-1)
+        if action.shape[0] != self.num_envs:
+            raise ValueError(f"goal_cell actions must be {self.num_envs} integer(s), got shape {tuple(action.shape)}")
+        return action.clamp(0, self.cfg.ego_map_size ** 2 - 1)
+
+    def _step_action(self, action):
+        action = self._validate_action(action)
+        cfg = self.cfg
+        if self._control_mode_name == "goal_se2":
+            goal_xy, goal_yaw = decode_goal_se2(action, self.agent_xy, self.agent_yaw, cfg.translation_range_m,
+                                                cfg.rotation_range_rad)
+        else:
+            goal_xy, goal_yaw = decode_goal_cell(action, self.agent_xy, self.agent_yaw, cfg.ego_map_size,
+                                                 cfg.ego_cell_size_m)
+        self.goal_xy = goal_xy
+        state = self.map.state()
+        start_cell = self._cell_of(self.agent_xy)
+        plan = plan_moves(state, start_cell, self._cell_of(goal_xy, clip=False),
+                          inflate_cells=int(math.ceil(cfg.drone_radius_m / cfg.map_cell_size_m - 1e-9)),
+                          max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m,
+                          connectivity=cfg.path_connectivity)
+        hit_at = first_collision(plan.paths, plan.lengths, self.gt.collision)
+        collided = plan.accepted & (hit_at >= 0)
+        moved = plan.accepted & ~collided
+
+        # A colliding flight ends at the last safe cell before the obstacle.
+        env = torch.arange(self.num_envs, device=self.device)
+        safe_idx = (hit_at - 1).clamp(min=0)
+        crash_cell = plan.paths[env, safe_idx.clamp(max=max(plan.paths.shape[1] - 1, 0))] if plan.paths.shape[1] else start_cell
+        crash_xy = self.gt.origin_xy + (crash_cell.float() + 0.5) * cfg.map_cell_size_m
+        new_xy = torch.where(moved[:, None], goal_xy, torch.where(collided[:, None], crash_xy, self.agent_xy))
+        new_yaw = torch.where(moved, goal_yaw, self.agent_yaw)
+        flown_cells = torch.where(collided, safe_idx.float(), plan.path_cost_cells)
+        self.trajectory_length += torch.where(plan.accepted, flown_cells * cfg.map_cell_size_m, torch.zeros_like(flown_cells))
+
+        self._push_pose_history()
+        self.agent_xy, self.agent_yaw = new_xy, new_yaw
+        self.collision = collided
+        self.rejected_goal = plan.reason
+        self.last_path, self.last_path_lengths = plan.paths, plan.lengths
+        self.keyframes += 1
+
+        self._before_control_step()
+        self._set_rig_pose()
+        if self.gpu_sim_enabled:
+            self.scene.px.gpu_apply_rigid_dynamic_data()
+            self.scene.px.gpu_fetch_rigid_dynamic_data()
+        self._dirty[:] = True
+        self._after_control_step()
+        return action
+
+    def _cell_of(self, xy: torch.Tensor, clip: bool = True) -> torch.Tensor:
+        cells = torch.floor((xy - self.gt.origin_xy) / self.cfg.map_cell_size_m).long()
+        if clip:
+            h, w = self.gt.shape
+            cells = torch.stack([cells[:, 0].clamp(0, h - 1), cells[:, 1].clamp(0, w - 1)], -1)
+        return cells
+
+    def _push_pose_history(self) -> None:
+        current = torch.cat([self.agent_xy, self.agent_yaw[:, None]], -1)
+        self.pose_history = torch.cat([current[:, None], self.pose_history[:, :-1]], 1)
+        self.history_filled = (self.history_filled + 1).clamp(max=self.cfg.pose_history_length)
+
+    # ------------------------------------------------------------------ sensing and mapping
+    def _capture_depth(self) -> dict[str, dict[str, torch.Tensor]]:
+        """Render the four depth cameras once (the drone model hidden) and cache the images."""
+        for obj in self._hidden_objects:
+            obj.hide_visual()
+        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        data = {}
+        for name in self.CAMERA_NAMES:
+            self._sensors[name].capture()
+        for name in self.CAMERA_NAMES:
+            data[name] = self._sensors[name].get_obs(rgb=False, depth=True, position=False, segmentation=False)
+        self._depth_cache = data
+        return data
+
+    def _integrate_keyframe(self) -> None:
+        """Render at the current poses and fuse the images into the maps of the dirty envs."""
+        dirty = self._dirty.clone()
+        data = self._capture_depth()
+        depth_m = torch.stack([data[n]["depth"][..., 0] for n in self.CAMERA_NAMES], 1).float() / 1000.0
+        params = [self._sensors[n].get_params() for n in self.CAMERA_NAMES]
+        intrinsic = torch.stack([p["intrinsic_cv"] for p in params], 1).to(self.device)
+        cam2world = torch.stack([p["cam2world_gl"] for p in params], 1).to(self.device)
+        # On GPU ManiSkill already expresses mounted-camera poses in each sub-scene's own frame.
+        if self.cfg.depth_noise_std_m > 0:
+            depth_m = add_depth_noise(depth_m, self.cfg.depth_noise_std_m)
+        sensor_xy = self.agent_xy
+        if self.cfg.pose_noise_std_m > 0:
+            # The mapper fuses the images at the pose it believes, not the true one.
+            self.pose_noise.step(dirty)
+            cam2world = self.pose_noise.apply_to_cam2world(cam2world, self.agent_xy)
+            sensor_xy, _ = self.pose_noise.apply_to_pose(self.agent_xy, self.agent_yaw)
+        points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=self.cfg.camera_far_m)
+        self.map.integrate(points, valid, sensor_xy, self.cfg.flight_height_m, band_m=self.cfg.map_height_band_m,
+                           env_mask=dirty)
+        self.surface_coverage.update(points, valid & dirty[:, None])
+        covered_now = (self.map.state() == OCCUPIED) & self.gt.layout
+        self.covered |= covered_now & dirty[:, None, None]
+        previous = self.coverage.clone()
+        coverage = layout_coverage(self.covered, self.gt.layout)
+        first = self._first_keyframe & dirty
+        self.coverage_gain = torch.where(dirty & ~first, coverage - previous, torch.zeros_like(coverage))
+        self.coverage = torch.where(dirty, coverage, self.coverage)
+        window = torch.cat([self.coverage_window[:, 1:], self.coverage[:, None]], 1)
+        self.coverage_window = torch.where(dirty[:, None], window, self.coverage_window)
+        self._first_keyframe &= ~dirty
+        self._dirty[:] = False
+
+    def evaluate(self) -> dict:
+        if self._dirty.any():
+            self._integrate_keyframe()
+        cfg = self.cfg
+        success = self.coverage >= cfg.success_coverage
+        fail = self.collision & cfg.terminate_on_collision
+        stagnated = torch.zeros_like(success)
+        if cfg.stagnation_keyframes:
+            window_full = self.keyframes >= cfg.stagnation_keyframes
+            gain = self.coverage_window[:, -1] - self.coverage_window[:, 0]
+            stagnated = window_full & (gain < cfg.stagnation_min_gain)
+            fail = fail | stagnated
+        return dict(
+            success=success,
+            fail=fail,
+            coverage=self.coverage.clone(),
+            coverage_3d=self.surface_coverage.coverage(),
+            coverage_gain=self.coverage_gain.clone(),
+            collision=self.collision.clone(),
+            rejected_goal=self.rejected_goal != 0,
+            stagnated=stagnated,
+            keyframes=self.keyframes.clone(),
+            trajectory_length=self.trajectory_length.clone(),
+        )
+
+    # ------------------------------------------------------------------ observations
+    def _get_obs_agent(self):
+        return dict(pose_history=self._relative_pose_history())
+
+    def _relative_pose_history(self) -> torch.Tensor:
+        """(B, K, 3) previous keyframe poses in the current agent frame; zeros where unfilled."""
+        delta_xy = self.pose_history[..., :2] - self.agent_xy[:, None]
+        c, s = torch.cos(self.agent_yaw)[:, None], torch.sin(self.agent_yaw)[:, None]
+        forward = c * delta_xy[..., 0] + s * delta_xy[..., 1]
+        left = -s * delta_xy[..., 0] + c * delta_xy[..., 1]
+        dyaw = wrap_angle(self.pose_history[..., 2] - self.agent_yaw[:, None])
+        rel = torch.stack([forward, left, dyaw], -1)
+        filled = torch.arange(self.cfg.pose_history_length, device=self.device)[None] < self.history_filled[:, None]
+        return torch.where(filled[..., None], rel, torch.zeros_like(rel)).float()
+
+    def _get_obs_extra(self, info: dict):
+        ego = egocentric_map(self.map.state(), self.gt.origin_xy, self.cfg.map_cell_size_m, self.agent_xy,
+                             self.agent_yaw, size=self.cfg.ego_map_size, ego_cell_size_m=self.cfg.ego_cell_size_m,
+                             frontier_variant=self.cfg.frontier_variant)
+        return dict(ego_map=ego)
+
+    def _get_obs_sensor_data(self, apply_texture_transforms: bool = True) -> dict:
+        # The keyframe images were rendered in evaluate(); don't render them a second time.
+        if self._depth_cache is None:
+            self._capture_depth()
+        return {name: dict(depth=d["depth"]) for name, d in self._depth_cache.items()}
+
+    def get_state_dict(self):
+        state = self.scene.get_sim_state()
+        state.setdefault("actors", {})
+        state.setdefault("articulations", {})  # BaseEnv.set_state indexes both keys
+        return state
+
+    # ------------------------------------------------------------------ reward
+    def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        cfg = self.cfg
+        # As in the reference code, a colliding step earns no coverage reward for what it saw.
+        reward = cfg.coverage_reward_scale * info["coverage_gain"] * (~info["collision"]).float()
+        penalised = info["collision"] | info["rejected_goal"]
+        reward = reward + cfg.collision_penalty * penalised.float()
+        ends = info["success"] | info["fail"] | self._at_budget()
+        bonus = ends & (info["coverage"] > cfg.termination_bonus_coverage)
+        return reward + cfg.termination_bonus * bonus.float()
+
+    def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        return self.compute_dense_reward(obs, action, info) / self.cfg.coverage_reward_scale
+
+    def _at_budget(self) -> torch.Tensor:
+        spec = getattr(self, "spec", None)
+        limit = getattr(spec, "max_episode_steps", None) if spec is not None else None
+        if limit is None:
+            return torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
+        return self.elapsed_steps >= limit
+
+    # ------------------------------------------------------------------ public helpers
+    def map_state(self) -> torch.Tensor:
+        """(B, H, W) uint8 global map codes (UNKNOWN/FREE/OCCUPIED)."""
+        return self.map.state()
+
+    def agent_cells(self) -> torch.Tensor:
+        """(B, 2) long global-map cells of the agents."""
+        return self._cell_of(self.agent_xy)
