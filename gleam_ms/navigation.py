@@ -46,8 +46,8 @@ def decode_goal_cell(action: torch.Tensor, agent_xy: torch.Tensor, agent_yaw: to
     """Discrete ego-map cell indices (B,) in [0, size^2) -> world goal xy (B, 2); the heading is kept."""
     rows = torch.div(action, ego_map_size, rounding_mode="floor")
     cols = action % ego_map_size
-    offset = ego_cell_to_agent_offset(rows, cols, ego_map_size, ego_cell_size_m)
-    return agent_to_world(agent_xy, agent_yaw, offset), agent_yaw.clone()
+    forward, left = ego_cell_to_agent_offset(rows.float(), cols.float(), ego_map_size, ego_cell_size_m)
+    return agent_to_world(agent_xy, agent_yaw, torch.stack([forward, left], -1)), agent_yaw.clone()
 
 
 @dataclass

@@ -28,12 +28,13 @@ Definitions (all grids ``[i, j]``, ``i`` along +x, cell ``(i, j)`` spans ``origi
 ``surface_points``
     ``num_surface_points`` points uniform by area on the scene surfaces. Box scenes sample the box faces and drop
     hidden ones (points inside or on another box: contact faces, wall tops under the ceiling, bottoms on the
-    floor) and, with ``surface_exclude_exterior``, points outside the building footprint (outer faces of exterior
+    floor), keep only the top face of floor slabs and the underside of ceiling slabs, and, with
+    ``surface_exclude_exterior``, points outside the building footprint (outer faces of exterior
     walls and slab edges, never visible from inside). Floor and ceiling are included unless
     ``surface_include_floor`` / ``surface_include_ceiling`` is False (the GLEAM reference removes the floor).
 ``surface_voxels``
-    Voxels containing surface points (a dense, stratified point set for boxes, a dense random one for meshes, both
-    with the same filters), keeping only voxels with at least one empty 6-neighbour (outside the grid = empty).
+    Voxels containing surface points (boxes: one point per voxel a face crosses, i.e. an exact face voxelisation;
+    meshes: a dense random point set; both with the same filters), keeping only voxels with at least one empty 6-neighbour (outside the grid = empty).
     The grid is ``voxel_resolution`` voxels per axis over the scene bounds, or cubes of ``voxel_size_m``.
 
 Every map has at least one cell of non-navigable margin around the scene.
@@ -163,17 +164,18 @@ def _load_mesh_arrays(geometry: SceneGeometry):
 def _box_faces(lo: np.ndarray, hi: np.ndarray):
     """Per box 6 axis-aligned faces: (K*6,) axis, coord, u-range, v-range arrays and the box index."""
     K = len(lo)
-    axes, coords, umin, umax, vmin, vmax, src = [], [], [], [], [], [], []
+    axes, coords, umin, umax, vmin, vmax, src, sides = [], [], [], [], [], [], [], []
     for ax in range(3):
         u, v = [a for a in range(3) if a != ax]
-        for side in (lo, hi):
+        for si, side in enumerate((lo, hi)):
+            sides.append(np.full(K, si))
             axes.append(np.full(K, ax))
             coords.append(side[:, ax])
             umin.append(lo[:, u]); umax.append(hi[:, u])
             vmin.append(lo[:, v]); vmax.append(hi[:, v])
             src.append(np.arange(K))
     return (np.concatenate(axes), np.concatenate(coords), np.concatenate(umin), np.concatenate(umax),
-            np.concatenate(vmin), np.concatenate(vmax), np.concatenate(src))
+            np.concatenate(vmin), np.concatenate(vmax), np.concatenate(src), np.concatenate(sides))
 
 
 def _face_points(ax, coord, u, v):
@@ -237,8 +239,10 @@ class _Surfaces:
         if self.rects is not None and len(self.rects) == 0:
             self.rects = None
         # faces of the sampled boxes
-        ax, co, u0, u1, v0, v1, src = _box_faces(self.lo, self.hi)
-        sel = keep[src]
+        ax, co, u0, u1, v0, v1, src, side = _box_faces(self.lo, self.hi)
+        # slabs only show one face: the floor's top and the ceiling's underside
+        fk = kinds[src] if len(kinds) else np.zeros(0, object)
+        sel = keep[src] & ~((fk == "floor") & ~((ax == 2) & (side == 1))) & ~((fk == "ceiling") & ~((ax == 2) & (side == 0)))
         self.f_ax, self.f_co, self.f_u0, self.f_u1, self.f_v0, self.f_v1, self.f_src = (
             ax[sel], co[sel], u0[sel], u1[sel], v0[sel], v1[sel], src[sel])
         self.f_area = (self.f_u1 - self.f_u0) * (self.f_v1 - self.f_v0)
@@ -305,13 +309,35 @@ class _Surfaces:
         a, b, c = self.V[self.F[ti, 0]], self.V[self.F[ti, 1]], self.V[self.F[ti, 2]]
         return a + r1[:, None] * (b - a) + r2[:, None] * (c - a)
 
-    def dense_points(self, spacing: float, rng: np.random.Generator, max_points: int = 4_000_000):
-        """Points dense enough to hit every voxel / cell a surface crosses: regular grids on box faces (spacing
-        ``spacing``), random samples at ``4 / spacing**2`` per m^2 on mesh triangles (plus their vertices)."""
+    def dense_points(self, spacing, rng: np.random.Generator, max_points: int = 4_000_000, voxel_frame=None):
+        """Points dense enough to hit every voxel / cell a surface crosses: regular grids on box faces
+        (``spacing`` per axis, scalar or (3,)), random samples at 4 per ``spacing_u * spacing_v`` on mesh
+        triangles (plus their vertices). With ``voxel_frame=(origin, voxel_size)`` box faces get exactly one point
+        per voxel they cross (the voxel centre clamped onto the face): an exact face voxelisation."""
+        sp = np.broadcast_to(np.asarray(spacing, np.float64), (3,))
         parts = []
-        if len(self.f_area):
-            nu = np.maximum(1, np.ceil((self.f_u1 - self.f_u0) / spacing)).astype(np.int64)
-            nv = np.maximum(1, np.ceil((self.f_v1 - self.f_v0) / spacing)).astype(np.int64)
+        if len(self.f_area) and voxel_frame is not None:
+            vo, vsz = (np.asarray(a, np.float64) for a in voxel_frame)
+            uax = np.where(self.f_ax == 0, 1, 0)
+            vax = np.where(self.f_ax == 2, 1, 2)
+            ou, su, ov, sv = vo[uax], vsz[uax], vo[vax], vsz[vax]
+            iu0 = np.floor((self.f_u0 - ou) / su + 1e-9).astype(np.int64)
+            iu1 = np.maximum(iu0 + 1, np.ceil((self.f_u1 - ou) / su - 1e-9).astype(np.int64))
+            iv0 = np.floor((self.f_v0 - ov) / sv + 1e-9).astype(np.int64)
+            iv1 = np.maximum(iv0 + 1, np.ceil((self.f_v1 - ov) / sv - 1e-9).astype(np.int64))
+            nu, nv = iu1 - iu0, iv1 - iv0
+            cnt = nu * nv
+            fi = np.repeat(np.arange(len(cnt)), cnt)
+            k = np.arange(len(fi)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+            u = np.clip(ou[fi] + (iu0[fi] + k % nu[fi] + 0.5) * su[fi], self.f_u0[fi], self.f_u1[fi])
+            v = np.clip(ov[fi] + (iv0[fi] + k // nu[fi] + 0.5) * sv[fi], self.f_v0[fi], self.f_v1[fi])
+            P = _face_points(self.f_ax[fi], self.f_co[fi], u, v)
+            parts.append(P[self._filter_box_points(P, self.f_src[fi])])
+        elif len(self.f_area):
+            su = np.where(self.f_ax == 0, sp[1], sp[0])
+            sv = np.where(self.f_ax == 2, sp[1], sp[2])
+            nu = np.maximum(1, np.ceil((self.f_u1 - self.f_u0) / su)).astype(np.int64)
+            nv = np.maximum(1, np.ceil((self.f_v1 - self.f_v0) / sv)).astype(np.int64)
             cnt = nu * nv
             total = int(cnt.sum())
             if total > max_points:
@@ -328,6 +354,7 @@ class _Surfaces:
             v = self.f_v0[fi] + (kv + 0.5) / nv[fi] * (self.f_v1[fi] - self.f_v0[fi])
             P = _face_points(self.f_ax[fi], self.f_co[fi], u, v)
             parts.append(P[self._filter_box_points(P, self.f_src[fi])])
+        spacing = float(np.sqrt(np.sort(sp)[0] * np.sort(sp)[1]))
         if len(self.t_area) and self.t_area.sum() > 0:
             m = int(min(max_points, 4.0 * self.t_area.sum() / spacing**2))
             parts.append(self._mesh_random(max(m, 1), rng))
@@ -380,7 +407,8 @@ def _mesh_band_occupancy(V, F, origin, shape, c, h, b):
         T = tri[inb]
         r = np.random.default_rng(0)
         a, bb, cc = T[:, 0, :2], T[:, 1, :2], T[:, 2, :2]
-        area = 0.5 * np.abs(np.cross(bb - a, cc - a))
+        e1, e2 = bb - a, cc - a
+        area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
         n = np.maximum(1, np.ceil(area * 16 / c**2)).astype(np.int64)
         ti = np.repeat(np.arange(len(T)), n)
         r1, r2 = r.random(len(ti)), r.random(len(ti))
@@ -549,7 +577,7 @@ def compute_ground_truth(geometry: SceneGeometry, config: Optional[GroundTruthCo
     rng = np.random.default_rng(cfg.seed)
     pts = surfaces.random_points(int(cfg.num_surface_points), rng)
     vorigin, vs, vshape = _voxel_frame(geometry.bounds, cfg)
-    dense = surfaces.dense_points(float(vs.min()) / 2.0, np.random.default_rng(cfg.seed + 1))
+    dense = surfaces.dense_points(vs / 2.0, np.random.default_rng(cfg.seed + 1), voxel_frame=(vorigin, vs))
     vox = surface_voxels_from_points(dense, vorigin, vs, vshape) if len(dense) else np.zeros((0, 3), np.int32)
     return SceneGroundTruth(
         cell_size_m=float(cfg.cell_size_m),

@@ -288,40 +288,51 @@ def _shape_cost(mask: np.ndarray) -> float:
 
 
 def _plan(region: np.ndarray, children: tuple, rng: np.random.Generator, n_candidates: int):
-    """Recursive partition -> list of (leaf, mask) or None."""
+    """Top-down partition: best of ``n_candidates`` splits of this level, then each meta child on its own.
+    Returns (list of (leaf, mask) in tree order, cost) or None."""
     ratios = np.array([c.ratio for c in children], np.float64)
-    best, best_cost = None, np.inf
+    total = float(region.sum())
+    cands = []
     for _ in range(n_candidates):
         lab = _grow(region, ratios, rng)
         if lab is None:
             continue
-        total = region.sum()
         cost = 0.0
+        ok = True
+        for ci, child in enumerate(children):
+            m = lab == ci
+            n = int(m.sum())
+            need = 1 if isinstance(child, _Leaf) else len(_leaves(child.children))
+            if n < need:
+                ok = False
+                break
+            cost += abs(n / total - ratios[ci] / ratios.sum())
+            if isinstance(child, _Leaf):
+                cost += 0.3 * _shape_cost(m)
+                if child.room_type != "Bathroom" and n < 2:
+                    cost += 0.3
+            elif n < 2 * need:
+                cost += 0.2
+        if ok:
+            cands.append((cost, len(cands), lab))
+    cands.sort(key=lambda c: (c[0], c[1]))
+    for cost, _, lab in cands:
         parts = []
         ok = True
         for ci, child in enumerate(children):
             m = lab == ci
-            if not m.any():
+            if isinstance(child, _Leaf):
+                parts.append((child, m))
+                continue
+            sub = _plan(m, child.children, rng, n_candidates)
+            if sub is None:
                 ok = False
                 break
-            cost += abs(m.sum() / total - ratios[ci] / ratios.sum())
-            if isinstance(child, _Leaf):
-                cost += 0.3 * _shape_cost(m)
-                if child.room_type != "Bathroom" and m.sum() < 2:
-                    cost += 0.3
-                parts.append((child, m))
-            else:
-                sub = _plan(m, child.children, rng, max(1, n_candidates // 3))
-                if sub is None:
-                    ok = False
-                    break
-                parts.extend(sub[0])
-                cost += 0.5 * sub[1]
-        if ok and cost < best_cost:
-            best, best_cost = parts, cost
-    if best is None:
-        return None
-    return best, best_cost
+            parts.extend(sub[0])
+            cost += 0.5 * sub[1]
+        if ok:
+            return parts, cost
+    return None
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -477,6 +488,12 @@ def _make_piece(kind: str, rng: np.random.Generator) -> _Piece:
     if kind == "cabinet":
         w, d, h = _u(rng, 0.4, 0.6), _u(rng, 0.3, 0.4), _u(rng, 1.6, 1.9)
         return _Piece(kind, w, d, [(-w / 2, w / 2, 0, d, 0, h)], True)
+    if kind == "side_table":
+        w, d, h = _u(rng, 0.4, 0.6), _u(rng, 0.4, 0.6), _u(rng, 0.45, 0.75)
+        return _Piece(kind, w, d, _table_parts(w, d, h, leg=0.04, top=0.03), False)
+    if kind == "stool":
+        s = _u(rng, 0.35, 0.42)
+        return _Piece(kind, s, s, [(-s / 2, s / 2, 0, s, 0, _u(rng, 0.6, 0.75))], False)
     if kind == "coffee_table":
         w, d, h = _u(rng, 0.9, 1.2), _u(rng, 0.5, 0.7), _u(rng, 0.4, 0.48)
         return _Piece(kind, w, d, [(-w / 2, w / 2, 0, d, 0, h)] if rng.random() < 0.5 else _table_parts(w, d, h), False)
@@ -507,6 +524,13 @@ _ROOM_FURNITURE = {
                 ("counter", 0.5, "wall"), ("pantry", 0.4, "wall"), ("plant", 0.2, "wall")],
     "Bathroom": [("toilet", 1.0, "wall"), ("vanity", 0.9, "wall"), ("bathtub", 0.5, "wall"), ("shower", 0.4, "wall"),
                  ("cabinet", 0.3, "wall")],
+}
+# extra clutter drawn (with repeats) until the room's object target is met
+_ROOM_EXTRAS = {
+    "Bedroom": ["plant", "bookshelf", "armchair", "dresser", "cabinet", "floor_lamp", "side_table"],
+    "LivingRoom": ["armchair", "plant", "bookshelf", "side_table", "floor_lamp", "cabinet", "sofa", "tv_stand"],
+    "Kitchen": ["counter", "side_table", "plant", "pantry", "cabinet", "stool"],
+    "Bathroom": ["cabinet", "plant", "side_table"],
 }
 
 
@@ -811,6 +835,12 @@ def _furnish_room(r, grid, s, t, room_type, wall_edges, holes, open_edges, rng, 
         for dy in (-g_free, 0.0, g_free):
             free &= in_room(X + dx, Y + dy)
     room_free = free.copy()
+    # what the ground truth will call navigable near walls: wall half thickness + drone radius + raster slack
+    g_nav = t / 2 + 0.25
+    nav_free = np.ones_like(X, bool)
+    for dx in (-g_nav, 0.0, g_nav):
+        for dy in (-g_nav, 0.0, g_nav):
+            nav_free &= in_room(X + dx, Y + dy)
     keep = np.zeros_like(free)  # door approaches and open-plan edges
     approach_cells = []
 
@@ -862,10 +892,14 @@ def _furnish_room(r, grid, s, t, room_type, wall_edges, holes, open_edges, rng, 
     tall_block = np.zeros_like(free)
     area_budget = cfg.max_footprint_fraction * float(m.sum() * s * s)
     used = 0.0
-    max_objects = int(rng.choice([4, 5, 6, 7], p=[0.1, 0.15, 0.25, 0.5]))
+    room_area = float(m.sum() * s * s)
+    max_objects = int(np.clip(round(room_area / 3.0 * _u(rng, 0.8, 1.2)), 3, 14))
     out = []
     n_obj = 0
-    for kind, prob, where in _ROOM_FURNITURE[room_type]:
+    plan = [(k, p, w) for (k, p, w) in _ROOM_FURNITURE[room_type]]
+    extras = _ROOM_EXTRAS[room_type]
+    plan += [(extras[int(rng.integers(len(extras)))], 1.0, "wall") for _ in range(max_objects)]
+    for kind, prob, where in plan:
         if n_obj >= max_objects:
             break
         if rng.random() > prob:
@@ -930,8 +964,8 @@ def _furnish_room(r, grid, s, t, room_type, wall_edges, holes, open_edges, rng, 
                 continue
             if piece.tall:
                 tb = tall_block.copy()
-                tb[rect_slice(fx0 - 0.3, fx1 + 0.3, fy0 - 0.3, fy1 + 0.3)] = True
-                nav = room_free & ~tb
+                tb[rect_slice(fx0 - 0.25, fx1 + 0.25, fy0 - 0.25, fy1 + 0.25)] = True
+                nav = nav_free & ~tb
                 lab, _n = ndimage.label(nav)
                 ids = set()
                 ok = True
@@ -945,7 +979,7 @@ def _furnish_room(r, grid, s, t, room_type, wall_edges, holes, open_edges, rng, 
                     continue
                 if approach_cells and nav.sum() > 0:
                     main = lab == next(iter(ids))
-                    if main.sum() < 0.7 * nav.sum():
+                    if main.sum() < 0.93 * nav.sum():
                         continue
                 tall_block = tb
             furn[rect_slice(fx0 - 0.05, fx1 + 0.05, fy0 - 0.05, fy1 + 0.05)] = True

@@ -1,6 +1,6 @@
 """ManiSkill tasks of gleam-ms (installed as ``gleam_ms.tasks``)."""
 
-try:  # DEVTEMP: modules of the ops/scene work land in parallel; remove this guard once they exist
+try:  # DEVTEMP
     from gleam_ms.tasks.explore import GleamExploreEnv
 except ModuleNotFoundError as _err:  # pragma: no cover
     if "gleam_ms" not in str(_err):

@@ -1,0 +1,169 @@
+"""Record ManiSkill-style videos of an exploration policy, plus a final-map and a coverage-curve picture.
+
+    python examples/record_video.py --policy fbe --scenes procthor-4-room:test --out videos/fbe
+    python examples/record_video.py --policy random --episodes 2 --steps 30 --flythrough 6 --out videos/random
+    python examples/record_video.py --policy runs/ppo/model.zip --scenes procthor-12-room:test:2 --out videos/ppo
+
+Per episode ``k`` (0-based) it writes, into ``--out``:
+
+* ``<k>.mp4``: the episode (ManiSkill's ``RecordEpisode``: the frame after reset and one per keyframe, or
+  ``--flythrough N`` extra frames per step of the drone flying its planned path), plus ``traj.h5`` /
+  ``traj.json`` (observations, actions, rewards, env states) unless ``--no-trajectory``;
+* ``episode<k>_final.png``: the last composed frame; ``episode<k>_map.png``: the final global map panel;
+* ``episode<k>_coverage.png``: coverage (and 3D surface coverage) against the keyframe index.
+
+Frames come from ``env.render()`` (``render_mode="rgb_array"``): the composed bird's-eye / map / depth view
+of :mod:`gleam_ms.tasks.rendering`. ``info_on_video`` stays off (ManiSkill 3.0.1 crashes with numpy 2.x;
+the frame header already shows the numbers). ``--num-envs N > 1`` (GPU backend) records N envs tiled in
+one video per round of ``--steps`` steps (the envs reset together).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from pathlib import Path
+
+os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import gleam_ms
+from gleam_ms.policies import load_policy
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--policy", default="fbe", help='"random", "vacuum", "fbe" or the path of an SB3 .zip')
+    p.add_argument("--scenes", default="procthor-4-room:test", help="scene spec (see gleam_ms.scene_builders.catalog)")
+    p.add_argument("--out", default="videos", help="output folder")
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--steps", type=int, default=50, help="keyframe budget per episode (max_episode_steps)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--flythrough", type=int, default=0, metavar="N",
+                   help="N interpolated frames per step along the planned path (smooth videos; 0 = off)")
+    p.add_argument("--fps", type=float, default=None, help="video frame rate (default 4 keyframes per second)")
+    p.add_argument("--drone-scale", type=float, default=None,
+                   help="visual scale of the Crazyflie model (default: 4 %% of the largest scene's width)")
+    p.add_argument("--size", type=int, default=512, help="bird's-eye render edge in pixels (frame: 2.5x wide)")
+    p.add_argument("--shader", default="minimal", choices=["minimal", "default"], help="bird's-eye shader")
+    p.add_argument("--num-envs", type=int, default=1)
+    p.add_argument("--backend", default=None, help='sim/render backend ("cpu", "gpu"); default cpu for 1 env')
+    p.add_argument("--no-trajectory", action="store_true", help="do not write traj.h5 / traj.json")
+    p.add_argument("--camera-size", type=int, default=None, help="depth camera width = height (default: task's)")
+    return p.parse_args(argv)
+
+
+def video_frame(img, num_envs: int) -> np.ndarray:
+    """A (B, H, W, 3) render as RecordEpisode stores it: (H, W, 3), tiled when B > 1."""
+    from mani_skill.utils.visualization.misc import tile_images
+
+    arr = img.detach().cpu().numpy() if isinstance(img, torch.Tensor) else np.asarray(img)
+    if arr.ndim == 3:
+        return arr
+    if len(arr) == 1:
+        return arr[0]
+    return tile_images(arr, nrows=int(np.sqrt(num_envs)))
+
+
+def save_coverage_plot(path: Path, coverage: list, coverage_3d: list, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.2), dpi=100)
+    ks = np.arange(len(coverage))
+    ax.plot(ks, 100 * np.asarray(coverage), label="coverage (2D layout)", color="#1e90ff", lw=2)
+    if coverage_3d and np.any(np.asarray(coverage_3d) > 0):
+        ax.plot(ks, 100 * np.asarray(coverage_3d), label="3D surface coverage", color="#ff8c00", lw=1.5, ls="--")
+    ax.set_xlabel("keyframe")
+    ax.set_ylabel("coverage (%)")
+    ax.set_ylim(0, 100)
+    ax.set_xlim(0, max(1, len(coverage) - 1))
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def record(args: argparse.Namespace) -> dict:
+    from mani_skill.utils.wrappers.record import RecordEpisode
+    import imageio.v2 as imageio
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    backend = args.backend or ("cpu" if args.num_envs == 1 else "gpu")
+    kwargs = dict(scenes=args.scenes, render_mode="rgb_array", num_envs=args.num_envs, max_episode_steps=args.steps,
+                  human_render_camera_configs=dict(width=args.size, height=args.size, shader_pack=args.shader))
+    if backend == "cpu":
+        kwargs["render_backend"] = "cpu"
+    else:
+        kwargs["sim_backend"] = backend
+    if args.camera_size:
+        kwargs.update(camera_width=args.camera_size, camera_height=args.camera_size)
+    if args.drone_scale is not None:
+        kwargs["drone_visual_scale"] = args.drone_scale
+    else:  # size the drone for the scenes: probe them without building an env
+        from gleam_ms.scene_builders.catalog import resolve_scenes
+
+        widths = [float(np.max(np.diff(s.geometry().bounds[:, :2], axis=0))) for s in resolve_scenes(args.scenes)[:8]]
+        kwargs["drone_visual_scale"] = float(np.clip(0.04 * max(widths) / 0.1, 1.0, 12.0))
+    env = gym.make(gleam_ms.ENV_ID, **kwargs)
+    fps = args.fps or 4.0 * (args.flythrough + 1)
+    rec = RecordEpisode(env, str(out), save_trajectory=not args.no_trajectory, trajectory_name="traj", save_video=True, info_on_video=False,
+                        max_steps_per_video=args.steps if args.num_envs > 1 else None, video_fps=fps,
+                        source_type="gleam_ms", source_desc=f"examples/record_video.py --policy {args.policy}")
+    base = env.unwrapped
+    policy = load_policy(args.policy, base, seed=args.seed)
+    summary = dict(policy=args.policy, scenes=args.scenes, episodes=[])
+    for ep in range(args.episodes):
+        obs, info = rec.reset(seed=args.seed + ep)
+        policy.reset(base, seed=args.seed + ep)
+        coverage = [float(base.coverage[0])]
+        coverage_3d = [float(base.surface_coverage.coverage()[0])] if hasattr(base, "surface_coverage") else []
+        total_reward = torch.zeros(base.num_envs)
+        for t in range(args.steps):
+            action = policy.act(obs, base)
+            obs, reward, terminated, truncated, info = rec.step(action)
+            total_reward += torch.as_tensor(reward).float().cpu().reshape(-1)
+            if args.flythrough > 0 and rec.render_images:
+                extra = [video_frame(f, base.num_envs) for f in base.render_flythrough(args.flythrough)]
+                rec.render_images[-1:-1] = extra  # before this step's keyframe frame
+            coverage.append(float(info["coverage"].reshape(-1)[0]))
+            if "coverage_3d" in info:
+                coverage_3d.append(float(info["coverage_3d"].reshape(-1)[0]))
+            done = terminated | truncated
+            if base.num_envs == 1 and bool(done.any()):
+                break
+        final = base.render()
+        name = base.scene_builder.scenes[0].geometry.name if base.num_envs == 1 else args.scenes
+        imageio.imwrite(out / f"episode{ep}_final.png", video_frame(final, base.num_envs))
+        map_panel = base._render_side_panels()["map"]
+        imageio.imwrite(out / f"episode{ep}_map.png", video_frame(map_panel, base.num_envs))
+        save_coverage_plot(out / f"episode{ep}_coverage.png", coverage, coverage_3d,
+                           f"{args.policy} on {name}: {100 * coverage[-1]:.1f}% after {len(coverage) - 1} keyframes")
+        summary["episodes"].append(dict(scene=name, keyframes=len(coverage) - 1, coverage=coverage[-1],
+                                        coverage_curve=coverage, reward=float(total_reward.mean())))
+        print(f"episode {ep}: {name}  keyframes {len(coverage) - 1}  coverage {100 * coverage[-1]:.1f}%  "
+              f"reward {float(total_reward.mean()):.2f}")
+    rec.close()  # flushes the last video and the trajectory file
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print("wrote", ", ".join(sorted(p.name for p in out.iterdir())))
+    return summary
+
+
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    torch.set_num_threads(1)
+    record(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,260 @@
+"""Train a GLEAM exploration policy on ``GLEAM-Explore-v0`` with PPO (stable-baselines3).
+
+Readable top to bottom: arguments, environments, model, callbacks, training, saving.
+
+    # smoke run, <= 10 minutes on a 2-core CPU
+    python examples/train_ppo.py --quick --out runs/quick
+    # the paper's recipe (GPU simulation, 32 envs), stage 1 then stage 2
+    python examples/train_ppo.py --device cuda --num-envs 32 --curriculum stage1 --out runs/stage1
+    python examples/train_ppo.py --device cuda --num-envs 32 --curriculum stage2 \
+        --init-from runs/stage1/final.zip --out runs/stage2
+    # continue an interrupted run exactly where its last checkpoint stopped
+    python examples/train_ppo.py --resume runs/stage1/checkpoints --out runs/stage1
+
+Every hyperparameter is a flag (``--help``). Outputs under ``--out``: ``tb/`` (TensorBoard),
+``episodes.csv`` (one row per finished episode), ``checkpoints/`` (periodic, atomic, resumable),
+``final.zip`` + ``final.json`` (also written on Ctrl-C).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+REPO = Path(__file__).resolve().parents[1]
+CURRICULUM_FILE = REPO / "configs" / "curriculum.json"
+
+
+@dataclass
+class Args:
+    # --- run -----------------------------------------------------------------------------------
+    out: str = field(default="runs/ppo", metadata={"help": "output directory (TensorBoard, CSV, checkpoints)"})
+    seed: int = field(default=1, metadata={"help": "seed of the policy init, the trainer RNG and the env resets"})
+    total_timesteps: int = field(default=2_000_000, metadata={"help": "environment steps to train for (in total, "
+                                                                       "counting the steps of a resumed run)"})
+    num_envs: int = field(default=2, metadata={"help": "parallel envs (CPU: one process each; GPU: sub-scenes)"})
+    device: str = field(default="cpu", metadata={"help": "simulation: 'cpu' (physx_cpu + lavapipe) or 'cuda'"})
+    policy_device: str = field(default="auto", metadata={"help": "torch device of the policy ('auto', 'cpu', 'cuda')"})
+    torch_threads: int = field(default=2, metadata={"help": "torch threads of the trainer process"})
+    quick: bool = field(default=False, metadata={"help": "smoke-test settings that finish in <= 10 min on 2 CPU "
+                                                         "cores (2 envs, 64x64 cameras, n_steps 64, 768 steps); "
+                                                         "flags given explicitly still win"})
+    resume: Optional[str] = field(default=None, metadata={"help": "continue from a checkpoint (zip, json or "
+                                                                  "checkpoint dir): weights, Adam state, step "
+                                                                  "counter and trainer RNGs"})
+    init_from: Optional[str] = field(default=None, metadata={"help": "start from these weights and Adam state with a "
+                                                                     "fresh step counter (curriculum stage 2)"})
+    checkpoint_freq: int = field(default=20_000, metadata={"help": "save a checkpoint every this many env steps"})
+    progress_bar: bool = field(default=True, metadata={"help": "show a tqdm progress bar"})
+    # --- scenes and task ----------------------------------------------------------------------
+    scenes: str = field(default="procthor:train", metadata={"help": "scene spec(s), comma separated (grammar of "
+                                                                    "gleam_ms.scene_builders.catalog.resolve_scenes)"})
+    curriculum: Optional[str] = field(default=None, metadata={"help": "'stage1' or 'stage2': use that stage's scene "
+                                                                      "split from configs/curriculum.json "
+                                                                      "(overrides --scenes)"})
+    max_episode_steps: int = field(default=50, metadata={"help": "keyframe budget per episode (the paper: 50)"})
+    camera_size: int = field(default=256, metadata={"help": "width = height of each depth camera (paper: 256)"})
+    action_space: str = field(default="long", metadata={"help": "'long': goal_se2 with translation_range_m 6.4 "
+                                                                "(the paper's long-term goals); 'short': the same "
+                                                                "action scaled to --short-range-m (short-term goal "
+                                                                "ablation)"})
+    short_range_m: float = field(default=0.5, metadata={"help": "translation range of --action-space short (m)"})
+    random_starts: bool = field(default=True, metadata={"help": "random initial poses (paper); --no-random-starts: "
+                                                                "a fixed start per scene (ablation)"})
+    scene_update_prob: float = field(default=1.0, metadata={"help": "paper's p: probability that a reset loads "
+                                                                    "another scene (CPU envs; ablation: 0.05)"})
+    terminate_on_collision: bool = field(default=True, metadata={"help": "end episodes on collision (paper)"})
+    stagnation_keyframes: Optional[int] = field(default=None, metadata={"help": "end episodes when coverage gains "
+                                                                               "< 1 point over this many keyframes "
+                                                                               "(paper training: 10; off by default)"})
+    # --- policy -------------------------------------------------------------------------------
+    encoder: str = field(default="locotransformer", metadata={"help": "'locotransformer', 'unet' or 'cnn'"})
+    map_input: str = field(default="semantic", metadata={"help": "'semantic' (4 states), 'probabilistic' "
+                                                                 "(occupancy prob. scalar) or 'binary' (occupied)"})
+    pooling: str = field(default="mean", metadata={"help": "LocoTransformer pooling over all tokens: 'mean' or "
+                                                           "'attention'"})
+    features_dim: int = field(default=256, metadata={"help": "encoder output size"})
+    # --- PPO (paper / reference values) -----------------------------------------------------
+    learning_rate: float = field(default=1e-4, metadata={"help": "Adam learning rate (constant)"})
+    n_steps: int = field(default=512, metadata={"help": "steps per env per rollout"})
+    batch_size: int = field(default=128, metadata={"help": "minibatch size"})
+    n_epochs: int = field(default=4, metadata={"help": "epochs per rollout (paper table: 4; reference code: 5)"})
+    gamma: float = field(default=0.99, metadata={"help": "discount"})
+    gae_lambda: float = field(default=0.95, metadata={"help": "GAE lambda (the reference code uses 0.95; the "
+                                                              "paper's table says 'GAE tau 0.99')"})
+    clip_range: float = field(default=0.2, metadata={"help": "PPO clip range"})
+    clip_range_vf: Optional[float] = field(default=None, metadata={"help": "value clip (reference: 0.2, which slows "
+                                                                          "the critic with returns of ~10-20; off)"})
+    vf_coef: float = field(default=0.8, metadata={"help": "value loss coefficient"})
+    ent_coef: float = field(default=0.01, metadata={"help": "entropy coefficient"})
+    max_grad_norm: float = field(default=1.0, metadata={"help": "gradient clipping"})
+    target_kl: Optional[float] = field(default=None, metadata={"help": "stop an update's epochs above this KL "
+                                                                      "(reference: 0.05; off)"})
+
+
+QUICK = dict(num_envs=2, camera_size=64, n_steps=64, batch_size=64, n_epochs=2, total_timesteps=768,
+             checkpoint_freq=256, max_episode_steps=16)
+
+
+def parse_args(argv: Optional[list[str]] = None) -> Args:
+    """argparse built from the dataclass; --flag / --no-flag for booleans; unknown flags are errors."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    for f in dataclasses.fields(Args):
+        flag = "--" + f.name.replace("_", "-")
+        help_text = f.metadata.get("help", "")
+        if f.type in ("bool", bool):
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help_text)
+        else:
+            kind = {"int": int, "float": float, "str": str, "Optional[str]": str, "Optional[int]": int,
+                    "Optional[float]": float}[str(f.type)]
+            parser.add_argument(flag, type=kind, default=None, metavar=kind.__name__.upper(),
+                                help=f"{help_text} (default: {f.default})")
+    given = {k: v for k, v in vars(parser.parse_args(argv)).items() if v is not None}
+    values = {**(QUICK if given.get("quick") else {}), **given}
+    args = Args(**values)
+    validate(args, parser)
+    return args
+
+
+def validate(args: Args, parser: argparse.ArgumentParser) -> None:
+    choices = dict(device=("cpu", "cuda"), action_space=("long", "short"), encoder=("locotransformer", "unet", "cnn"),
+                   map_input=("semantic", "probabilistic", "binary"), pooling=("mean", "attention"))
+    for name, allowed in choices.items():
+        if getattr(args, name) not in allowed:
+            parser.error(f"--{name.replace('_', '-')} must be one of {allowed}, got {getattr(args, name)!r}")
+    if args.curriculum not in (None, "stage1", "stage2"):
+        parser.error(f"--curriculum must be 'stage1' or 'stage2', got {args.curriculum!r}")
+    if args.resume and args.init_from:
+        parser.error("--resume and --init-from exclude each other (resume continues a run; init-from starts one)")
+    for name in ("resume", "init_from"):
+        path = getattr(args, name)
+        if path and not Path(path).exists():
+            parser.error(f"--{name.replace('_', '-')} {path!r} does not exist")
+    if args.num_envs * args.n_steps % args.batch_size:
+        parser.error(f"num_envs * n_steps ({args.num_envs * args.n_steps}) must be a multiple of --batch-size "
+                     f"({args.batch_size})")
+    if not 0.0 <= args.scene_update_prob <= 1.0:
+        parser.error("--scene-update-prob must be in [0, 1]")
+
+
+def scene_specs(args: Args) -> list[str]:
+    if args.curriculum:
+        stages = json.loads(CURRICULUM_FILE.read_text())
+        return list(stages[args.curriculum]["scenes"])
+    return [s.strip() for s in args.scenes.split(",") if s.strip()]
+
+
+def env_kwargs(args: Args) -> dict:
+    """gym.make keywords (ExploreConfig fields + ManiSkill options) for these arguments."""
+    kwargs = dict(max_episode_steps=args.max_episode_steps, camera_width=args.camera_size,
+                  camera_height=args.camera_size, scene_update_prob=args.scene_update_prob,
+                  terminate_on_collision=args.terminate_on_collision, control_mode="goal_se2")
+    if args.stagnation_keyframes:
+        kwargs["stagnation_keyframes"] = args.stagnation_keyframes
+    if args.action_space == "short":
+        kwargs["translation_range_m"] = args.short_range_m
+    return kwargs
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    args = parse_args(argv)
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.utils import set_random_seed
+
+    from gleam_ms.rl import callbacks as cb
+    from gleam_ms.rl.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
+    from gleam_ms.rl.encoders import make_policy_kwargs
+    from gleam_ms.rl.vec_env import make_vec_env
+
+    torch.set_num_threads(args.torch_threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    scenes = scene_specs(args)
+    try:  # fail here, not inside a worker process, on a bad scene spec
+        from gleam_ms.scene_builders.catalog import resolve_scenes
+        n_scenes = len(resolve_scenes(scenes))
+    except (ValueError, KeyError) as err:
+        print(f"error: bad --scenes/--curriculum {scenes}: {err}", file=sys.stderr)
+        return 2
+    print(f"[train] {n_scenes} scenes from {scenes}; {args.num_envs} envs on {args.device}; out={out}", flush=True)
+    (out / "args.json").write_text(json.dumps(dataclasses.asdict(args), indent=2))
+
+    # --- environments ----------------------------------------------------------------------------
+    set_random_seed(args.seed)
+    kwargs = env_kwargs(args)
+    vec_env = make_vec_env(args.num_envs, scenes, device=args.device, seed=args.seed, env_kwargs=kwargs,
+                           random_starts=args.random_starts)
+
+    # --- model --------------------------------------------------------------------------------------
+    ppo_kwargs = dict(learning_rate=args.learning_rate, n_steps=args.n_steps, batch_size=args.batch_size,
+                      n_epochs=args.n_epochs, gamma=args.gamma, gae_lambda=args.gae_lambda,
+                      clip_range=args.clip_range, clip_range_vf=args.clip_range_vf, vf_coef=args.vf_coef,
+                      ent_coef=args.ent_coef, max_grad_norm=args.max_grad_norm, target_kl=args.target_kl)
+    try:
+        if args.resume:
+            model, meta = load_checkpoint(args.resume, env=vec_env, device=args.policy_device)
+            model.tensorboard_log = str(out / "tb")
+            # The envs were seeded with --seed at creation; start the resumed episodes elsewhere.
+            vec_env.seed(args.seed + model.num_timesteps)
+            print(f"[train] resumed {args.resume} at step {model.num_timesteps}", flush=True)
+        else:
+            model = PPO("MultiInputPolicy", vec_env, seed=args.seed, device=args.policy_device, verbose=0,
+                        tensorboard_log=str(out / "tb"),
+                        policy_kwargs=make_policy_kwargs(args.encoder, args.map_input, args.features_dim,
+                                                         extractor_kwargs=_extractor_kwargs(args)),
+                        **ppo_kwargs)
+            if args.init_from:
+                source, _ = load_checkpoint(args.init_from, env=vec_env, device=args.policy_device, restore_rng=False)
+                model.set_parameters(source.get_parameters(), exact_match=True)
+                del source
+                print(f"[train] initialised weights and Adam state from {args.init_from}", flush=True)
+    except CheckpointError as err:
+        vec_env.close()
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    n_params = sum(p.numel() for p in model.policy.parameters())
+    print(f"[train] policy: {args.encoder}/{args.map_input}, {n_params / 1e6:.3f} M parameters", flush=True)
+
+    # --- callbacks ---------------------------------------------------------------------------------
+    interrupt = cb.GracefulInterrupt()
+    checkpoints = cb.CheckpointCallback(out / "checkpoints", args.checkpoint_freq, dataclasses.asdict(args))
+    callbacks = [interrupt, cb.EpisodeMetricsCallback(out / "episodes.csv"), checkpoints]
+    if args.progress_bar:
+        callbacks.append(cb.TqdmProgressCallback(args.total_timesteps))
+
+    # --- train -----------------------------------------------------------------------------------------
+    remaining = args.total_timesteps - model.num_timesteps
+    start, steps_before = time.time(), model.num_timesteps
+    if remaining > 0:
+        model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=not args.resume,
+                    tb_log_name="PPO", progress_bar=False)
+    elapsed = time.time() - start
+    steps = model.num_timesteps - steps_before
+    status = "interrupted" if interrupt.requested else "finished"
+    print(f"[train] {status}: {model.num_timesteps} steps ({steps} this run, {steps / max(elapsed, 1e-9):.1f} "
+          f"env-steps/s incl. updates)", flush=True)
+
+    # --- save ----------------------------------------------------------------------------------------
+    extra = dict(status=status, wall_s=round(elapsed, 1), env_steps_per_s=round(steps / max(elapsed, 1e-9), 2))
+    checkpoints.save()
+    final = save_checkpoint(model, out, dataclasses.asdict(args), name="final", extra=extra)
+    print(f"[train] saved {final}", flush=True)
+    vec_env.close()
+    return 0
+
+
+def _extractor_kwargs(args: Args) -> dict:
+    return dict(pooling=args.pooling) if args.encoder == "locotransformer" else {}
+
+
+if __name__ == "__main__":  # the guard is required: CPU envs are started with forkserver
+    sys.exit(main())

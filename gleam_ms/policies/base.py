@@ -1,0 +1,138 @@
+"""The interface every exploration policy implements, plus goal-to-action helpers the baselines share.
+
+A policy drives all ``B`` sub-environments of one (batched) ``GLEAM-Explore-v0`` env at once:
+
+.. code-block:: python
+
+    env = gym.make("GLEAM-Explore-v0", render_backend="cpu")
+    policy = load_policy("fbe", env.unwrapped, seed=0)
+    obs, info = env.reset(seed=0)
+    policy.reset(env.unwrapped)                     # every env starts a new episode
+    while True:
+        action = policy.act(obs, env.unwrapped)     # (B, 3) for goal_se2, (B,) for goal_cell
+        obs, reward, terminated, truncated, info = env.step(action)
+        if (terminated | truncated).all():
+            break
+
+``env`` is always the *unwrapped* :class:`~gleam_ms.tasks.explore.GleamExploreEnv`. Heuristic baselines
+read its public state (``map_state()``, ``agent_xy``, ``agent_yaw``, ``gt.origin_xy``, ``cfg``,
+``rejected_goal``); learned policies read only ``obs``. Actions come back as torch tensors on
+``env.device`` and are valid for ``env.control_mode``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Sequence, Union
+
+import numpy as np
+import torch
+
+from gleam_ms.navigation import wrap_angle
+
+__all__ = ["ExplorationPolicy", "EnvIndex", "as_env_index", "world_goal_to_action", "policy_rng"]
+
+EnvIndex = Union[None, torch.Tensor, np.ndarray, Sequence[int]]
+"""Which sub-envs a call concerns; ``None`` means all of them."""
+
+
+def as_env_index(env_idx: EnvIndex, num_envs: int, device: Union[torch.device, str]) -> torch.Tensor:
+    """Normalise ``env_idx`` to a (n,) long tensor on ``device``."""
+    if env_idx is None:
+        return torch.arange(num_envs, device=device)
+    return torch.as_tensor(np.asarray(env_idx.cpu() if isinstance(env_idx, torch.Tensor) else env_idx),
+                           dtype=torch.long, device=device).reshape(-1)
+
+
+def policy_rng(seed: Optional[int]) -> np.random.Generator:
+    """The generator a policy draws its random choices from (CPU numpy, so draws don't depend on the device)."""
+    return np.random.default_rng(seed)
+
+
+class ExplorationPolicy:
+    """Base class of exploration policies (baselines and trained models).
+
+    Subclasses override :meth:`act` and, when they keep per-episode memory, :meth:`reset`.
+
+    Attributes:
+        name: short identifier written into result files (``"random"``, ``"fbe"``, ``"ppo:model.zip"``).
+    """
+
+    name: str = "policy"
+
+    def __init__(self, seed: Optional[int] = None) -> None:
+        self.seed = seed
+        self.rng = policy_rng(seed)
+
+    def reset(self, env: Any, env_idx: EnvIndex = None, seed: Optional[int] = None) -> None:
+        """Forget the memory of the envs ``env_idx`` (all when None): they have just been reset.
+
+        Args:
+            env: the unwrapped GleamExploreEnv, already reset (its maps and scene sizes are current).
+            env_idx: sub-envs that start a new episode.
+            seed: optional new seed for the policy's random draws (the evaluator passes one per episode,
+                so a resumed evaluation repeats exactly the episodes it would have run).
+        """
+        if seed is not None:
+            self.rng = policy_rng(seed)
+
+    def act(self, obs: Any, env: Any) -> torch.Tensor:
+        """Actions for all ``env.num_envs`` sub-envs given the batched observation ``obs``.
+
+        Returns:
+            ``goal_se2``: (B, 3) float32 in [-1, 1]; ``goal_cell``: (B,) long ego-map cell indices.
+        """
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, seed={self.seed!r})"
+
+
+def world_goal_to_action(env: Any, goal_xy: torch.Tensor, turn_rad: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """Encode world-frame goals as actions of ``env.control_mode`` (the inverse of the env's decoding).
+
+    Args:
+        env: the unwrapped GleamExploreEnv (reads ``agent_xy``, ``agent_yaw``, ``cfg``, ``control_mode``).
+        goal_xy: (B, 2) world goals, metres.
+        turn_rad: (B,) heading change at the goal (``goal_se2`` only; zero when None).
+
+    Returns:
+        ``goal_se2``: (B, 3) float32 ``(forward, left) / translation_range_m`` and ``turn / rotation_range_rad``,
+        clipped to [-1, 1]; ``goal_cell``: (B,) long index of the ego cell holding the goal (rounded, clipped to
+        the ego map; the heading is kept by that control mode).
+    """
+    cfg = env.cfg
+    agent_xy = env.agent_xy.to(goal_xy.device)
+    yaw = env.agent_yaw.to(goal_xy.device)
+    delta = goal_xy.float() - agent_xy
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    forward = c * delta[:, 0] + s * delta[:, 1]
+    left = -s * delta[:, 0] + c * delta[:, 1]
+    if env.control_mode == "goal_se2":
+        turn = torch.zeros_like(forward) if turn_rad is None else wrap_angle(turn_rad.to(forward))
+        action = torch.stack([forward / cfg.translation_range_m, left / cfg.translation_range_m,
+                              turn / cfg.rotation_range_rad], -1)
+        return action.clamp(-1.0, 1.0).float()
+    size, half = cfg.ego_map_size, cfg.ego_map_size // 2
+    rows = torch.round(forward / cfg.ego_cell_size_m).long() + half
+    cols = torch.round(left / cfg.ego_cell_size_m).long() + half
+    return rows.clamp(0, size - 1) * size + cols.clamp(0, size - 1)
+
+
+def own_traversable(env: Any, margin_cells: int = 0) -> torch.Tensor:
+    """(B, H, W) bool cells of the agents' *own* maps the env's planner may route through.
+
+    Mirrors the task's planner (known-free cells farther than the drone radius from known obstacles),
+    with ``margin_cells`` of extra clearance, and always counts each agent's own cell as traversable.
+    """
+    from gleam_ms.constants import FREE, OCCUPIED
+    from gleam_ms.planning import inflate_obstacles
+
+    cfg = env.cfg
+    state = env.map_state()
+    radius = int(np.ceil(cfg.drone_radius_m / cfg.map_cell_size_m - 1e-9)) + int(margin_cells)
+    occupied = state == OCCUPIED
+    blocked = inflate_obstacles(occupied, radius) if radius > 0 else occupied
+    traversable = (state == FREE) & ~blocked
+    cells = env.agent_cells()
+    traversable[torch.arange(state.shape[0], device=state.device), cells[:, 0], cells[:, 1]] = True
+    return traversable

@@ -1,0 +1,120 @@
+"""Trained Stable-Baselines3 models as exploration policies.
+
+The env's observation is nested (``{"agent": {"pose_history"}, "extra": {"ego_map"}}``, batched torch);
+SB3 models are trained on the flat dict ``{"ego_map", "pose_history"}`` as numpy. The conversion is
+:func:`gleam_ms.rl.wrappers.flatten_observation` when the training code provides it, otherwise the
+equivalent :func:`flatten_observation` below, so evaluation and training always agree.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Mapping, Optional
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from gleam_ms.policies.base import ExplorationPolicy
+
+__all__ = ["SB3Policy", "flatten_observation", "flat_observation_space", "load_sb3_policy"]
+
+FLAT_KEYS = ("ego_map", "pose_history")
+
+
+def _local_flatten(obs: Mapping[str, Any]) -> dict[str, Any]:
+    if "ego_map" in obs and "pose_history" in obs:
+        return {key: obs[key] for key in FLAT_KEYS}
+    try:
+        return {"ego_map": obs["extra"]["ego_map"], "pose_history": obs["agent"]["pose_history"]}
+    except (KeyError, TypeError) as error:
+        raise KeyError("expected the GLEAM-Explore-v0 state_dict observation with agent/pose_history and "
+                       f"extra/ego_map, got keys {list(obs) if isinstance(obs, Mapping) else type(obs)}") from error
+
+
+try:  # the training code's conversion, when it exists, is the single source of truth
+    from gleam_ms.rl.wrappers import flatten_observation as _training_flatten  # type: ignore
+except ImportError:  # pragma: no cover - depends on the training module being present
+    _training_flatten = None
+
+
+def flatten_observation(obs: Mapping[str, Any]) -> dict[str, Any]:
+    """Nested env observation -> ``{"ego_map": (B, 128, 128), "pose_history": (B, K, 3)}`` (same array types)."""
+    if _training_flatten is not None:
+        return _training_flatten(obs)
+    return _local_flatten(obs)
+
+
+def flat_observation_space(env: Any) -> gym.spaces.Dict:
+    """The single-env flat observation space the env's observations convert to."""
+    space = env.single_observation_space
+    try:
+        return gym.spaces.Dict({"ego_map": space["extra"]["ego_map"], "pose_history": space["agent"]["pose_history"]})
+    except KeyError as error:
+        raise ValueError("the env's observation space lacks agent/pose_history or extra/ego_map; "
+                         "SB3 policies need obs_mode='state_dict' (or 'depth')") from error
+
+
+def _to_numpy(x: Any) -> np.ndarray:
+    return x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else np.asarray(x)
+
+
+class SB3Policy(ExplorationPolicy):
+    """Wraps a loaded SB3 model; ``act`` converts the observation and calls ``model.predict``."""
+
+    def __init__(self, model: Any, deterministic: bool = True, name: str = "sb3", seed: Optional[int] = None) -> None:
+        super().__init__(seed)
+        self.model = model
+        self.deterministic = deterministic
+        self.name = name
+        self.observation_space = model.observation_space
+
+    def check_compatible(self, env: Any) -> None:
+        """Raise ValueError unless the model's observation and action spaces fit ``env``'s."""
+        expected = self.observation_space
+        flat = flat_observation_space(env)
+        if not isinstance(expected, gym.spaces.Dict) or set(expected.spaces) != set(flat.spaces):
+            raise ValueError(f"checkpoint {self.name!r} was trained for observations {expected}, but this env gives "
+                             f"{flat}; it was trained for another observation space")
+        for key, space in flat.spaces.items():
+            want = expected[key].shape
+            if want != space.shape and int(np.prod(want)) != int(np.prod(space.shape)):
+                raise ValueError(f"checkpoint {self.name!r} expects {key} of shape {want}, this env gives "
+                                 f"{space.shape} (check ego_map_size / pose_history_length of the config it was "
+                                 "trained with)")
+        act_space = self.model.action_space
+        env_space = env.single_action_space
+        if type(act_space) is not type(env_space) or getattr(act_space, "shape", None) != getattr(env_space, "shape", None) \
+                or getattr(act_space, "n", None) != getattr(env_space, "n", None):
+            raise ValueError(f"checkpoint {self.name!r} acts in {act_space}, the env's control mode "
+                             f"{env.control_mode!r} needs {env_space}")
+
+    def act(self, obs: Any, env: Any) -> torch.Tensor:
+        flat = flatten_observation(obs)
+        batch = {}
+        for key, space in self.observation_space.spaces.items():
+            value = _to_numpy(flat[key])
+            batch[key] = value.reshape((value.shape[0],) + tuple(space.shape)).astype(space.dtype, copy=False)
+        action, _ = self.model.predict(batch, deterministic=self.deterministic)
+        action = torch.as_tensor(np.asarray(action), device=env.device)
+        if env.control_mode == "goal_se2":
+            return action.float().reshape(env.num_envs, -1)
+        return action.long().reshape(env.num_envs)
+
+
+def load_sb3_policy(path: str, env: Any, deterministic: bool = True, seed: Optional[int] = None,
+                    device: Optional[str] = None) -> SB3Policy:
+    """Load an SB3 PPO checkpoint (``.zip``) and check that it fits ``env``."""
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"no checkpoint at {path!r} (expected an SB3 .zip saved by model.save)")
+    from stable_baselines3 import PPO
+
+    if device is None:
+        device = str(env.device) if str(env.device).startswith("cuda") else "cpu"
+    try:
+        model = PPO.load(path, device=device)
+    except Exception as error:  # corrupt file, other algorithm, missing custom classes
+        raise ValueError(f"could not load {path!r} as a stable-baselines3 PPO model: {error}") from error
+    policy = SB3Policy(model, deterministic=deterministic, name=f"ppo:{os.path.basename(path)}", seed=seed)
+    policy.check_compatible(env)
+    return policy

@@ -1,0 +1,129 @@
+"""Atomic, resumable PPO checkpoints.
+
+A checkpoint ``<dir>/step_<N>`` is three files, each written to a temporary name and moved into place
+with ``os.replace`` (a crash never leaves a half-written file under the final name):
+
+- ``step_<N>.zip``: ``model.save`` (policy weights, Adam state, ``num_timesteps``, ``_n_updates``,
+  episode-info buffer; no VecNormalize, none is used);
+- ``step_<N>.rng.pt``: the trainer's torch / numpy / Python RNG states;
+- ``step_<N>.json``: the training arguments, ``num_timesteps``, file names, time; written last.
+
+``<dir>/latest.json`` (also atomic) names the newest one. :func:`resolve_checkpoint` accepts the zip,
+the json or the directory.
+
+What a resume restores exactly: weights, optimizer moments, step counters, the RNG streams of the
+training process (action sampling, minibatch shuffling). What it cannot: the environments' state in
+the middle of an episode and their RNGs (they live in other processes / the simulator); the envs are
+reset on resume, so episodes in progress at the checkpoint are dropped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import time
+from pathlib import Path
+from typing import Any, Optional, Union
+
+import numpy as np
+import torch
+
+__all__ = ["save_checkpoint", "resolve_checkpoint", "load_checkpoint", "restore_rng_state", "rng_state",
+           "CheckpointError"]
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, incomplete or does not fit the environment."""
+
+
+def rng_state() -> dict[str, Any]:
+    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+            "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None}
+
+
+def restore_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(state["numpy"])
+    random.setstate(state["python"])
+    if state.get("cuda") is not None and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _atomic_write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2, default=str))
+    os.replace(tmp, path)
+
+
+def save_checkpoint(model, directory: Union[str, Path], args: Optional[dict] = None, name: Optional[str] = None,
+                    extra: Optional[dict] = None) -> Path:
+    """Save ``model`` (an SB3 algorithm) atomically; return the zip's path."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    name = name or f"step_{model.num_timesteps:010d}"
+    zip_path = directory / f"{name}.zip"
+    tmp_zip = directory / f".{name}.tmp{os.getpid()}.zip"  # SB3 appends .zip unless the name ends with it
+    model.save(tmp_zip)
+    os.replace(tmp_zip, zip_path)
+    rng_path = directory / f"{name}.rng.pt"
+    tmp_rng = directory / f".{name}.rng.tmp{os.getpid()}"
+    torch.save(rng_state(), tmp_rng)
+    os.replace(tmp_rng, rng_path)
+    meta = {"num_timesteps": int(model.num_timesteps), "n_updates": int(getattr(model, "_n_updates", 0)),
+            "model": zip_path.name, "rng": rng_path.name, "saved_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "args": args or {}, **(extra or {})}
+    _atomic_write_json(directory / f"{name}.json", meta)
+    _atomic_write_json(directory / "latest.json", {**meta, "json": f"{name}.json"})
+    return zip_path
+
+
+def resolve_checkpoint(path: Union[str, Path]) -> tuple[Path, dict]:
+    """Find the model zip and its metadata from a zip, a json or a checkpoint directory."""
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"checkpoint {str(path)!r} does not exist")
+    if path.is_dir():
+        latest = path / "latest.json"
+        if not latest.exists():
+            zips = sorted(path.glob("step_*.zip"))
+            if not zips:
+                raise CheckpointError(f"{str(path)!r} holds no checkpoint (no latest.json, no step_*.zip)")
+            path = zips[-1]
+        else:
+            path = latest
+    if path.suffix == ".json":
+        meta = json.loads(path.read_text())
+        zip_path = path.parent / meta["model"]
+    else:
+        zip_path = path
+        side = path.with_suffix(".json")
+        meta = json.loads(side.read_text()) if side.exists() else {}
+    if not zip_path.exists():
+        raise CheckpointError(f"checkpoint model {str(zip_path)!r} is missing")
+    meta.setdefault("rng", zip_path.with_suffix(".rng.pt").name)
+    return zip_path, meta
+
+
+def load_checkpoint(path: Union[str, Path], env=None, device: str = "auto", restore_rng: bool = True,
+                    custom_objects: Optional[dict] = None):
+    """``PPO.load`` with clear errors; optionally restore the trainer RNG states saved with it.
+
+    Returns ``(model, meta)``. Raises :class:`CheckpointError` when the file is missing or its
+    observation / action space differs from ``env``'s.
+    """
+    from stable_baselines3 import PPO
+
+    zip_path, meta = resolve_checkpoint(path)
+    try:
+        model = PPO.load(zip_path, env=env, device=device, custom_objects=custom_objects)
+    except ValueError as err:
+        if "spaces do not match" in str(err) or "space" in str(err).lower():
+            raise CheckpointError(f"checkpoint {str(zip_path)!r} does not fit this environment: {err}. It was "
+                                  "trained with a different observation/action space (map size, pose-history "
+                                  "length or action space); train a new model or use matching env options.") from err
+        raise
+    rng_path = zip_path.parent / meta["rng"]
+    if restore_rng and rng_path.exists():
+        restore_rng_state(torch.load(rng_path, weights_only=False))
+    return model, meta
