@@ -7,7 +7,8 @@ Prints one table of median milliseconds per step: a plain ``env.step`` (``render
 the ``render_mode="rgb_array"`` env without rendering (the trajectory bookkeeping), ``env.render()``
 split into the bird's-eye camera and the composition of the panels, step + render (what
 ``RecordEpisode`` does per step, without the mp4 encoding at the end), and the ratio to the plain step.
-Both envs replay the same seeded random actions, resetting when an episode ends.
+The two envs run in one process, interleaved step by step on the same seeded random actions (resetting
+when an episode ends), so a busy machine slows both alike and the ratios stay meaningful.
 """
 
 from __future__ import annotations
@@ -43,47 +44,41 @@ def _actions(n: int, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).normal(0.0, 0.5, size=(n, 3)).clip(-1, 1).astype(np.float32)
 
 
-def bench_plain(args) -> list[float]:
-    env = _make(args, None)
-    env.reset(seed=args.seed)
-    times = []
-    for a in _actions(args.steps + 2, args.seed):
-        t0 = time.perf_counter()
-        _, _, term, trunc, _ = env.step(a)
-        times.append(time.perf_counter() - t0)
-        if bool((term | trunc).any()):
-            env.reset()
-    env.close()
-    return times[2:]  # drop warm-up
-
-
-def bench_render(args, shader: str) -> dict[str, list[float]]:
+def bench(args, shader: str) -> dict[str, list[float]]:
+    """Interleave a plain env and a recording env step by step, so both see the same machine load."""
     from mani_skill.envs.sapien_env import BaseEnv
 
-    env = _make(args, "rgb_array", shader)
+    plain, env = _make(args, None), _make(args, "rgb_array", shader)
     base = env.unwrapped
+    plain.reset(seed=args.seed)
     env.reset(seed=args.seed)
-    out = {k: [] for k in ("step", "render", "camera", "panels", "flythrough")}
+    out = {k: [] for k in ("plain", "step", "render", "camera", "panels", "flythrough")}
     for i, a in enumerate(_actions(args.steps + 2, args.seed)):
         t0 = time.perf_counter()
-        _, _, term, trunc, _ = env.step(a)
+        _, _, p_term, p_trunc, _ = plain.step(a)
         t1 = time.perf_counter()
-        env.render()
+        _, _, term, trunc, _ = env.step(a)
         t2 = time.perf_counter()
-        BaseEnv.render_rgb_array(base, "render_camera")  # the camera alone
+        env.render()
         t3 = time.perf_counter()
-        if i >= 2:
-            out["step"].append(t1 - t0)
-            out["render"].append(t2 - t1)
-            out["camera"].append(t3 - t2)
-            out["panels"].append(max((t2 - t1) - (t3 - t2), 0.0))
+        BaseEnv.render_rgb_array(base, "render_camera")  # the camera alone
+        t4 = time.perf_counter()
+        if i >= 2:  # drop warm-up
+            out["plain"].append(t1 - t0)
+            out["step"].append(t2 - t1)
+            out["render"].append(t3 - t2)
+            out["camera"].append(t4 - t3)
+            out["panels"].append(max((t3 - t2) - (t4 - t3), 0.0))
             if args.flythrough and i % 5 == 0:
-                t4 = time.perf_counter()
+                t5 = time.perf_counter()
                 frames = base.render_flythrough(args.flythrough)
                 if frames:
-                    out["flythrough"].append((time.perf_counter() - t4) / len(frames))
+                    out["flythrough"].append((time.perf_counter() - t5) / len(frames))
+        if bool((p_term | p_trunc).any()):
+            plain.reset()
         if bool((term | trunc).any()):
             env.reset()
+    plain.close()
     env.close()
     return out
 
@@ -100,14 +95,15 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
 
-    plain = _ms(bench_plain(args))
-    rows = [("env.step, render_mode=None", plain, 1.0)]
+    rows = []
     for shader in [s.strip() for s in args.shaders.split(",") if s.strip()]:
-        r = bench_render(args, shader)
+        r = bench(args, shader)
+        plain = _ms(r["plain"])
         step, render = _ms(r["step"]), _ms(r["render"])
         both = _ms([a + b for a, b in zip(r["step"], r["render"])])
         tag = f"[{shader}]"
         rows += [
+            (f"{tag} env.step, render_mode=None", plain, 1.0),
             (f"{tag} env.step, render_mode=rgb_array, no render", step, step / plain),
             (f"{tag} env.render() total", render, render / plain),
             (f"{tag}   bird's-eye camera only", _ms(r["camera"]), _ms(r["camera"]) / plain),

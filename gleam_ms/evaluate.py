@@ -182,17 +182,24 @@ def area_under_curve(curve: Sequence[float], budget: int) -> float:
     return float(held[1:].mean())
 
 
-def _chamfer(reference: torch.Tensor, observed: torch.Tensor) -> float:
+def _chamfer(reference: torch.Tensor, observed: torch.Tensor, kd_tree_above_pairs: int = 50_000_000) -> float:
     """Mono-directional Chamfer distance reference -> observed (mean nearest-neighbour distance, metres).
 
-    NaN when nothing was observed (the reference code crashes there).
+    :func:`gleam_ms.metrics.chamfer_distance` (brute force, chunked) for small sets; for large ones (3D:
+    100k GT points x tens of thousands of voxels) the same exact quantity from a KD-tree, which is
+    seconds faster per episode on a CPU. NaN when nothing was observed (the reference code crashes there).
     """
     if reference.shape[0] == 0 or observed.shape[0] == 0:
         return float("nan")
-    from gleam_ms.metrics import chamfer_distance
+    if reference.shape[0] * observed.shape[0] <= kd_tree_above_pairs:
+        from gleam_ms.metrics import chamfer_distance
 
-    value = chamfer_distance(reference.float(), observed.float())
-    return float(value.item() if isinstance(value, torch.Tensor) else value)
+        return float(chamfer_distance(reference.float(), observed.float().to(reference.device)))
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(observed.detach().cpu().double().numpy())
+    distances, _ = tree.query(reference.detach().cpu().double().numpy(), k=1)
+    return float(distances.mean())
 
 
 def episode_chamfer(env: Any, b: int) -> tuple[float, float]:

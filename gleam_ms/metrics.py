@@ -1,136 +1,307 @@
-"""Exploration metrics: 2D layout coverage, 3D surface coverage, AUC, Chamfer distance.
+"""Evaluation metrics, batched over envs: layout coverage, 3D surface coverage, AUC, Chamfer distance,
+trajectory length.
 
-All batched over envs where that makes sense; empty inputs give defined values (documented per
-function) instead of crashes.
+Protocol (reference spec section 8): coverage is the fraction of ground-truth layout cells ever
+observed as occupied; AUC is the mean coverage over the keyframe budget with the curve held at its
+last value after the episode ends; "CD" is the mono-directional mean distance from ground-truth points
+to the nearest observed point (reported here in metres, the reference code printed centimetres).
+
+Defined results for degenerate input: coverage of an empty target is 0; Chamfer distance with nothing
+observed is ``inf``, and with an empty ground truth it is ``nan`` (undefined).
 """
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Union
 
 import numpy as np
 import torch
 
-from gleam_ms.scene import SceneGroundTruth
+__all__ = [
+    "layout_coverage",
+    "SurfaceCoverage3D",
+    "auc",
+    "chamfer_distance",
+    "chamfer_distance_batched",
+    "layout_chamfer_distance",
+    "trajectory_length",
+]
+
+ArrayLike = Union[np.ndarray, torch.Tensor]
+
+
+def _ratio(numerator: torch.Tensor, denominator: torch.Tensor) -> torch.Tensor:
+    """numerator / denominator as float32, 0 where the denominator is 0."""
+    num, den = numerator.to(torch.float32), denominator.to(torch.float32)
+    return torch.where(den > 0, num / den.clamp_min(1.0), torch.zeros_like(num))
 
 
 def layout_coverage(observed_occupied: torch.Tensor, layout: torch.Tensor) -> torch.Tensor:
-    """Fraction of layout cells observed as occupied, per env.
-
-    Args:
-        observed_occupied: (B, H, W) bool, cells the agent has (ever) marked occupied.
-        layout: (B, H, W) bool, the coverage target.
-    Returns:
-        (B,) float32; 0 for an env whose layout is empty.
-    """
-    if observed_occupied.shape != layout.shape or observed_occupied.dim() != 3:
-        raise ValueError(f"need two (B, H, W) masks of equal shape, got {tuple(observed_occupied.shape)} "
-                         f"and {tuple(layout.shape)}")
-    hit = (observed_occupied & layout).flatten(1).sum(1).float()
-    total = layout.flatten(1).sum(1).float()
-    return torch.where(total > 0, hit / total.clamp(min=1), torch.zeros_like(hit))
+    """Fraction of layout cells observed: (B, H, W) bool, (B, H, W) bool -> (B,) float32 (0 if no layout)."""
+    if observed_occupied.shape != layout.shape or layout.dim() != 3:
+        raise ValueError(f"need two (B, H, W) masks, got {tuple(observed_occupied.shape)} and {tuple(layout.shape)}")
+    if observed_occupied.dtype != torch.bool or layout.dtype != torch.bool:
+        raise ValueError("observed_occupied and layout must be bool tensors")
+    return _ratio((observed_occupied & layout).sum(dim=(1, 2)), layout.sum(dim=(1, 2)))
 
 
 class SurfaceCoverage3D:
-    """Per-env dense voxel grids of "seen" voxels against ground-truth surface voxels.
+    """Fraction of ground-truth surface voxels that contain at least one observed depth point.
 
-    A voxel counts as seen once any depth point falls into it. Coverage = seen surface voxels /
-    surface voxels (0 for an env without surface voxels).
+    Holds, per env, a dense (X, Y, Z) "hit" grid and the ground-truth surface mask, both padded to one
+    grid shape for the batch (the largest scene's ``voxel_shape``); each env keeps its own
+    ``voxel_origin`` and ``voxel_size_m``. Points outside the grid are ignored.
     """
 
-    def __init__(self, gt_mask: torch.Tensor, voxel_origin: torch.Tensor, voxel_size_m: torch.Tensor):
-        """
-        Args:
-            gt_mask: (B, X, Y, Z) bool ground-truth surface voxels (padded to a common shape).
-            voxel_origin: (B, 3) float world corner of voxel (0, 0, 0) per env.
-            voxel_size_m: (B, 3) float voxel edges per env.
-        """
-        if gt_mask.dim() != 4 or gt_mask.dtype != torch.bool:
-            raise ValueError(f"gt_mask must be a (B, X, Y, Z) bool tensor, got {tuple(gt_mask.shape)} {gt_mask.dtype}")
-        self.gt_mask = gt_mask
-        self.voxel_origin = voxel_origin.float()
-        self.voxel_size_m = voxel_size_m.float()
-        self.seen = torch.zeros_like(gt_mask)
-        self._gt_counts = gt_mask.flatten(1).sum(1).float()
+    def __init__(self, num_envs: int, grid_shape: tuple[int, int, int], device: Union[str, torch.device] = "cpu"):
+        if len(grid_shape) != 3 or min(grid_shape) < 1:
+            raise ValueError(f"grid_shape must be three positive sizes, got {grid_shape}")
+        self.num_envs = num_envs
+        self.grid_shape = tuple(int(n) for n in grid_shape)
+        self.device = torch.device(device)
+        self.hit = torch.zeros(num_envs, *self.grid_shape, dtype=torch.bool, device=self.device)
+        """(B, X, Y, Z) bool: voxels that contained a depth point since the env's reset."""
+        self.surface = torch.zeros_like(self.hit)
+        """(B, X, Y, Z) bool: ground-truth surface voxels."""
+        self.voxel_origin = torch.zeros(num_envs, 3, device=self.device)
+        """(B, 3) float32 world corner of voxel (0, 0, 0), metres."""
+        self.voxel_size_m = torch.ones(num_envs, 3, device=self.device)
+        """(B, 3) float32 voxel edge lengths, metres."""
+        self._surface_points: list[Optional[torch.Tensor]] = [None] * num_envs
 
     @classmethod
-    def from_ground_truth(cls, per_env: Sequence[SceneGroundTruth], device="cpu") -> "SurfaceCoverage3D":
-        """Build the grids from one :class:`SceneGroundTruth` per env."""
-        shape = np.max([gt.voxel_shape for gt in per_env], axis=0)
-        mask = torch.zeros(len(per_env), *shape.tolist(), dtype=torch.bool, device=device)
-        for b, gt in enumerate(per_env):
-            idx = torch.as_tensor(np.asarray(gt.surface_voxels, np.int64), device=device).reshape(-1, 3)
-            mask[b, idx[:, 0], idx[:, 1], idx[:, 2]] = True
-        origin = torch.as_tensor(np.stack([gt.voxel_origin for gt in per_env]), dtype=torch.float32, device=device)
-        size = torch.as_tensor(np.stack([gt.voxel_size_m for gt in per_env]), dtype=torch.float32, device=device)
-        return cls(mask, origin, size)
+    def from_ground_truth(cls, ground_truths: Sequence, device: Union[str, torch.device] = "cpu") -> "SurfaceCoverage3D":
+        """One env per SceneGroundTruth-like object, targets loaded."""
+        coverage = cls(len(ground_truths), cls.grid_shape_for(ground_truths), device)
+        coverage.reset_from_ground_truth(torch.arange(len(ground_truths)), ground_truths)
+        return coverage
 
-    def reset(self, env_idx: torch.Tensor) -> None:
-        """Forget what envs ``env_idx`` have seen."""
-        self.seen[env_idx] = False
+    @staticmethod
+    def grid_shape_for(ground_truths: Sequence) -> tuple[int, int, int]:
+        """Smallest grid shape that holds every scene's ``voxel_shape`` (SceneGroundTruth-like objects)."""
+        shapes = np.array([gt.voxel_shape for gt in ground_truths])
+        return tuple(int(n) for n in shapes.max(axis=0))  # type: ignore[return-value]
 
-    def update(self, points: torch.Tensor, valid: torch.Tensor) -> None:
-        """Mark the voxels containing ``points`` (B, N, 3) where ``valid`` (B, N) bool."""
-        b, n, _ = points.shape
-        shape = torch.tensor(self.seen.shape[1:], device=points.device)
-        idx = torch.floor((points - self.voxel_origin[:, None]) / self.voxel_size_m[:, None]).long()
-        ok = valid & ((idx >= 0) & (idx < shape)).all(-1)
-        env = torch.arange(b, device=points.device)[:, None].expand(b, n)
-        self.seen[env[ok], idx[..., 0][ok], idx[..., 1][ok], idx[..., 2][ok]] = True
+    def reset(
+        self,
+        env_idx: torch.Tensor,
+        surface_voxels: Optional[Sequence[ArrayLike]] = None,
+        voxel_origin: Optional[ArrayLike] = None,
+        voxel_size_m: Optional[ArrayLike] = None,
+    ) -> None:
+        """Clear what envs ``env_idx`` ((n,) long) have seen and, if given, load new targets.
+
+        Args:
+            env_idx: (n,) long envs to reset.
+            surface_voxels: n index arrays, each (M_e, 3) int (i, j, k) of that env's surface voxels;
+                None keeps the current targets (same scene again).
+            voxel_origin: (n, 3) float world corner of voxel (0, 0, 0) per env, metres.
+            voxel_size_m: (n, 3) float voxel edges per env, metres.
+        """
+        env_idx = torch.as_tensor(env_idx, dtype=torch.long, device=self.device)
+        n = env_idx.shape[0]
+        if surface_voxels is None:
+            self.hit[env_idx] = False
+            return
+        if voxel_origin is None or voxel_size_m is None:
+            raise ValueError("new surface_voxels need voxel_origin and voxel_size_m")
+        if len(surface_voxels) != n:
+            raise ValueError(f"got {len(surface_voxels)} surface voxel lists for {n} envs")
+        origin = torch.as_tensor(voxel_origin, dtype=torch.float32, device=self.device).reshape(n, 3)
+        size = torch.as_tensor(voxel_size_m, dtype=torch.float32, device=self.device).reshape(n, 3)
+        if bool((size <= 0).any()):
+            raise ValueError("voxel_size_m must be positive")
+        self.hit[env_idx] = False
+        self.surface[env_idx] = False
+        self.voxel_origin[env_idx] = origin
+        self.voxel_size_m[env_idx] = size
+        limit = torch.tensor(self.grid_shape, device=self.device)
+        for row, voxels in zip(env_idx.tolist(), surface_voxels):  # n index lists of different lengths
+            ijk = torch.as_tensor(np.asarray(voxels), dtype=torch.long, device=self.device).reshape(-1, 3)
+            if bool(((ijk < 0) | (ijk >= limit)).any()):
+                raise ValueError(f"surface voxels of env {row} lie outside the grid {self.grid_shape}")
+            self.surface[row, ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
+            self._surface_points[row] = None
+
+    def reset_from_ground_truth(self, env_idx: torch.Tensor, ground_truths: Sequence) -> None:
+        """:meth:`reset` from SceneGroundTruth-like objects (``surface_voxels``, ``voxel_origin``,
+        ``voxel_size_m``, and ``surface_points`` kept for Chamfer distances)."""
+        self.reset(
+            env_idx,
+            [gt.surface_voxels for gt in ground_truths],
+            np.stack([np.asarray(gt.voxel_origin, np.float32) for gt in ground_truths]),
+            np.stack([np.asarray(gt.voxel_size_m, np.float32) for gt in ground_truths]),
+        )
+        for row, gt in zip(torch.as_tensor(env_idx).tolist(), ground_truths):
+            points = getattr(gt, "surface_points", None)
+            if points is not None:
+                self._surface_points[row] = torch.as_tensor(np.asarray(points, np.float32), device=self.device)
+
+    def surface_points(self, env: int) -> torch.Tensor:
+        """(N, 3) ground-truth surface points of env ``env`` (loaded by :meth:`reset_from_ground_truth`)."""
+        points = self._surface_points[env]
+        if points is None:
+            raise AttributeError(f"env {env} has no surface points (targets not loaded from a ground truth)")
+        return points
+
+    def observed_voxel_centres(self, env: int) -> torch.Tensor:
+        """(M, 3) world centres of the voxels env ``env`` has seen (for Chamfer distances)."""
+        ijk = torch.nonzero(self.hit[env]).to(torch.float32)
+        return self.voxel_origin[env] + (ijk + 0.5) * self.voxel_size_m[env]
+
+    def update(self, points: torch.Tensor, valid: torch.Tensor, env_mask: Optional[torch.Tensor] = None) -> None:
+        """Mark the voxels containing ``points`` (B, N, 3) world metres where ``valid`` (B, N) bool.
+
+        ``env_mask`` (B,) bool limits the update to some envs.
+        """
+        B, (X, Y, Z) = self.num_envs, self.grid_shape
+        if points.dim() != 3 or points.shape[0] != B or points.shape[2] != 3:
+            raise ValueError(f"points must be ({B}, N, 3), got {tuple(points.shape)}")
+        if valid.shape != points.shape[:2] or valid.dtype != torch.bool:
+            raise ValueError(f"valid must be a {tuple(points.shape[:2])} bool tensor")
+        points, valid = points.to(self.device), valid.to(self.device)
+        ijk = torch.floor((points - self.voxel_origin[:, None]) / self.voxel_size_m[:, None]).long()
+        limit = torch.tensor([X, Y, Z], device=self.device)
+        keep = valid & ((ijk >= 0) & (ijk < limit)).all(dim=-1)
+        if env_mask is not None:
+            keep &= env_mask.to(self.device)[:, None]
+        env = torch.arange(B, device=self.device)[:, None].expand_as(keep)
+        key = ((env * X + ijk[..., 0]) * Y + ijk[..., 1]) * Z + ijk[..., 2]
+        self.hit.view(-1)[key[keep]] = True
 
     def coverage(self) -> torch.Tensor:
-        """(B,) float32 fraction of ground-truth surface voxels seen."""
-        hit = (self.seen & self.gt_mask).flatten(1).sum(1).float()
-        return torch.where(self._gt_counts > 0, hit / self._gt_counts.clamp(min=1), torch.zeros_like(hit))
-
-    def seen_voxel_centres(self, env: int) -> torch.Tensor:
-        """(M, 3) world centres of the voxels env ``env`` has seen (for Chamfer distances)."""
-        idx = torch.nonzero(self.seen[env]).float()
-        return self.voxel_origin[env] + (idx + 0.5) * self.voxel_size_m[env]
+        """(B,) float32 observed surface voxels / surface voxels (0 for an empty target)."""
+        return _ratio((self.hit & self.surface).sum(dim=(1, 2, 3)), self.surface.sum(dim=(1, 2, 3)))
 
 
 def auc(coverage_curve: torch.Tensor, budget: int = 50) -> torch.Tensor:
-    """Mean coverage over a keyframe budget, coverage held at its last value after termination.
+    """Area under the coverage curve over a keyframe budget.
 
     Args:
-        coverage_curve: (B, T) coverage after each keyframe, T <= budget (T = 0 gives 0).
+        coverage_curve: (B, T) coverage after keyframes 0..T-1 (T <= budget; T = 0 gives 0); an episode
+            that ended early is held at its last value up to the budget.
+        budget: number of keyframes.
+
     Returns:
-        (B,) float32.
+        (B,) float32 mean coverage over the ``budget`` keyframes.
     """
-    if coverage_curve.dim() != 2:
-        raise ValueError(f"coverage_curve must be (B, T), got {tuple(coverage_curve.shape)}")
-    b, t = coverage_curve.shape
-    if t > budget:
-        raise ValueError(f"coverage curve has {t} keyframes, more than the budget {budget}")
-    if t == 0:
-        return torch.zeros(b, dtype=torch.float32, device=coverage_curve.device)
-    held = coverage_curve[:, -1:].expand(b, budget - t)
-    return torch.cat([coverage_curve, held], 1).float().mean(1)
+    if coverage_curve.dim() != 2 or coverage_curve.shape[1] > budget:
+        raise ValueError(f"coverage_curve must be (B, T) with T <= {budget}, got {tuple(coverage_curve.shape)}")
+    curve = coverage_curve.to(torch.float32)
+    if curve.shape[1] == 0:  # nothing observed yet
+        return torch.zeros(curve.shape[0], dtype=torch.float32, device=curve.device)
+    held = curve[:, -1:].expand(-1, budget - curve.shape[1])
+    return torch.cat((curve, held), dim=1).mean(dim=1)
 
 
-def chamfer_distance(gt_points: torch.Tensor | np.ndarray, observed_points: torch.Tensor | np.ndarray,
-                     chunk: int = 4096) -> float:
-    """Mono-directional Chamfer distance: mean distance from each GT point to its nearest observed point.
+def chamfer_distance_batched(
+    gt_points: torch.Tensor,
+    gt_valid: torch.Tensor,
+    observed_points: torch.Tensor,
+    observed_valid: torch.Tensor,
+    max_pairs: int = 1 << 22,
+) -> torch.Tensor:
+    """Mono-directional Chamfer distance per env: mean over valid GT points of the nearest valid observed point.
 
-    Works in 2D or 3D (same last dimension). Returns metres; ``inf`` if nothing was observed and
-    ``0.0`` if there are no GT points.
+    Args:
+        gt_points: (B, N, D) float, D = 2 or 3, metres (padded).
+        gt_valid: (B, N) bool.
+        observed_points: (B, M, D) float, metres (padded).
+        observed_valid: (B, M) bool.
+        max_pairs: memory bound, number of GT x observed distances computed at once.
+
+    Returns:
+        (B,) float32 metres; ``inf`` where nothing was observed, ``nan`` where the GT is empty.
     """
-    gt = torch.as_tensor(np.asarray(gt_points) if not isinstance(gt_points, torch.Tensor) else gt_points).float()
-    obs = torch.as_tensor(np.asarray(observed_points) if not isinstance(observed_points, torch.Tensor)
-                          else observed_points).float().to(gt.device)
-    if gt.dim() != 2 or obs.dim() != 2 or (len(obs) and gt.shape[1] != obs.shape[1]):
-        raise ValueError(f"need (N, D) and (M, D) point sets, got {tuple(gt.shape)} and {tuple(obs.shape)}")
-    if len(gt) == 0:
-        return 0.0
-    if len(obs) == 0:
-        return float("inf")
-    total = 0.0
-    for start in range(0, len(gt), chunk):
-        d = torch.cdist(gt[start:start + chunk], obs)
-        total += float(d.min(1).values.sum())
-    return total / len(gt)
+    if gt_points.dim() != 3 or observed_points.dim() != 3 or gt_points.shape[2] != observed_points.shape[2]:
+        raise ValueError(f"need (B, N, D) and (B, M, D) points, got {tuple(gt_points.shape)} and {tuple(observed_points.shape)}")
+    if gt_valid.shape != gt_points.shape[:2] or observed_valid.shape != observed_points.shape[:2]:
+        raise ValueError("validity masks must be (B, N) and (B, M)")
+    B, N, _ = gt_points.shape
+    M = observed_points.shape[1]
+    gt = gt_points.to(torch.float32)
+    observed = observed_points.to(device=gt.device, dtype=torch.float32)
+    observed_valid = observed_valid.to(gt.device)
+    nearest = torch.full((B, N), float("inf"), device=gt.device)
+    if M > 0:
+        chunk = max(1, max_pairs // max(1, B * M))
+        for first in range(0, N, chunk):  # chunks of GT points bound the (B, chunk, M) distance block
+            block = torch.cdist(gt[:, first : first + chunk], observed)
+            block = block.masked_fill(~observed_valid[:, None, :], float("inf"))
+            nearest[:, first : first + chunk] = block.min(dim=2).values
+    gt_valid = gt_valid.to(gt.device)
+    count = gt_valid.sum(dim=1)
+    total = torch.where(gt_valid, nearest, torch.zeros_like(nearest)).sum(dim=1)
+    mean = total / count.clamp_min(1)
+    return torch.where(count > 0, mean, torch.full_like(mean, float("nan")))
 
 
-def trajectory_length(path_lengths_m: torch.Tensor) -> torch.Tensor:
-    """Total flown distance (B,) from per-keyframe path lengths (B, T) in metres."""
-    return path_lengths_m.sum(-1)
+def chamfer_distance(gt_points: ArrayLike, observed_points: ArrayLike, max_pairs: int = 1 << 22) -> float:
+    """Mono-directional Chamfer distance (metres): mean over GT points (N, D) of the nearest of (M, D).
+
+    D is 2 or 3. Returns ``inf`` if nothing was observed and ``nan`` if the GT is empty.
+    """
+    gt = torch.as_tensor(np.asarray(gt_points) if isinstance(gt_points, np.ndarray) else gt_points)
+    observed = torch.as_tensor(np.asarray(observed_points) if isinstance(observed_points, np.ndarray) else observed_points)
+    if gt.dim() != 2 or observed.dim() != 2 or gt.shape[1] != observed.shape[1]:
+        raise ValueError(f"need (N, D) and (M, D) point sets, got {tuple(gt.shape)} and {tuple(observed.shape)}")
+    observed = observed.to(gt.device)
+    value = chamfer_distance_batched(
+        gt[None],
+        torch.ones(1, gt.shape[0], dtype=torch.bool, device=gt.device),
+        observed[None],
+        torch.ones(1, observed.shape[0], dtype=torch.bool, device=gt.device),
+        max_pairs,
+    )
+    return float(value[0])
+
+
+def _cell_centres(mask: torch.Tensor, origin_xy: torch.Tensor, cell_size_m: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Padded world xy (B, K, 2) of the True cells of (B, H, W) masks, with validity (B, K)."""
+    B = mask.shape[0]
+    count = mask.view(B, -1).sum(dim=1)
+    K = int(count.max()) if B > 0 else 0
+    env, i, j = torch.nonzero(mask, as_tuple=True)
+    rank = torch.arange(env.shape[0], device=mask.device) - (torch.cumsum(count, 0) - count)[env]
+    xy = torch.zeros(B, K, 2, device=mask.device)
+    valid = torch.zeros(B, K, dtype=torch.bool, device=mask.device)
+    centres = origin_xy.to(mask.device, torch.float32)[env] + (torch.stack((i, j), dim=1).to(torch.float32) + 0.5) * cell_size_m
+    xy[env, rank] = centres
+    valid[env, rank] = True
+    return xy, valid
+
+
+def layout_chamfer_distance(
+    layout: torch.Tensor, observed: torch.Tensor, origin_xy: torch.Tensor, cell_size_m: float
+) -> torch.Tensor:
+    """2D Chamfer distance (metres) from GT layout cell centres to observed cell centres, per env.
+
+    Args:
+        layout: (B, H, W) bool ground-truth layout cells.
+        observed: (B, H, W) bool observed cells (e.g. every cell hit by a depth point so far).
+        origin_xy: (B, 2) world xy of cell (0, 0)'s corner; cell_size_m: cell edge in metres.
+
+    Returns:
+        (B,) float32; ``inf`` where nothing was observed, ``nan`` where the layout is empty.
+    """
+    if layout.shape != observed.shape or layout.dim() != 3 or layout.dtype != torch.bool or observed.dtype != torch.bool:
+        raise ValueError("layout and observed must be (B, H, W) bool tensors of one shape")
+    gt_xy, gt_valid = _cell_centres(layout, origin_xy, cell_size_m)
+    seen_xy, seen_valid = _cell_centres(observed, origin_xy, cell_size_m)
+    return chamfer_distance_batched(gt_xy, gt_valid, seen_xy, seen_valid)
+
+
+def trajectory_length(path_lengths_m: torch.Tensor, valid: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """Total flown distance (B,) float32 from per-keyframe path lengths (B, T) metres.
+
+    ``valid`` (B, T) bool leaves out padding (e.g. keyframes after the episode ended).
+    Per-step lengths come from :func:`gleam_ms.planning.path_length_m`.
+    """
+    if path_lengths_m.dim() != 2:
+        raise ValueError(f"path_lengths_m must be (B, T), got {tuple(path_lengths_m.shape)}")
+    lengths = path_lengths_m.to(torch.float32)
+    if valid is not None:
+        if valid.shape != lengths.shape:
+            raise ValueError(f"valid must be {tuple(lengths.shape)}, got {tuple(valid.shape)}")
+        lengths = torch.where(valid.to(lengths.device), lengths, torch.zeros_like(lengths))
+    return lengths.sum(dim=1)

@@ -190,7 +190,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         b = self.num_envs
         self.map = OccupancyGrid(b, self.gt.shape, cell_size_m=cfg.map_cell_size_m, device=device)
         gts = [self._scene(i).ground_truth for i in self.scene_idxs]
-        self.surface_coverage = SurfaceCoverage3D.from_ground_truth(gts, device=device)
+        self._env_ground_truths = gts
+        self.surface_coverage = SurfaceCoverage3D(b, SurfaceCoverage3D.grid_shape_for(gts), device=device)
         self.pose_noise = PoseNoise(b, std_xy_m=cfg.pose_noise_std_m, mode=cfg.pose_noise_mode, device=device)
         self.agent_xy = torch.zeros(b, 2, device=device)
         self.agent_yaw = torch.zeros(b, device=device)
@@ -241,7 +242,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             self.agent_yaw[env_idx] = wrap_angle(yaw)
             self.goal_xy[env_idx] = xy
             self.map.reset(env_idx, self.gt.origin_xy[env_idx])
-            self.surface_coverage.reset(env_idx)
+            self.surface_coverage.reset_from_ground_truth(env_idx, [self._env_ground_truths[i] for i in env_idx.tolist()])
             self.pose_noise.reset(env_idx)
             for buf in (self.pose_history, self.covered, self.coverage, self.coverage_gain, self.coverage_window,
                         self.trajectory_length):
@@ -403,7 +404,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=self.cfg.camera_far_m)
         self.map.integrate(points, valid, sensor_xy, self.cfg.flight_height_m, band_m=self.cfg.map_height_band_m,
                            env_mask=dirty)
-        self.surface_coverage.update(points, valid & dirty[:, None])
+        self.surface_coverage.update(points, valid, env_mask=dirty)
         covered_now = (self.map.state() == OCCUPIED) & self.gt.layout
         self.covered |= covered_now & dirty[:, None, None]
         previous = self.coverage.clone()

@@ -56,8 +56,10 @@ def reachable_free_cell(base, min_cells: float, max_cells: float) -> np.ndarray:
 def test_spaces_match_returned_values(env):
     obs, info = env.reset(seed=0)
     base = env.unwrapped
-    assert env.single_action_space == gym.spaces.Box(-1, 1, (3,), np.float32) or \
-        base.single_action_space == gym.spaces.Box(-1, 1, (3,), np.float32)
+    assert base.single_action_space == gym.spaces.Box(-1, 1, (3,), np.float32)
+    assert env.action_space.shape == (1, 3)
+    numpy_obs = {k: {kk: vv.numpy() for kk, vv in v.items()} for k, v in obs.items()}
+    assert base.observation_space.contains(numpy_obs)
     ego = obs["extra"]["ego_map"]
     hist = obs["agent"]["pose_history"]
     assert ego.shape == (1, 128, 128) and ego.dtype == torch.uint8
@@ -154,12 +156,25 @@ def test_path_through_wall_is_a_collision(env):
     assert float(torch.linalg.norm(base.agent_xy - start)) < float(np.linalg.norm(goal - start[0].numpy()))
 
 
-def test_unreachable_goal_stays_with_penalty(env):
+def _cell_with_state(base, code: int, max_m: float = 5.0) -> np.ndarray:
+    """World xy of the centre of a map cell in state ``code`` within ``max_m`` of the agent."""
+    state = base.map_state()[0]
+    cell = base.cfg.map_cell_size_m
+    ij = torch.nonzero(state == code).float()
+    xy = base.gt.origin_xy[0] + (ij + 0.5) * cell
+    near = torch.linalg.norm(xy - base.agent_xy[0], dim=1) < max_m
+    assert near.any(), f"no cell in state {code} within {max_m} m"
+    return xy[near][0].numpy()
+
+
+@pytest.mark.parametrize("code, reason", [(UNKNOWN, 3), (OCCUPIED, 2)])
+def test_rejected_goal_stays_with_penalty(env, code, reason):
     env.reset(seed=4)
     base = env.unwrapped
-    goal, _ = _wall_direction(base)  # behind a wall: unknown or occupied in the agent's map
+    goal = _cell_with_state(base, code)  # unknown space is unreachable; a known wall is an obstacle
     start = base.agent_xy.clone()
     _, reward, terminated, _, info = env.step(se2_action_towards(base, goal))
+    assert int(base.rejected_goal) == reason
     assert bool(info["rejected_goal"]) and not bool(info["collision"]) and not bool(terminated)
     assert torch.equal(base.agent_xy, start)
     assert float(reward) == pytest.approx(-1.0)

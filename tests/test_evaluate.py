@@ -199,3 +199,11 @@ def test_a_scene_that_fails_to_load_is_reported_and_skipped(env, tmp_path, capsy
 def test_an_empty_scene_set_is_a_clear_error(tmp_path):
     with pytest.raises(ValueError, match="empty|no scenes"):
         evaluate(settings_for(tmp_path, scenes="procthor-5-room:test", max_scenes=None))
+
+
+def test_chamfer_kd_tree_path_equals_brute_force():
+    from gleam_ms.evaluate import _chamfer
+
+    g = torch.Generator().manual_seed(0)
+    gt, seen = torch.rand(500, 3, generator=g) * 5, torch.rand(300, 3, generator=g) * 5
+    assert _chamfer(gt, seen, kd_tree_above_pairs=0) == pytest.approx(_chamfer(gt, seen), rel=1e-5)
