@@ -38,6 +38,9 @@ class ExploreConfig:
     """``goal_se2``: an action of +-1 turns by up to this much."""
     max_path_length_m: float = 20.0
     """A goal whose planned path is longer than this is rejected (stay, penalty)."""
+    planning_margin_m: float = 0.1
+    """Extra clearance the planner keeps from known obstacles on top of the drone radius: cells at
+    the edge of what the map has seen (wall ends, grazing rays) are often wrongly free."""
     path_connectivity: int = 8
     """4 or 8: grid connectivity of the planner."""
 

@@ -66,6 +66,19 @@ class MovePlan:
     """(B,) float planned path length in cells (0 where not accepted)."""
 
 
+def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cells: int) -> torch.Tensor:
+    """(B, H, W) bool: known-free cells farther than ``inflate_cells`` from known obstacles.
+
+    Each agent's own cell ``start_cell`` (B, 2) always counts as traversable (the agent is there).
+    """
+    occupied = state == OCCUPIED
+    blocked = inflate_obstacles(occupied, inflate_cells) if inflate_cells > 0 else occupied
+    traversable = (state == FREE) & ~blocked
+    env = torch.arange(state.shape[0], device=state.device)
+    traversable[env, start_cell[:, 0], start_cell[:, 1]] = True
+    return traversable
+
+
 REJECT_OUTSIDE, REJECT_OBSTACLE, REJECT_UNREACHABLE, REJECT_TOO_LONG = 1, 2, 3, 4
 
 
@@ -86,9 +99,7 @@ def plan_moves(state: torch.Tensor, start_cell: torch.Tensor, goal_cell: torch.T
     env = torch.arange(b, device=device)
     goal_state = state[env, goal_safe[:, 0], goal_safe[:, 1]]
 
-    blocked = inflate_obstacles(state == OCCUPIED, inflate_cells) if inflate_cells > 0 else state == OCCUPIED
-    traversable = (state == FREE) & ~blocked
-    traversable[env, start_cell[:, 0], start_cell[:, 1]] = True
+    traversable = traversable_cells(state, start_cell, inflate_cells)
     distance = geodesic_distance(traversable, start_cell, connectivity=connectivity)
     goal_distance = distance[env, goal_safe[:, 0], goal_safe[:, 1]]
 

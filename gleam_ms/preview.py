@@ -63,7 +63,7 @@ def ground_truth_panel(gt, view: vis.TopDownView) -> torch.Tensor:
     origin = torch.as_tensor(np.asarray(gt.origin_xy, np.float32))[None]
     one = vis.TopDownView(view.centre_xy[:1].cpu(), view.half_height_m[:1].cpu(), view.width, view.height)
     sampled = vis.map_in_view(codes, origin, float(gt.cell_size_m), one, outside=0)
-    return GT_PALETTE[sampled.long()]
+    return vis.map_codes_to_rgb(sampled, GT_PALETTE).contiguous()
 
 
 def _describe(scene) -> list[tuple[str, tuple]]:

@@ -188,10 +188,29 @@ def ceiling_clip_height(boxes: np.ndarray, box_kinds: Sequence[str], bounds: np.
 
 
 # ----------------------------------------------------------------------------------------------- colouring
-def map_codes_to_rgb(codes: torch.Tensor) -> torch.Tensor:
-    """Colour map codes (any shape, values in ``MAP_PALETTE``'s rows) -> (..., 3) uint8."""
-    palette = MAP_PALETTE.to(codes.device)
-    return palette[codes.long().clamp(0, len(palette) - 1)]
+_PACKED_CACHE: dict = {}
+
+
+def _packed_palette(palette: torch.Tensor, device: torch.device) -> torch.Tensor:
+    """(K,) int32 on ``device``: each RGB palette row packed with a zero alpha byte (one gather per pixel)."""
+    key = (palette.data_ptr(), tuple(palette.shape), str(device))
+    if key not in _PACKED_CACHE:
+        if len(_PACKED_CACHE) > 64:
+            _PACKED_CACHE.clear()
+        rgba = torch.zeros(len(palette), 4, dtype=torch.uint8)
+        rgba[:, :3] = palette.cpu()
+        _PACKED_CACHE[key] = rgba.view(torch.int32).reshape(-1).to(device)
+    return _PACKED_CACHE[key]
+
+
+def map_codes_to_rgb(codes: torch.Tensor, palette: Optional[torch.Tensor] = None) -> torch.Tensor:
+    """Colour map codes (any shape, values indexing ``palette``, default :data:`MAP_PALETTE`) -> (..., 3) uint8.
+
+    The result is a strided view (an RGBA buffer without its alpha byte); all drawing functions accept it.
+    """
+    packed = _packed_palette(MAP_PALETTE if palette is None else palette, codes.device)
+    rgba = packed[codes.long().clamp(0, len(packed) - 1)].view(torch.uint8)
+    return rgba.view(*codes.shape, 4)[..., :3]
 
 
 def depth_to_rgb(depth: torch.Tensor, max_depth_m: float = 8.0, millimetres: bool = True,
@@ -280,9 +299,7 @@ def stamp_points(img: torch.Tensor, env_idx: torch.Tensor, uv: torch.Tensor, col
     py = base[:, None, 1] + offs[None, :, 1]
     ok = (px >= 0) & (px < w) & (py >= 0) & (py < h)
     e = env_idx.to(img.device).long()[:, None].expand_as(px)
-    flat = (e * (h * w) + py * w + px)[ok]
-    view = img.view(b * h * w, 3)
-    view[flat] = torch.tensor(list(color), dtype=torch.uint8, device=img.device)
+    img[e[ok], py[ok], px[ok]] = torch.tensor(list(color), dtype=torch.uint8, device=img.device)
     return img
 
 

@@ -28,8 +28,8 @@ Everything is deterministic in ``(program, seed)``.
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass, field
-from typing import Callable, Optional
+from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from scipy import ndimage
@@ -818,29 +818,27 @@ def _furnish_room(r, grid, s, t, room_type, wall_edges, holes, open_edges, rng, 
     nyf = int(np.ceil((cj1 - cj0) * s / _RES))
     xc = ox + (np.arange(nxf) + 0.5) * _RES
     yc = oy + (np.arange(nyf) + 0.5) * _RES
-    X, Y = np.meshgrid(xc, yc, indexing="ij")
+    gpad = np.pad(grid == r, 1, constant_values=False)  # coarse membership, padded: index -1 -> row 0
 
-    def in_room(px, py):
-        i = np.floor(px / s).astype(np.int64)
-        j = np.floor(py / s).astype(np.int64)
-        ok = (i >= 0) & (j >= 0) & (i < grid.shape[0]) & (j < grid.shape[1])
-        out = np.zeros(px.shape, bool)
-        out[ok] = grid[i[ok], j[ok]] == r
-        return out
+    def in_room(dx, dy):
+        """(nxf, nyf): is (fine centre + (dx, dy)) inside room r (separable lookup)."""
+        i = np.clip(np.floor((xc + dx) / s).astype(np.int64) + 1, 0, gpad.shape[0] - 1)
+        j = np.clip(np.floor((yc + dy) / s).astype(np.int64) + 1, 0, gpad.shape[1] - 1)
+        return gpad[i[:, None], j[None, :]]
 
     g_free = t / 2 + 0.005
     g = t / 2 + 0.06  # back of a wall piece: 0.06 m off the wall face, clear of the free-mask margin
-    free = np.ones_like(X, bool)
+    free = np.ones((nxf, nyf), bool)
     for dx in (-g_free, 0.0, g_free):
         for dy in (-g_free, 0.0, g_free):
-            free &= in_room(X + dx, Y + dy)
+            free &= in_room(dx, dy)
     room_free = free.copy()
     # what the ground truth will call navigable near walls: wall half thickness + drone radius + raster slack
     g_nav = t / 2 + 0.25
-    nav_free = np.ones_like(X, bool)
+    nav_free = np.ones((nxf, nyf), bool)
     for dx in (-g_nav, 0.0, g_nav):
         for dy in (-g_nav, 0.0, g_nav):
-            nav_free &= in_room(X + dx, Y + dy)
+            nav_free &= in_room(dx, dy)
     keep = np.zeros_like(free)  # door approaches and open-plan edges
     approach_cells = []
 

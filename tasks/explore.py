@@ -29,6 +29,7 @@ from gleam_ms.navigation import (
     decode_goal_se2,
     first_collision,
     plan_moves,
+    traversable_cells,
     wrap_angle,
 )
 from gleam_ms.registration import ENV_ID
@@ -325,7 +326,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         state = self.map.state()
         start_cell = self._cell_of(self.agent_xy)
         plan = plan_moves(state, start_cell, self._cell_of(goal_xy, clip=False),
-                          inflate_cells=int(math.ceil(cfg.drone_radius_m / cfg.map_cell_size_m - 1e-9)),
+                          inflate_cells=self._planning_inflation_cells(),
                           max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m,
                           connectivity=cfg.path_connectivity)
         hit_at = first_collision(plan.paths, plan.lengths, self.gt.collision)
@@ -357,6 +358,10 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self._dirty[:] = True
         self._after_control_step()
         return action
+
+    def _planning_inflation_cells(self) -> int:
+        clearance = self.cfg.drone_radius_m + self.cfg.planning_margin_m
+        return int(math.ceil(clearance / self.cfg.map_cell_size_m - 1e-9))
 
     def _cell_of(self, xy: torch.Tensor, clip: bool = True) -> torch.Tensor:
         cells = torch.floor((xy - self.gt.origin_xy) / self.cfg.map_cell_size_m).long()
@@ -500,6 +505,10 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def map_state(self) -> torch.Tensor:
         """(B, H, W) uint8 global map codes (UNKNOWN/FREE/OCCUPIED)."""
         return self.map.state()
+
+    def planner_traversable(self) -> torch.Tensor:
+        """(B, H, W) bool: the cells the planner may route through (what policies should plan on)."""
+        return traversable_cells(self.map.state(), self.agent_cells(), self._planning_inflation_cells())
 
     def agent_cells(self) -> torch.Tensor:
         """(B, 2) long global-map cells of the agents."""

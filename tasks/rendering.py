@@ -324,9 +324,11 @@ class ExploreRenderingMixin:
         if bev.dim() == 3:
             bev = bev[None]
         bev = bev.to(self.agent_xy.device)
+        return self._render_recolor_background(bev)
+
+    def _render_recolor_background(self, bev: torch.Tensor) -> torch.Tensor:
         if self.render_background is not None:
-            empty = (bev == 0).all(-1, keepdim=True)
-            bev = torch.where(empty, torch.tensor(self.render_background, dtype=torch.uint8, device=bev.device), bev)
+            bev[bev.amax(-1) == 0] = torch.tensor(self.render_background, dtype=torch.uint8, device=bev.device)
         return bev
 
     def render_birdseye(self, show_drone: bool = True) -> torch.Tensor:
@@ -339,10 +341,8 @@ class ExploreRenderingMixin:
         for obj in self._hidden_objects:
             obj.hide_visual()
         self.scene.update_render(update_sensors=False, update_human_render_cameras=True)
-        bev = self.scene.get_human_render_camera_images(RENDER_CAMERA)[RENDER_CAMERA].clone()
-        if self.render_background is not None:
-            empty = (bev == 0).all(-1, keepdim=True)
-            bev = torch.where(empty, torch.tensor(self.render_background, dtype=torch.uint8, device=bev.device), bev)
+        bev = self._render_recolor_background(
+            self.scene.get_human_render_camera_images(RENDER_CAMERA)[RENDER_CAMERA].clone())
         return bev.to(self.agent_xy.device) if hasattr(self, "agent_xy") else bev
 
     def render_rgb_array(self, camera_name: str = None):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import pickle
 import time
 
@@ -10,7 +9,7 @@ import numpy as np
 import pytest
 
 from gleam_ms.scene import Scene
-from gleam_ms.scene_builders.catalog import BENCH_COUNTS, TEST_SEED_OFFSET, SceneSource, resolve_scenes
+from gleam_ms.scene_builders.catalog import BENCH_COUNTS, TEST_SEED_OFFSET, resolve_scenes
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig
 
 SMALL = GroundTruthConfig(num_surface_points=2000, voxel_resolution=32)

@@ -1,0 +1,214 @@
+"""gleam_ms.mapping: Bresenham against the classic scalar algorithm, and the occupancy grid on scenes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from conftest import devices
+
+from gleam_ms.constants import FREE, OCCUPIED, UNKNOWN
+from gleam_ms.depth import depth_to_points
+from gleam_ms.mapping import OccupancyGrid, bresenham_cells
+
+
+def classic_bresenham(r0: int, c0: int, r1: int, c1: int) -> list[tuple[int, int]]:
+    """The textbook all-octant integer Bresenham (error term err = dx - dy)."""
+    dr, dc = abs(r1 - r0), -abs(c1 - c0)
+    sr, sc = (1 if r0 < r1 else -1), (1 if c0 < c1 else -1)
+    err = dr + dc
+    cells = []
+    while True:
+        cells.append((r0, c0))
+        if r0 == r1 and c0 == c1:
+            return cells
+        e2 = 2 * err
+        if e2 >= dc:
+            err += dc
+            r0 += sr
+        if e2 <= dr:
+            err += dr
+            c0 += sc
+
+
+@pytest.mark.parametrize("device", devices())
+def test_bresenham_equals_classic_algorithm_in_all_octants(device):
+    rng = np.random.default_rng(0)
+    starts = rng.integers(-20, 20, (400, 2))
+    ends = starts + rng.integers(-25, 26, (400, 2))
+    # Ties and special cases: exact halves on the minor axis, axis-aligned, diagonal, zero length.
+    special = [(0, 0, 2, 1), (0, 0, 1, 2), (0, 0, -2, 1), (0, 0, 4, -2), (3, 3, 3, 3), (0, 0, 0, 7),
+               (0, 0, -7, 0), (0, 0, 5, 5), (0, 0, -5, 5), (0, 0, 6, 3), (0, 0, -3, -6), (1, 1, -5, 4)]
+    starts = np.concatenate([starts, [s[:2] for s in special]])
+    ends = np.concatenate([ends, [s[2:] for s in special]])
+    ray_index, cells = bresenham_cells(torch.tensor(starts, device=device), torch.tensor(ends, device=device))
+    assert ray_index.device.type == device
+    ray_index, cells = ray_index.cpu().numpy(), cells.cpu().numpy()
+    for r, (s, e) in enumerate(zip(starts, ends)):
+        got = [tuple(c) for c in cells[ray_index == r]]
+        assert got == classic_bresenham(*s, *e), f"ray {s} -> {e}"
+
+
+def test_bresenham_truncation_and_errors():
+    start, end = torch.tensor([[0, 0], [5, 5]]), torch.tensor([[10, 3], [5, 6]])
+    ray_index, cells = bresenham_cells(start, end, max_cells=4)
+    assert ray_index.tolist() == [0, 0, 0, 0, 1, 1]
+    assert [tuple(c) for c in cells[:4].tolist()] == classic_bresenham(0, 0, 10, 3)[:4]
+    with pytest.raises(ValueError):
+        bresenham_cells(start.float(), end.float())
+    with pytest.raises(ValueError):
+        bresenham_cells(start, end[:1])
+    empty_index, empty_cells = bresenham_cells(torch.zeros(0, 2, dtype=torch.long), torch.zeros(0, 2, dtype=torch.long))
+    assert empty_index.shape == (0,) and empty_cells.shape == (0, 2)
+
+
+# ---------------------------------------------------------------------------------------------------- scenes
+ROOM_LO, ROOM_HI, CEILING = 0.52, 4.48, 3.0  # square room, walls inside cells 5 and 44, floor z = 0
+
+
+def box_room_depth(eye: np.ndarray, size: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Analytic depth of 4 cameras (yaw 0/90/180/270 deg, 90 deg FOV) inside the box room.
+
+    Returns depth (1, 4, size, size) m, intrinsic (4, 3, 3), cam2world_gl (1, 4, 4, 4).
+    """
+    f = size / 2.0
+    K = np.array([[f, 0, size / 2], [0, f, size / 2], [0, 0, 1]], np.float64)
+    depth = np.zeros((4, size, size))
+    poses = np.zeros((4, 4, 4))
+    u, v = np.meshgrid(np.arange(size) + 0.5, np.arange(size) + 0.5)
+    for c in range(4):
+        yaw = c * math.pi / 2
+        forward = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        up = np.array([0.0, 0.0, 1.0])
+        right = np.cross(forward, up)
+        poses[c] = np.eye(4)
+        poses[c, :3, 0], poses[c, :3, 1], poses[c, :3, 2], poses[c, :3, 3] = right, up, -forward, eye
+        # Ray with unit forward component: depth along the optical axis equals the ray parameter t.
+        ray = forward + ((u - K[0, 2]) / f)[..., None] * right - ((v - K[1, 2]) / f)[..., None] * up
+        t = np.full(u.shape, np.inf)
+        for axis, planes in ((0, (ROOM_LO, ROOM_HI)), (1, (ROOM_LO, ROOM_HI)), (2, (0.0, CEILING))):
+            for plane in planes:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    hit = (plane - eye[axis]) / ray[..., axis]
+                t = np.where((hit > 0) & (hit < t), hit, t)
+        depth[c] = t
+    return depth[None], np.repeat(K[None], 4, 0), poses[None]
+
+
+def room_map(device: str, eye=(2.0, 2.5, 1.5), size: int = 64, **integrate_kwargs) -> tuple[OccupancyGrid, torch.Tensor]:
+    depth, K, poses = box_room_depth(np.array(eye), size)
+    points, valid = depth_to_points(torch.tensor(depth, dtype=torch.float32, device=device),
+                                    torch.tensor(K, dtype=torch.float32, device=device),
+                                    torch.tensor(poses, dtype=torch.float32, device=device))
+    grid = OccupancyGrid(1, (60, 60), cell_size_m=0.1, device=device)
+    hits = grid.integrate(points, valid, torch.tensor([eye[:2]], device=device), 1.5, **integrate_kwargs)
+    return grid, hits
+
+
+@pytest.mark.parametrize("device", devices())
+def test_room_scene_free_inside_walls_occupied_outside_unknown(device):
+    grid, hits = room_map(device)
+    state = grid.state()[0].cpu().numpy()
+    # Cell i covers [0.1 i, 0.1 (i + 1)): the walls at 0.52 and 4.48 m fall in cells 5 and 44.
+    inside = slice(6, 44)
+    assert np.all(state[inside, inside] == FREE)
+    for wall in (5, 44):
+        assert np.all(state[wall, 6:44] == OCCUPIED) and np.all(state[6:44, wall] == OCCUPIED)
+    outside = np.ones_like(state, dtype=bool)
+    outside[5:45, 5:45] = False
+    assert np.all(state[outside] == UNKNOWN)
+    assert hits.dtype == torch.bool and torch.equal(hits[0].cpu(), torch.tensor(state == OCCUPIED))
+
+
+def test_room_scene_near_wall_is_seen_with_the_default_band():
+    # 0.28 m from the wall: the reference's thin slab would miss it; the 0.25 m band does not. (Far
+    # along the wall, rays graze it and may clear cells no point happened to hit: a 2D-grid limit.)
+    grid, _ = room_map("cpu", eye=(0.8, 2.5, 1.5), size=128)
+    state = grid.state()[0]
+    assert torch.all(state[5, 18:33] == OCCUPIED) and torch.all(state[6:8, 18:33] == FREE)
+
+
+def test_out_of_band_points_carve_free_space_only_when_asked():
+    # One floor point 2 m ahead of the sensor: free along the ray, its own cell untouched, no hit.
+    points = torch.tensor([[[3.05, 1.05, 0.0]]])
+    valid = torch.ones(1, 1, dtype=torch.bool)
+    sensor = torch.tensor([[1.05, 1.05]])
+    grid = OccupancyGrid(1, (40, 40))
+    hits = grid.integrate(points, valid, sensor, 1.5)
+    state = grid.state()[0]
+    assert not hits.any()
+    assert torch.all(state[10:30, 10] == FREE) and state[30, 10] == UNKNOWN
+    quiet = OccupancyGrid(1, (40, 40))
+    quiet.integrate(points, valid, sensor, 1.5, carve_free_from_out_of_band=False)
+    assert torch.all(quiet.log_odds == 0)
+
+
+def test_log_odds_updates_are_deduplicated_and_contrary_evidence_flips_cells():
+    grid = OccupancyGrid(1, (20, 20))
+    sensor = torch.tensor([[0.05, 0.05]])
+    # Many points in the same far cell (1.55, 0.05) plus one in a cell that other rays pass through.
+    far = torch.tensor([[1.55, 0.05, 1.5]]).repeat(50, 1) + torch.rand(50, 3) * torch.tensor([0.09, 0.09, 0.0])
+    near = torch.tensor([[0.85, 0.05, 1.5]])
+    points = torch.cat([far, near])[None]
+    valid = torch.ones(1, points.shape[1], dtype=torch.bool)
+    grid.integrate(points, valid, sensor, 1.5)
+    row = grid.log_odds[0, :, 0]
+    assert row[15].item() == pytest.approx(grid.log_odds_hit)
+    assert row[8].item() == pytest.approx(grid.log_odds_hit), "a hit wins over a miss in the same call"
+    assert torch.allclose(row[:8], torch.tensor(grid.log_odds_miss)), "one miss per call, however many rays"
+    assert torch.allclose(row[9:15], torch.tensor(grid.log_odds_miss))
+    # The near obstacle goes away: rays now pass through it and it turns free after three calls.
+    only_far = far[None]
+    states = []
+    for _ in range(4):
+        grid.integrate(only_far, valid[:, :50], sensor, 1.5)
+        states.append(int(grid.state()[0, 8, 0]))
+    assert states == [OCCUPIED, UNKNOWN, FREE, FREE]
+    for _ in range(20):
+        grid.integrate(points, valid, sensor, 1.5)
+    assert grid.log_odds.max().item() == pytest.approx(grid.clamp[1])
+
+
+@pytest.mark.parametrize("device", devices())
+def test_env_mask_out_of_grid_points_and_batch_independence(device):
+    grid = OccupancyGrid(3, (30, 30), device=device)
+    grid.reset(torch.tensor([2], device=device), torch.tensor([[-1.0, -1.0]], device=device))
+    sensor = torch.tensor([[1.05, 1.05], [1.05, 1.05], [1.05, 1.05]], device=device)
+    # A wall point inside the grid and a point 100 m away (outside every grid).
+    points = torch.tensor([[2.05, 1.05, 1.5], [101.05, 1.05, 1.5]], device=device).expand(3, 2, 3)
+    valid = torch.ones(3, 2, dtype=torch.bool, device=device)
+    mask = torch.tensor([True, False, True], device=device)
+    grid.integrate(points, valid, sensor, torch.tensor([1.5, 1.5, 1.5], device=device), env_mask=mask)
+    state = grid.state().cpu()
+    assert torch.all(state[1] == UNKNOWN), "masked env untouched"
+    assert state[0, 20, 10] == OCCUPIED and torch.all(state[0, 21:, 10] == FREE), "ray clipped at the border"
+    assert state[0, 29, 10] == FREE and (state[0] == OCCUPIED).sum() == 1
+    # Env 2 has its origin 1 m lower-left: the wall point falls beyond its grid, so no hit, only free
+    # space up to the border.
+    assert torch.all(state[2, 20:30, 20] == FREE) and not (state[2] == OCCUPIED).any()
+
+
+def test_coordinates_and_bad_input():
+    grid = OccupancyGrid(2, (10, 20), cell_size_m=0.5)
+    grid.reset(torch.tensor([1]), torch.tensor([[-2.0, 3.0]]))
+    xy = torch.tensor([[[0.2, 0.7], [-0.1, 9.9]], [[-2.0, 3.0], [-1.4, 3.6]]])
+    cells = grid.world_to_cell(xy)
+    assert cells.tolist() == [[[0, 1], [-1, 19]], [[0, 0], [1, 1]]]
+    centres = grid.cell_to_world(cells)
+    assert torch.allclose(grid.world_to_cell(centres).float(), cells.float())
+    assert torch.allclose(centres[1, 1], torch.tensor([-1.25, 3.75]))
+    points = torch.zeros(2, 5, 3)
+    valid = torch.ones(2, 5, dtype=torch.bool)
+    with pytest.raises(ValueError, match="outside the grid"):
+        grid.integrate(points, valid, torch.tensor([[1.0, 1.0], [-5.0, 0.0]]), 1.5)
+    with pytest.raises(ValueError):
+        grid.integrate(points[0], valid, torch.ones(2, 2), 1.5)
+    with pytest.raises(ValueError):
+        grid.integrate(points, valid.float(), torch.ones(2, 2), 1.5)
+    # An env outside its grid is fine when it is masked out.
+    grid.integrate(points, valid, torch.tensor([[1.0, 1.0], [-5.0, 0.0]]), 1.5,
+                   env_mask=torch.tensor([True, False]))
+    with pytest.raises(ValueError):
+        OccupancyGrid(1, (10, 10), log_odds_hit=-1.0)

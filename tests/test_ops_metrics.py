@@ -1,0 +1,112 @@
+"""gleam_ms.metrics on hand-computed cases."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from conftest import devices
+
+from gleam_ms.metrics import (
+    SurfaceCoverage3D,
+    auc,
+    chamfer_distance,
+    chamfer_distance_batched,
+    layout_coverage,
+    layout_chamfer_distance,
+    trajectory_length,
+)
+
+
+@pytest.mark.parametrize("device", devices())
+def test_layout_coverage(device):
+    layout = torch.zeros(2, 4, 4, dtype=torch.bool, device=device)
+    layout[0, 0, :] = True  # 4 cells
+    observed = torch.zeros_like(layout)
+    observed[0, 0, 1:3] = True
+    observed[0, 3, 3] = True  # not layout: does not count
+    observed[1, 2, 2] = True  # env 1 has no layout: 0 by definition
+    assert layout_coverage(observed, layout).tolist() == [0.5, 0.0]
+    with pytest.raises(ValueError):
+        layout_coverage(observed[0], layout[0])
+
+
+@pytest.mark.parametrize("device", devices())
+def test_surface_coverage_3d(device):
+    coverage = SurfaceCoverage3D(2, (4, 4, 4), device=device)
+    surface = [np.array([[0, 0, 0], [1, 0, 0], [3, 3, 3], [2, 2, 2]]), np.zeros((0, 3), int)]
+    coverage.reset(torch.tensor([0, 1]), surface, [[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]], [[0.5, 0.5, 0.5], [1.0, 1.0, 1.0]])
+    points = torch.tensor([[[0.1, 0.2, 0.3], [0.6, 0.1, 0.1], [1.2, 0.1, 0.1], [9.0, 9.0, 9.0]],
+                           [[10.5, 0.5, 0.5]] * 4], device=device)
+    valid = torch.tensor([[True, True, True, True], [True] * 4], device=device)
+    coverage.update(points, valid)
+    # Env 0: voxels (0,0,0) and (1,0,0) of 4 surface voxels; (2,0,0) is not surface; (9,9,9) is outside.
+    assert coverage.coverage().tolist() == [0.5, 0.0]
+    coverage.update(torch.tensor([[[1.7, 1.7, 1.7]], [[0.0, 0.0, 0.0]]], device=device),
+                    torch.ones(2, 1, dtype=torch.bool, device=device), env_mask=torch.tensor([False, True], device=device))
+    assert coverage.coverage().tolist() == [0.5, 0.0]
+    coverage.update(torch.tensor([[[1.7, 1.7, 1.7]], [[0.0, 0.0, 0.0]]], device=device),
+                    torch.ones(2, 1, dtype=torch.bool, device=device))
+    assert coverage.coverage().tolist() == [1.0, 0.0]
+    centres = coverage.observed_voxel_centres(0).cpu()
+    assert centres.shape == (4, 3) and [0.25, 0.25, 0.25] in centres.tolist()
+    coverage.reset(torch.tensor([0]))  # same scene again: targets kept, hits cleared
+    assert coverage.coverage().tolist() == [0.0, 0.0] and int(coverage.surface[0].sum()) == 4
+    with pytest.raises(ValueError):
+        coverage.reset(torch.tensor([1]), [np.array([[4, 0, 0]])], [[0.0, 0.0, 0.0]], [[1.0, 1.0, 1.0]])
+
+
+def test_surface_coverage_from_ground_truth():
+    scenes = [SimpleNamespace(voxel_shape=(2, 3, 4), surface_voxels=np.array([[1, 2, 3]]), voxel_origin=np.zeros(3),
+                              voxel_size_m=np.ones(3), surface_points=np.array([[1.5, 2.5, 3.5]])),
+              SimpleNamespace(voxel_shape=(5, 1, 1), surface_voxels=np.array([[4, 0, 0]]), voxel_origin=np.ones(3),
+                              voxel_size_m=np.ones(3), surface_points=np.zeros((0, 3)))]
+    coverage = SurfaceCoverage3D.from_ground_truth(scenes)
+    assert coverage.grid_shape == (5, 3, 4)
+    coverage.update(torch.tensor([[[1.5, 2.5, 3.5]], [[0.0, 0.0, 0.0]]]), torch.ones(2, 1, dtype=torch.bool))
+    assert coverage.coverage().tolist() == [1.0, 0.0]
+    assert coverage.surface_points(0).tolist() == [[1.5, 2.5, 3.5]]
+
+
+def test_auc():
+    curve = torch.tensor([[0.2, 0.4, 0.6], [0.1, 0.1, 0.1]])
+    # Held at the last value up to the budget: (0.2 + 0.4 + 0.6 * 3) / 5.
+    assert auc(curve, budget=5).tolist() == pytest.approx([0.48, 0.1])
+    assert auc(torch.zeros(2, 0), budget=5).tolist() == [0.0, 0.0]
+    with pytest.raises(ValueError):
+        auc(curve, budget=2)
+
+
+@pytest.mark.parametrize("device", devices())
+def test_chamfer_distance(device):
+    gt = torch.tensor([[0.0, 0.0], [3.0, 4.0]], device=device)
+    observed = torch.tensor([[0.0, 1.0], [3.0, 4.0], [10.0, 10.0]], device=device)
+    assert chamfer_distance(gt, observed) == pytest.approx(0.5)  # (1 + 0) / 2
+    assert chamfer_distance(np.array([[0.0, 0.0, 0.0]]), np.array([[1.0, 2.0, 2.0]])) == pytest.approx(3.0)
+    assert math.isinf(chamfer_distance(gt, torch.zeros(0, 2, device=device)))
+    assert math.isnan(chamfer_distance(torch.zeros(0, 2), observed.cpu()))
+    with pytest.raises(ValueError):
+        chamfer_distance(gt, torch.zeros(3, 3, device=device))
+    # Batched with padding: env 1 sees only its padded-out point.
+    batched = chamfer_distance_batched(gt.expand(2, 2, 2), torch.tensor([[True, True], [True, False]], device=device),
+                                       observed.expand(2, 3, 2),
+                                       torch.tensor([[True, True, True], [False, False, True]], device=device),
+                                       max_pairs=2)
+    assert batched.tolist() == pytest.approx([0.5, math.hypot(10, 10)])
+
+
+def test_layout_chamfer_distance_and_trajectory_length():
+    layout = torch.zeros(2, 5, 5, dtype=torch.bool)
+    layout[0, 0, 0] = layout[0, 4, 0] = True
+    observed = torch.zeros_like(layout)
+    observed[0, 0, 0] = observed[0, 1, 0] = True
+    layout[1, 2, 2] = True  # env 1 observed nothing
+    distance = layout_chamfer_distance(layout, observed, torch.tensor([[5.0, 5.0], [0.0, 0.0]]), 0.5)
+    assert distance[0].item() == pytest.approx((0 + 3 * 0.5) / 2) and math.isinf(distance[1].item())
+    lengths = torch.tensor([[1.0, 2.0, 3.0], [0.5, 0.5, 9.0]])
+    assert trajectory_length(lengths).tolist() == [6.0, 10.0]
+    valid = torch.tensor([[True, True, True], [True, True, False]])
+    assert trajectory_length(lengths, valid).tolist() == [6.0, 1.0]
