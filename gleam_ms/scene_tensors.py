@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 import torch
 
 from gleam_ms.planning import inflate_obstacles
-from gleam_ms.scene import SceneGroundTruth
+from gleam_ms.scene import SceneGeometry, SceneGroundTruth
 
 
 @dataclass
@@ -40,9 +40,42 @@ def _pad(grid: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return out
 
 
+def box_collision_map(geometry: SceneGeometry, gt: SceneGroundTruth, drone_radius_m: float,
+                      band_m: float = 0.1) -> np.ndarray:
+    """(H, W) bool cells whose *centre* is closer than ``drone_radius_m`` to an obstacle box.
+
+    Exact for box scenes: the drone disc at a cell centre against the footprints of the boxes that
+    cross the flight band. Dilating a cell-rasterised occupancy instead would also flag centres up to
+    a cell farther away, and so call near misses collisions.
+    """
+    h, w = gt.shape
+    cell = gt.cell_size_m
+    xs = gt.origin_xy[0] + (np.arange(h) + 0.5) * cell
+    ys = gt.origin_xy[1] + (np.arange(w) + 0.5) * cell
+    out = np.zeros((h, w), bool)
+    kinds = np.asarray(geometry.box_kinds) if len(geometry.box_kinds) else np.full(len(geometry.boxes), "wall")
+    z = gt.flight_height_m
+    for (cx, cy, cz, hx, hy, hz), kind in zip(geometry.boxes.astype(np.float64), kinds):
+        if kind in ("floor", "ceiling") or cz + hz < z - band_m or cz - hz > z + band_m:
+            continue
+        i0, i1 = np.searchsorted(xs, [cx - hx - drone_radius_m, cx + hx + drone_radius_m])
+        j0, j1 = np.searchsorted(ys, [cy - hy - drone_radius_m, cy + hy + drone_radius_m])
+        if i0 >= i1 or j0 >= j1:
+            continue
+        dx = np.maximum(np.abs(xs[i0:i1] - cx) - hx, 0)[:, None]
+        dy = np.maximum(np.abs(ys[j0:j1] - cy) - hy, 0)[None, :]
+        out[i0:i1, j0:j1] |= dx * dx + dy * dy < drone_radius_m ** 2
+    return out
+
+
 def stack_ground_truth(per_env: Sequence[SceneGroundTruth], *, coverage_protocol: str, drone_radius_m: float,
-                       device: torch.device | str) -> EnvGroundTruth:
-    """Stack one :class:`SceneGroundTruth` per env into padded batch tensors."""
+                       device: torch.device | str,
+                       geometries: Optional[Sequence[SceneGeometry]] = None) -> EnvGroundTruth:
+    """Stack one :class:`SceneGroundTruth` per env into padded batch tensors.
+
+    With ``geometries``, box scenes get the exact sub-cell collision map of :func:`box_collision_map`;
+    mesh scenes (and calls without geometry) dilate the rasterised occupancy by the drone radius.
+    """
     if not per_env:
         raise ValueError("stack_ground_truth needs at least one scene")
     for gt in per_env:
@@ -63,6 +96,10 @@ def stack_ground_truth(per_env: Sequence[SceneGroundTruth], *, coverage_protocol
     occupancy_t = torch.as_tensor(occupancy, device=device)
     radius_cells = int(np.ceil(drone_radius_m / cell - 1e-9))
     collision = inflate_obstacles(occupancy_t, radius_cells) if radius_cells > 0 else occupancy_t
+    for e, geometry in enumerate(geometries or []):
+        if len(geometry.boxes) and geometry.mesh_path is None:
+            exact = _pad(box_collision_map(geometry, per_env[e], drone_radius_m), shape)
+            collision[e] = torch.as_tensor(exact, device=device)
     layout_t = torch.as_tensor(layout, device=device)
     return EnvGroundTruth(
         origin_xy=torch.as_tensor(np.stack([gt.origin_xy for gt in per_env]), dtype=torch.float32, device=device),

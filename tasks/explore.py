@@ -187,7 +187,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         cfg, device = self.cfg, self.device
         self.gt: EnvGroundTruth = stack_ground_truth([self._scene(i).ground_truth for i in self.scene_idxs],
                                                      coverage_protocol=cfg.coverage_protocol,
-                                                     drone_radius_m=cfg.drone_radius_m, device=device)
+                                                     drone_radius_m=cfg.drone_radius_m, device=device,
+                                                     geometries=[self._scene(i).geometry for i in self.scene_idxs])
         b = self.num_envs
         self.map = OccupancyGrid(b, self.gt.shape, cell_size_m=cfg.map_cell_size_m, device=device)
         gts = [self._scene(i).ground_truth for i in self.scene_idxs]

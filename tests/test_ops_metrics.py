@@ -48,11 +48,11 @@ def test_surface_coverage_3d(device):
     coverage.update(torch.tensor([[[1.7, 1.7, 1.7]], [[0.0, 0.0, 0.0]]], device=device),
                     torch.ones(2, 1, dtype=torch.bool, device=device), env_mask=torch.tensor([False, True], device=device))
     assert coverage.coverage().tolist() == [0.5, 0.0]
-    coverage.update(torch.tensor([[[1.7, 1.7, 1.7]], [[0.0, 0.0, 0.0]]], device=device),
-                    torch.ones(2, 1, dtype=torch.bool, device=device))
+    coverage.update(torch.tensor([[[1.7, 1.7, 1.7], [1.2, 1.2, 1.2]], [[0.0, 0.0, 0.0]] * 2], device=device),
+                    torch.ones(2, 2, dtype=torch.bool, device=device))
     assert coverage.coverage().tolist() == [1.0, 0.0]
     centres = coverage.observed_voxel_centres(0).cpu()
-    assert centres.shape == (4, 3) and [0.25, 0.25, 0.25] in centres.tolist()
+    assert centres.shape == (5, 3) and [0.25, 0.25, 0.25] in centres.tolist()
     coverage.reset(torch.tensor([0]))  # same scene again: targets kept, hits cleared
     assert coverage.coverage().tolist() == [0.0, 0.0] and int(coverage.surface[0].sum()) == 4
     with pytest.raises(ValueError):

@@ -118,21 +118,85 @@ def world_goal_to_action(env: Any, goal_xy: torch.Tensor, turn_rad: Optional[tor
     return rows.clamp(0, size - 1) * size + cols.clamp(0, size - 1)
 
 
-def own_traversable(env: Any, margin_cells: int = 0) -> torch.Tensor:
-    """(B, H, W) bool cells of the agents' *own* maps the env's planner may route through.
+def own_traversable(env: Any, margin_cells: int = 0, unknown_is_obstacle: bool = False) -> torch.Tensor:
+    """(B, H, W) bool cells of the agents' *own* maps a baseline considers safe to fly through.
 
-    Mirrors the task's planner (known-free cells farther than the drone radius from known obstacles),
-    with ``margin_cells`` of extra clearance, and always counts each agent's own cell as traversable.
+    With the defaults this is exactly the task planner's traversable set (known-free cells farther than
+    the drone radius from known obstacles). ``margin_cells`` adds clearance; ``unknown_is_obstacle`` keeps
+    the same clearance from unknown cells too (an unknown cell next to free space is often an obstacle
+    the cameras have not seen, and the task's collision check uses the real geometry). Each agent's own
+    cell always counts as traversable.
     """
-    from gleam_ms.constants import FREE, OCCUPIED
+    from gleam_ms.constants import FREE, OCCUPIED, UNKNOWN
     from gleam_ms.planning import inflate_obstacles
 
-    cfg = env.cfg
     state = env.map_state()
-    radius = int(np.ceil(cfg.drone_radius_m / cfg.map_cell_size_m - 1e-9)) + int(margin_cells)
-    occupied = state == OCCUPIED
-    blocked = inflate_obstacles(occupied, radius) if radius > 0 else occupied
+    hazard = state == OCCUPIED
+    if unknown_is_obstacle:
+        hazard = hazard | (state == UNKNOWN)
+    radius = planner_inflation_cells(env) + int(margin_cells)
+    blocked = inflate_obstacles(hazard, radius) if radius > 0 else hazard
     traversable = (state == FREE) & ~blocked
     cells = env.agent_cells()
     traversable[torch.arange(state.shape[0], device=state.device), cells[:, 0], cells[:, 1]] = True
     return traversable
+
+
+def planner_inflation_cells(env: Any) -> int:
+    """Obstacle inflation (cells) of the task's planner: the drone radius rounded up to cells."""
+    cfg = env.cfg
+    return int(np.ceil(cfg.drone_radius_m / cfg.map_cell_size_m - 1e-9))
+
+
+def first_safe_goal(env: Any, candidates: torch.Tensor, valid: torch.Tensor,
+                    safe: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The first candidate goal per env whose path, *as the task will plan it*, stays inside ``safe``.
+
+    The task re-plans every goal on the current map with its own tie-breaking, so its path to a goal on a
+    safe route may still hug unseen space. This replays :func:`gleam_ms.navigation.plan_moves` (same map,
+    same inflation, same limits) for each candidate in order.
+
+    Args:
+        candidates: (B, K, 2) long goal cells, most preferred first.
+        valid: (B, K) bool which candidates exist.
+        safe: (B, H, W) bool cells the path may use (the start cell is always allowed).
+
+    Returns:
+        (B, 2) long chosen cell (the agent's cell where none qualifies), (B,) bool found and (B,) long index
+        of the chosen candidate (-1 where none).
+    """
+    from gleam_ms.navigation import plan_moves
+
+    cfg = env.cfg
+    state = env.map_state()
+    start = env.agent_cells()
+    b, h, w = state.shape
+    env_ix = torch.arange(b, device=state.device)
+    chosen, found = start.clone(), torch.zeros(b, dtype=torch.bool, device=state.device)
+    index = torch.full((b,), -1, dtype=torch.long, device=state.device)
+    for k in range(candidates.shape[1]):
+        todo = valid[:, k] & ~found
+        if not bool(todo.any()):
+            continue
+        goal = candidates[:, k].clone()
+        goal = torch.where(todo[:, None], goal, start)
+        plan = plan_moves(state, start, goal, inflate_cells=planner_inflation_cells(env),
+                          max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m,
+                          connectivity=cfg.path_connectivity, active=todo)
+        steps = plan.paths.shape[1]
+        if steps:
+            on_path = torch.arange(steps, device=state.device)[None] < plan.lengths[:, None]
+            rows = plan.paths[..., 0].clamp(0, h - 1)
+            cols = plan.paths[..., 1].clamp(0, w - 1)
+            ok = safe[env_ix[:, None].expand(b, steps), rows, cols] | ~on_path
+            ok[:, 0] = True  # the start cell
+            path_safe = ok.all(1)
+        else:
+            path_safe = torch.ones(b, dtype=torch.bool, device=state.device)
+        good = todo & plan.accepted & path_safe
+        chosen = torch.where(good[:, None], goal, chosen)
+        index = torch.where(good, torch.full_like(index, k), index)
+        found |= good
+        if bool(found.all()):
+            break
+    return chosen, found, index

@@ -33,7 +33,8 @@ import torch.nn.functional as F
 
 from gleam_ms.frontier import frontier_clusters, frontier_mask
 from gleam_ms.planning import geodesic_distance, shortest_path
-from gleam_ms.policies.base import ExplorationPolicy, as_env_index, own_traversable, world_goal_to_action
+from gleam_ms.policies.base import (ExplorationPolicy, as_env_index, first_safe_goal, own_traversable,
+                                    planner_inflation_cells, world_goal_to_action)
 
 __all__ = ["FrontierPolicy"]
 
@@ -57,6 +58,8 @@ class FrontierPolicy(ExplorationPolicy):
         self.blacklist_radius_m = float(blacklist_radius_m)
         self.margin_cells = int(margin_cells)
         self.frontier_variant = frontier_variant
+        self.candidate_fractions = (1.0, 0.75, 0.5, 0.3, 0.15, 0.0)
+        """Waypoints tried along the path (fractions of the in-range part; 0 = its first step)."""
         self.blacklist: Optional[torch.Tensor] = None
         """(B, H, W) bool frontier cells never to aim at again in this episode."""
         self.target_cell: Optional[torch.Tensor] = None
@@ -85,7 +88,6 @@ class FrontierPolicy(ExplorationPolicy):
         b, h, w = state.shape
         if self.blacklist is None or self.blacklist.shape != (b, h, w):
             self.reset(env)
-        env_ix = torch.arange(b, device=device)
         cell_m = cfg.map_cell_size_m
 
         # A goal the task refused (unreachable / too long / obstacle): never aim at that frontier again.
@@ -93,36 +95,47 @@ class FrontierPolicy(ExplorationPolicy):
         if rejected.any():
             self._blacklist_around(self.target_cell, rejected, cell_m)
 
-        traversable = own_traversable(env, self.margin_cells)
         start = env.agent_cells()
-        distance = geodesic_distance(traversable, start, connectivity=cfg.path_connectivity)  # (B, H, W) cells
+        safe = own_traversable(env, self.margin_cells, unknown_is_obstacle=True)
+        distance = geodesic_distance(safe, start, connectivity=cfg.path_connectivity)  # (B, H, W) cells
+        boxed = torch.isfinite(distance).flatten(1).sum(1) <= 1
+        if bool(boxed.any()):  # hemmed in by unseen space (e.g. right at a wall): the planner's own rule
+            loose = own_traversable(env, 0)
+            safe = torch.where(boxed[:, None, None], loose, safe)
+            distance = geodesic_distance(safe, start, connectivity=cfg.path_connectivity)
 
         frontier = frontier_mask(state, self.frontier_variant)
         clusters = frontier_clusters(frontier, connectivity=8, min_size=self.min_cluster_cells)
         in_cluster = clusters.labels > 0
-        # Distance to a frontier cell = distance to it or to its nearest reachable 8-neighbour (+1 step).
-        via_neighbour = -F.max_pool2d(-distance[:, None].masked_fill(torch.isinf(distance[:, None]), 1e9),
-                                      kernel_size=3, stride=1, padding=1)[:, 0]
-        via_neighbour = torch.where(via_neighbour >= 1e9, torch.full_like(via_neighbour, math.inf), via_neighbour + 1)
-        reach = torch.minimum(distance, via_neighbour)
+        # Frontier cells border unknown space, so they are never safe themselves: a frontier is approached
+        # to a safe cell within `radius` cells; its cost is the geodesic distance of that cell.
+        radius = planner_inflation_cells(env) + self.margin_cells + 1
+        finite = distance.masked_fill(torch.isinf(distance), 1e9)[:, None]
+        reach = -F.max_pool2d(-finite, kernel_size=2 * radius + 1, stride=1, padding=radius)[:, 0]
+        reach = torch.where(reach >= 1e9, torch.full_like(reach, math.inf), reach)
 
         too_close = in_cluster & (reach < self.min_goal_distance_m / cell_m)
         self.blacklist |= too_close  # survived the keyframe taken right next to it: unobservable
         candidate = in_cluster & ~self.blacklist & torch.isfinite(reach)
         cost = torch.where(candidate, reach, torch.full_like(reach, math.inf)).view(b, -1)
         best = cost.argmin(1)
+        env_ix = torch.arange(b, device=device)
         has_goal = torch.isfinite(cost[env_ix, best])
         target = torch.stack([best // w, best % w], -1)
 
-        # The path is planned to the target itself when traversable, else to its best neighbour.
-        goal_cell = self._reachable_cell_at(target, distance)
-        waypoint = self._waypoint(env, traversable, distance, start, goal_cell, has_goal)
-        waypoint = torch.where(has_goal[:, None], waypoint, start)
-        self.target_cell = torch.where(has_goal[:, None], target, torch.full_like(target, -1))
-        self.waypoint_cell = waypoint
+        goal_cell = self._nearest_reachable_around(target, distance, radius)
+        goal_cell = torch.where(has_goal[:, None], goal_cell, start)
+        candidates, valid = self._path_candidates(env, safe, distance, start, goal_cell)
+        waypoint, found, _ = first_safe_goal(env, candidates, valid & has_goal[:, None], safe)
+        unusable = has_goal & ~found  # no safe way even one cell towards it
+        if bool(unusable.any()):
+            self._blacklist_around(target, unusable, cell_m)
+        moving = has_goal & found
+        self.target_cell = torch.where(moving[:, None], target, torch.full_like(target, -1))
+        self.waypoint_cell = torch.where(moving[:, None], waypoint, start)
 
         goal_xy = env.gt.origin_xy + (waypoint.float() + 0.5) * cell_m
-        goal_xy = torch.where(has_goal[:, None], goal_xy, env.agent_xy)  # nothing left: stay exactly
+        goal_xy = torch.where(moving[:, None], goal_xy, env.agent_xy)  # nothing to do: stay exactly
         return world_goal_to_action(env, goal_xy)
 
     # ------------------------------------------------------------------ helpers
@@ -137,44 +150,52 @@ class FrontierPolicy(ExplorationPolicy):
         self.blacklist |= seeds[:, 0] > 0.5
 
     @staticmethod
-    def _reachable_cell_at(target: torch.Tensor, distance: torch.Tensor) -> torch.Tensor:
-        """The reachable cell among ``target`` and its 8 neighbours with the smallest distance (B, 2)."""
+    def _nearest_reachable_around(target: torch.Tensor, distance: torch.Tensor, radius: int) -> torch.Tensor:
+        """The reachable cell within ``radius`` (Chebyshev) of ``target`` with the smallest distance (B, 2)."""
         b, h, w = distance.shape
-        offsets = torch.tensor([[0, 0], [-1, -1], [-1, 0], [-1, 1], [0, -1], [0, 1], [1, -1], [1, 0], [1, 1]],
-                               device=distance.device)
-        cells = target[:, None, :] + offsets[None]  # (B, 9, 2)
+        steps = torch.arange(-radius, radius + 1, device=distance.device)
+        offsets = torch.stack(torch.meshgrid(steps, steps, indexing="ij"), -1).reshape(-1, 2)
+        cells = target[:, None, :] + offsets[None]  # (B, K, 2)
         inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
         env = torch.arange(b, device=distance.device)[:, None]
         d = distance[env, cells[..., 0].clamp(0, h - 1), cells[..., 1].clamp(0, w - 1)]
         d = torch.where(inside, d, torch.full_like(d, math.inf))
-        # Prefer the target itself on ties (offset 0 comes first; argmin returns the first minimum).
-        d = torch.where(torch.arange(9, device=d.device)[None] == 0, d - 1e-3, d)
+        # Among equally near cells prefer the one closest to the frontier cell itself.
+        d = d + 1e-3 * offsets.abs().sum(-1).float()[None]
         return cells[torch.arange(b, device=d.device), d.argmin(1)]
 
-    def _waypoint(self, env: Any, traversable: torch.Tensor, distance: torch.Tensor, start: torch.Tensor,
-                  goal_cell: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
-        """Farthest cell of the geodesic path to ``goal_cell`` within the action range and path limit (B, 2)."""
+    def _path_candidates(self, env: Any, safe: torch.Tensor, distance: torch.Tensor, start: torch.Tensor,
+                         goal_cell: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Waypoint candidates along the safe geodesic path to ``goal_cell``, farthest first (B, K, 2), valid.
+
+        The first is the farthest path cell within the action range (``|forward|, |left| <=
+        translation_range_m``) and the path limit; the others are nearer cells of the same path, down to
+        its first step (a one-cell move the task cannot plan differently).
+        """
         cfg = env.cfg
-        b, h, w = traversable.shape
-        goal = torch.where(active[:, None], goal_cell, start)
-        paths, lengths, _ = shortest_path(traversable, start, goal, connectivity=cfg.path_connectivity,
+        b, h, w = safe.shape
+        paths, lengths, _ = shortest_path(safe, start, goal_cell, connectivity=cfg.path_connectivity,
                                           distance=distance)
-        if paths.shape[1] == 0:
-            return start
         steps = paths.shape[1]
+        env_ix = torch.arange(b, device=paths.device)
+        if steps < 2:
+            return start[:, None], torch.zeros(b, 1, dtype=torch.bool, device=paths.device)
         valid = (torch.arange(steps, device=paths.device)[None] < lengths[:, None]) & (paths[..., 0] >= 0)
         centre = env.gt.origin_xy[:, None] + (paths.float() + 0.5) * cfg.map_cell_size_m  # (B, L, 2)
         delta = centre - env.agent_xy[:, None]
         c, s = torch.cos(env.agent_yaw)[:, None], torch.sin(env.agent_yaw)[:, None]
         forward = c * delta[..., 0] + s * delta[..., 1]
         left = -s * delta[..., 0] + c * delta[..., 1]
-        env_ix = torch.arange(b, device=paths.device)[:, None]
-        along = distance[env_ix, paths[..., 0].clamp(0, h - 1), paths[..., 1].clamp(0, w - 1)]
+        along = distance[env_ix[:, None], paths[..., 0].clamp(0, h - 1), paths[..., 1].clamp(0, w - 1)]
         limit = cfg.translation_range_m - 0.5 * cfg.map_cell_size_m
         within = (forward.abs() <= limit) & (left.abs() <= limit) & \
             (along <= cfg.max_path_length_m / cfg.map_cell_size_m - 1.0) & valid
-        # First cell that leaves the range (or the end of the path), minus one.
         leaves = ~within
         first_out = torch.where(leaves.any(1), leaves.float().argmax(1), torch.full_like(lengths, steps))
         last_in = (first_out - 1).clamp(min=0)
-        return paths[torch.arange(b, device=paths.device), last_in]
+        fractions = torch.tensor(self.candidate_fractions, device=paths.device)
+        index = torch.round(last_in[:, None].float() * fractions[None]).long().clamp(min=1)
+        index = torch.minimum(index, last_in[:, None].clamp(min=1))
+        cells = paths[env_ix[:, None], index]
+        ok = (last_in[:, None] >= 1) & (index < lengths[:, None])
+        return cells, ok
