@@ -58,6 +58,7 @@ class FrontierPolicy(ExplorationPolicy):
         self.blacklist_radius_m = float(blacklist_radius_m)
         self.margin_cells = int(margin_cells)
         self.frontier_variant = frontier_variant
+        self._approach_radius = 3
         self.candidate_fractions = (1.0, 0.75, 0.5, 0.3, 0.15, 0.0)
         """Waypoints tried along the path (fractions of the in-range part; 0 = its first step)."""
         self.blacklist: Optional[torch.Tensor] = None
@@ -110,6 +111,7 @@ class FrontierPolicy(ExplorationPolicy):
         # Frontier cells border unknown space, so they are never safe themselves: a frontier is approached
         # to a safe cell within `radius` cells; its cost is the geodesic distance of that cell.
         radius = planner_inflation_cells(env) + self.margin_cells + 1
+        self._approach_radius = radius
         finite = distance.masked_fill(torch.isinf(distance), 1e9)[:, None]
         reach = -F.max_pool2d(-finite, kernel_size=2 * radius + 1, stride=1, padding=radius)[:, 0]
         reach = torch.where(reach >= 1e9, torch.full_like(reach, math.inf), reach)
@@ -117,7 +119,11 @@ class FrontierPolicy(ExplorationPolicy):
         too_close = in_cluster & (reach < self.min_goal_distance_m / cell_m)
         self.blacklist |= too_close  # survived the keyframe taken right next to it: unobservable
         candidate = in_cluster & ~self.blacklist & torch.isfinite(reach)
-        cost = torch.where(candidate, reach, torch.full_like(reach, math.inf)).view(b, -1)
+        # Ties (every frontier cell near one approach cell) go to the frontier cell nearest the agent.
+        ii = torch.arange(h, device=device, dtype=torch.float32)[None, :, None] - start[:, 0, None, None].float()
+        jj = torch.arange(w, device=device, dtype=torch.float32)[None, None, :] - start[:, 1, None, None].float()
+        tie_break = 1e-3 * torch.sqrt(ii ** 2 + jj ** 2) / (h + w)
+        cost = torch.where(candidate, reach + tie_break, torch.full_like(reach, math.inf)).view(b, -1)
         best = cost.argmin(1)
         env_ix = torch.arange(b, device=device)
         has_goal = torch.isfinite(cost[env_ix, best])
@@ -141,7 +147,8 @@ class FrontierPolicy(ExplorationPolicy):
     # ------------------------------------------------------------------ helpers
     def _blacklist_around(self, cells: torch.Tensor, which: torch.Tensor, cell_m: float) -> None:
         b, h, w = self.blacklist.shape
-        r = max(int(round(self.blacklist_radius_m / cell_m)), 0)
+        # The disc also covers the cells from which the frontier would be approached again.
+        r = max(int(round(self.blacklist_radius_m / cell_m)), 0) + self._approach_radius
         seeds = torch.zeros(b, 1, h, w, device=cells.device)
         ix = which.nonzero().flatten()
         seeds[ix, 0, cells[ix, 0].clamp(0, h - 1), cells[ix, 1].clamp(0, w - 1)] = 1.0

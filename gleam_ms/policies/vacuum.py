@@ -24,7 +24,8 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
-from gleam_ms.policies.base import ExplorationPolicy, as_env_index, own_traversable, world_goal_to_action
+from gleam_ms.policies.base import (ExplorationPolicy, as_env_index, first_safe_goal, own_traversable,
+                                    world_goal_to_action)
 
 __all__ = ["VacuumPolicy", "straight_run_lengths"]
 
@@ -82,6 +83,7 @@ class VacuumPolicy(ExplorationPolicy):
         self.margin_cells = int(margin_cells)
         self._heading: Optional[torch.Tensor] = None
         self._pending_heading: Optional[torch.Tensor] = None
+        self._force_turn: Any = False
 
     def act(self, obs: Any, env: Any) -> torch.Tensor:
         cfg, device = env.cfg, env.device
@@ -92,12 +94,13 @@ class VacuumPolicy(ExplorationPolicy):
         turns = torch.where(turns <= -math.pi + 1e-6, torch.full_like(turns, math.pi), turns)
         heading_now = self._current_heading(env)
         headings = heading_now[:, None] + turns[None]
+        safe_map = own_traversable(env, self.margin_cells, unknown_is_obstacle=True)
         reach = cfg.translation_range_m  # forward-only moves always fit in the action box
-        runs = straight_run_lengths(own_traversable(env, self.margin_cells), env.gt.origin_xy, cfg.map_cell_size_m,
-                                    env.agent_xy, headings, reach, step_m=cfg.map_cell_size_m / 2)
+        runs = straight_run_lengths(safe_map, env.gt.origin_xy, cfg.map_cell_size_m, env.agent_xy, headings, reach,
+                                    step_m=cfg.map_cell_size_m / 2)
         safe = runs >= self.min_forward_m  # (B, K)
 
-        blocked = (env.rejected_goal != 0) | env.collision | ~safe[:, 0]
+        blocked = (env.rejected_goal != 0) | env.collision | ~safe[:, 0] | self._force_turn
         # Uniform choice among the safe non-zero turns; a random turn (in place) when none is safe.
         safe_np = safe[:, 1:].cpu().numpy()
         pick = np.empty(b, np.int64)
@@ -111,7 +114,18 @@ class VacuumPolicy(ExplorationPolicy):
         turn = turns[choice]
         distance = torch.where(safe[env_ix, choice], (run - self.stop_margin_m).clamp(min=0.0), torch.zeros_like(run))
         heading = heading_now + turn
-        goal = env.agent_xy + distance[:, None] * torch.stack([torch.cos(heading), torch.sin(heading)], -1)
+        direction = torch.stack([torch.cos(heading), torch.sin(heading)], -1)
+
+        # The task plans its own path to the goal; shorten the run until that path stays on safe cells too.
+        fractions = torch.tensor([1.0, 0.7, 0.45, 0.25], device=device)
+        lengths = torch.cat([distance[:, None] * fractions[None],
+                             torch.full((b, 1), cfg.map_cell_size_m, device=device).minimum(distance[:, None])], 1)
+        points = env.agent_xy[:, None] + lengths[..., None] * direction[:, None]
+        cells = torch.floor((points - env.gt.origin_xy[:, None]) / cfg.map_cell_size_m).long()
+        _, found, index = first_safe_goal(env, cells, (lengths > 0) & (distance[:, None] > 0), safe_map)
+        flown = torch.where(found, lengths[env_ix, index.clamp(min=0)], torch.zeros_like(distance))
+        self._force_turn = (distance > 0) & ~found  # no safe way ahead: pick a new direction next time
+        goal = env.agent_xy + flown[:, None] * direction
         self._pending_heading = heading
         return world_goal_to_action(env, goal, turn)
 
@@ -123,6 +137,7 @@ class VacuumPolicy(ExplorationPolicy):
             idx = as_env_index(env_idx, env.num_envs, env.device)
             self._heading[idx] = env.agent_yaw[idx]
         self._pending_heading = None
+        self._force_turn = False
 
     def _current_heading(self, env: Any) -> torch.Tensor:
         """The direction "straight ahead": the agent's heading, or, with ``goal_cell`` actions (which keep the
