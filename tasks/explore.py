@@ -202,6 +202,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.history_filled = torch.zeros(b, dtype=torch.long, device=device)
         self.covered = torch.zeros(b, *self.gt.shape, dtype=torch.bool, device=device)
         self.coverage = torch.zeros(b, device=device)
+        self.coverage_3d = torch.zeros(b, device=device)
+        self._state = self.map.state()
         self.coverage_gain = torch.zeros(b, device=device)
         stag = cfg.stagnation_keyframes or 1
         self.coverage_window = torch.zeros(b, stag + 1, device=device)
@@ -324,7 +326,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             goal_xy, goal_yaw = decode_goal_cell(action, self.agent_xy, self.agent_yaw, cfg.ego_map_size,
                                                  cfg.ego_cell_size_m)
         self.goal_xy = goal_xy
-        state = self.map.state()
+        state = self.map_state()
         start_cell = self._cell_of(self.agent_xy)
         plan = plan_moves(state, start_cell, self._cell_of(goal_xy, clip=False),
                           inflate_cells=self._planning_inflation_cells(),
@@ -411,7 +413,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.map.integrate(points, valid, sensor_xy, self.cfg.flight_height_m, band_m=self.cfg.map_height_band_m,
                            env_mask=dirty)
         self.surface_coverage.update(points, valid, env_mask=dirty)
-        covered_now = (self.map.state() == OCCUPIED) & self.gt.layout
+        self._state = self.map.state()  # the maps only change here and on reset: cache the codes
+        covered_now = (self._state == OCCUPIED) & self.gt.layout
         self.covered |= covered_now & dirty[:, None, None]
         previous = self.coverage.clone()
         coverage = layout_coverage(self.covered, self.gt.layout)
@@ -420,6 +423,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.coverage = torch.where(dirty, coverage, self.coverage)
         window = torch.cat([self.coverage_window[:, 1:], self.coverage[:, None]], 1)
         self.coverage_window = torch.where(dirty[:, None], window, self.coverage_window)
+        self.coverage_3d = torch.where(dirty, self.surface_coverage.coverage(), self.coverage_3d)
         self._first_keyframe &= ~dirty
         self._dirty[:] = False
 
@@ -439,7 +443,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             success=success,
             fail=fail,
             coverage=self.coverage.clone(),
-            coverage_3d=self.surface_coverage.coverage(),
+            coverage_3d=self.coverage_3d.clone(),
             coverage_gain=self.coverage_gain.clone(),
             collision=self.collision.clone(),
             rejected_goal=self.rejected_goal != 0,
@@ -464,7 +468,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         return torch.where(filled[..., None], rel, torch.zeros_like(rel)).float()
 
     def _get_obs_extra(self, info: dict):
-        ego = egocentric_map(self.map.state(), self.gt.origin_xy, self.cfg.map_cell_size_m, self.agent_xy,
+        ego = egocentric_map(self.map_state(), self.gt.origin_xy, self.cfg.map_cell_size_m, self.agent_xy,
                              self.agent_yaw, size=self.cfg.ego_map_size, ego_cell_size_m=self.cfg.ego_cell_size_m,
                              frontier_variant=self.cfg.frontier_variant)
         return dict(ego_map=ego)
@@ -504,12 +508,12 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
 
     # ------------------------------------------------------------------ public helpers
     def map_state(self) -> torch.Tensor:
-        """(B, H, W) uint8 global map codes (UNKNOWN/FREE/OCCUPIED)."""
-        return self.map.state()
+        """(B, H, W) uint8 global map codes (UNKNOWN/FREE/OCCUPIED) after the latest keyframe."""
+        return self._state
 
     def planner_traversable(self) -> torch.Tensor:
         """(B, H, W) bool: the cells the planner may route through (what policies should plan on)."""
-        return traversable_cells(self.map.state(), self.agent_cells(), self._planning_inflation_cells())
+        return traversable_cells(self.map_state(), self.agent_cells(), self._planning_inflation_cells())
 
     def agent_cells(self) -> torch.Tensor:
         """(B, 2) long global-map cells of the agents."""
