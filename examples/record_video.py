@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 from pathlib import Path
 
@@ -143,7 +142,7 @@ def record(args: argparse.Namespace) -> dict:
             if base.num_envs == 1 and bool(done.any()):
                 break
         final = base.render()
-        name = base.scene_builder.scenes[0].geometry.name if base.num_envs == 1 else args.scenes
+        name = base._scene(base.scene_idxs[0]).name if base.num_envs == 1 else args.scenes
         imageio.imwrite(out / f"episode{ep}_final.png", video_frame(final, base.num_envs))
         map_panel = base._render_side_panels()["map"]
         imageio.imwrite(out / f"episode{ep}_map.png", video_frame(map_panel, base.num_envs))

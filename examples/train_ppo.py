@@ -52,6 +52,7 @@ class Args:
                                                                      "fresh step counter (curriculum stage 2)"})
     checkpoint_freq: int = field(default=20_000, metadata={"help": "save a checkpoint every this many env steps"})
     progress_bar: bool = field(default=True, metadata={"help": "show a tqdm progress bar"})
+    verbose: int = field(default=0, metadata={"help": "1: print SB3's table of training statistics every rollout"})
     # --- scenes and task ----------------------------------------------------------------------
     scenes: str = field(default="procthor:train", metadata={"help": "scene spec(s), comma separated (grammar of "
                                                                     "gleam_ms.scene_builders.catalog.resolve_scenes)"})
@@ -69,6 +70,9 @@ class Args:
                                                                 "a fixed start per scene (ablation)"})
     scene_update_prob: float = field(default=1.0, metadata={"help": "paper's p: probability that a reset loads "
                                                                     "another scene (CPU envs; ablation: 0.05)"})
+    env_kwargs: Optional[str] = field(default=None, metadata={"help": "extra gym.make keywords as JSON (any "
+                                                                      "ExploreConfig field), e.g. "
+                                                                      "'{\"pose_history_length\": 10}'"})
     terminate_on_collision: bool = field(default=True, metadata={"help": "end episodes on collision (paper)"})
     stagnation_keyframes: Optional[int] = field(default=None, metadata={"help": "end episodes when coverage gains "
                                                                                "< 1 point over this many keyframes "
@@ -142,6 +146,13 @@ def validate(args: Args, parser: argparse.ArgumentParser) -> None:
                      f"({args.batch_size})")
     if not 0.0 <= args.scene_update_prob <= 1.0:
         parser.error("--scene-update-prob must be in [0, 1]")
+    if args.env_kwargs:
+        try:
+            extra = json.loads(args.env_kwargs)
+        except json.JSONDecodeError as err:
+            parser.error(f"--env-kwargs must be a JSON object: {err}")
+        if not isinstance(extra, dict):
+            parser.error("--env-kwargs must be a JSON object")
 
 
 def scene_specs(args: Args) -> list[str]:
@@ -160,6 +171,7 @@ def env_kwargs(args: Args) -> dict:
         kwargs["stagnation_keyframes"] = args.stagnation_keyframes
     if args.action_space == "short":
         kwargs["translation_range_m"] = args.short_range_m
+    kwargs.update(json.loads(args.env_kwargs) if args.env_kwargs else {})
     return kwargs
 
 
@@ -207,7 +219,7 @@ def main(argv: Optional[list[str]] = None) -> int:
             vec_env.seed(args.seed + model.num_timesteps)
             print(f"[train] resumed {args.resume} at step {model.num_timesteps}", flush=True)
         else:
-            model = PPO("MultiInputPolicy", vec_env, seed=args.seed, device=args.policy_device, verbose=0,
+            model = PPO("MultiInputPolicy", vec_env, seed=args.seed, device=args.policy_device, verbose=args.verbose,
                         tensorboard_log=str(out / "tb"),
                         policy_kwargs=make_policy_kwargs(args.encoder, args.map_input, args.features_dim,
                                                          extractor_kwargs=_extractor_kwargs(args)),

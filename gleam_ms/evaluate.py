@@ -553,8 +553,11 @@ def machine_description() -> str:
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def make_eval_env(settings: EvalSettings):
-    """The env for an evaluation (obs_mode state_dict, no random scene switches, noise and budget set)."""
+def make_eval_env(settings: EvalSettings, scenes: Any = None):
+    """The env for an evaluation (obs_mode state_dict, no random scene switches, noise and budget set).
+
+    ``scenes`` (a spec or a list of SceneSource) overrides ``settings.scenes`` as the env's scene pool.
+    """
     import gymnasium as gym
 
     import gleam_ms
@@ -566,13 +569,17 @@ def make_eval_env(settings: EvalSettings):
     backend = dict(sim_backend="cpu", render_backend="cpu") if device == "cpu" else \
         dict(sim_backend="gpu", render_backend="gpu")
     return gym.make(gleam_ms.ENV_ID, num_envs=settings.num_envs, obs_mode="state_dict",
-                    control_mode=settings.control_mode, scenes=settings.scenes, max_episode_steps=settings.budget,
+                    control_mode=settings.control_mode, scenes=settings.scenes if scenes is None else scenes,
+                    max_episode_steps=settings.budget,
                     config=settings.env_config(), **backend)
 
 
 @dataclass
 class _Episode:
     scene_index: int
+    """Index in the scene spec (reported)."""
+    pool_index: int
+    """Index in the env's scene pool (``build_config_idxs``)."""
     scene: str
     group: str
     episode: int
@@ -654,7 +661,7 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
                      "command": " ".join(sys.argv)}
     _write_json_atomic(out / "config.json", config_record)
 
-    todo = [_Episode(i, s.name, s.group, e) for i, s in enumerate(sources)
+    todo = [_Episode(i, i, s.name, s.group, e) for i, s in enumerate(sources)
             for e in range(settings.episodes_per_scene) if (s.name, e) not in done]
     episode_writer = _AppendCsv(episodes_csv, EPISODE_FIELDS)
     curve_writer = _AppendCsv(curves_csv, curve_header)
@@ -682,10 +689,17 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
         progress = tqdm(total=len(todo), desc=f"eval {_policy_label(settings.policy)}", unit="ep", dynamic_ncols=True)
 
     policy_obj = policy
+    pool = list(sources)
     try:
         queue = list(todo)
         if queue and env is None:
-            env = make_eval_env(settings)
+            env, pool = _make_env_skipping_broken(settings, sources, failed)
+            names = {src.name: k for k, src in enumerate(pool)}
+            dropped = [ep for ep in queue if ep.scene not in names]
+            queue = [dataclasses.replace(ep, pool_index=names[ep.scene]) for ep in queue if ep.scene in names]
+            remaining["count"] -= len(dropped)
+            if progress is not None and dropped:
+                progress.update(len(dropped))
         if queue:
             base = env.unwrapped
             if policy_obj is None:
@@ -697,7 +711,7 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
             queue = queue[n_envs:]
             real = len(batch)
             padded = batch + [batch[-1]] * (n_envs - real)
-            scene_idxs = [ep.scene_index for ep in padded]
+            scene_idxs = [ep.pool_index for ep in padded]
             t0 = time.perf_counter()
             if scene_idxs != current_scenes:
                 try:
@@ -705,15 +719,11 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
                     current_scenes = scene_idxs
                 except Exception as error:  # a scene that fails to build: report it, skip its episodes
                     current_scenes = None  # the next batch rebuilds whatever is left
-                    bad = _find_failing_scenes(base, {ep.scene_index for ep in batch}, sources)
+                    bad = _find_failing_scenes(base.gt_config, {ep.pool_index for ep in batch}, pool, failed, error)
                     if not bad:  # every scene loads on its own: not a scene problem
                         raise
-                    for i in bad:
-                        failed[sources[i].name] = f"{type(error).__name__}: {error}"
-                        print(f"[gleam_ms.evaluate] scene {sources[i].name} failed to load and is skipped: "
-                              f"{type(error).__name__}: {error}", file=sys.stderr)
-                    skipped = [ep for ep in batch + queue if ep.scene_index in bad]
-                    queue = [ep for ep in batch + queue if ep.scene_index not in bad]
+                    skipped = [ep for ep in batch + queue if ep.pool_index in bad]
+                    queue = [ep for ep in batch + queue if ep.pool_index not in bad]
                     remaining["count"] -= len(skipped)
                     if progress is not None:
                         progress.update(len(skipped))
@@ -790,15 +800,45 @@ def _policy_label(policy: str) -> str:
     return names.get(str(policy).lower(), Path(str(policy)).stem)
 
 
-def _find_failing_scenes(env: Any, candidates: set[int], sources: Sequence[Any]) -> set[int]:
-    """Which of ``candidates`` fail to load on their own (so one bad scene doesn't take a GPU batch down)."""
+def _find_failing_scenes(gt_config: Any, candidates: Iterable[int], sources: Sequence[Any], failed: dict,
+                         error: Optional[BaseException] = None) -> set[int]:
+    """Which of ``candidates`` fail to load on their own (so one bad scene doesn't take a batch down).
+
+    Records them in ``failed`` ({name: error}) and reports them on stderr.
+    """
     bad = set()
-    for i in candidates:
+    for i in sorted(set(candidates)):
         try:
-            sources[i].load(gt_config=env.gt_config)
-        except Exception:
+            sources[i].load(gt_config=gt_config)
+        except Exception as own_error:  # noqa: BLE001 - any failure to load skips the scene
             bad.add(i)
+            failed[sources[i].name] = f"{type(own_error).__name__}: {own_error}"
+            print(f"[gleam_ms.evaluate] scene {sources[i].name} failed to load and is skipped: "
+                  f"{type(own_error).__name__}: {own_error}", file=sys.stderr)
     return bad
+
+
+def _make_env_skipping_broken(settings: EvalSettings, sources: Sequence[Any], failed: dict) -> tuple[Any, list]:
+    """The eval env over ``sources``; if building it fails (it builds one scene right away), drop the scenes
+    that fail to load on their own and try once more. Returns the env and its scene pool."""
+    pool = list(sources)
+    try:
+        return make_eval_env(settings, scenes=pool), pool
+    except Exception as error:
+        from gleam_ms.scene_builders.ground_truth import GroundTruthConfig
+
+        from gleam_ms.config import ExploreConfig
+
+        cfg = ExploreConfig.from_kwargs(settings.env_config(), {})
+        probe = GroundTruthConfig(cell_size_m=cfg.map_cell_size_m, flight_height_m=cfg.flight_height_m,
+                                  drone_radius_m=cfg.drone_radius_m, start_margin_m=cfg.start_margin_m)  # the env's
+        bad = _find_failing_scenes(probe, range(len(pool)), pool, failed, error)
+        if not bad:
+            raise
+        pool = [src for k, src in enumerate(pool) if k not in bad]
+        if not pool:
+            raise RuntimeError(f"every scene failed to load: {failed}") from error
+        return make_eval_env(settings, scenes=pool), pool
 
 
 def _run_batch(env: Any, policy: Any, poses: np.ndarray, seeds: Sequence[int], budget: int) -> list[dict]:

@@ -14,10 +14,15 @@ but their rays prove that the column is free at flight height up to them, so by 
 
 **Update rule (per integrate call).** Hit endpoint cells are deduplicated per env first (4x256^2 points
 collapse to a few thousand cells), then one 2D Bresenham ray is cast from the sensor's cell to each
-endpoint cell. Every cell a ray passes (endpoint excluded) gets one ``log_odds_miss`` update per call
+hit cell. Every cell a ray passes (endpoint excluded) gets one ``log_odds_miss`` update per call
 however many rays cross it; every hit cell gets one ``log_odds_hit``; hits win over misses in the same
 call (a grazing ray must not erase the wall it just saw); values are clamped. Points beyond the grid
-are never hits; their rays are clipped at the grid border and still carve what lies inside.
+are never hits; their rays are clipped at the grid border (whose cell they pass) and still carve what
+lies inside. Rays that only clear space (to out-of-band points and to points beyond the grid) end on
+whole areas of floor or ceiling, tens of thousands of cells; they are thinned to the farthest endpoint
+per azimuth bin around the sensor, with about one bin per cell of circumference at the farthest
+endpoint, so that the kept rays still pass through every cell the others would have crossed (to within
+the bin width) at a few percent of the cost.
 
 Defaults are OctoMap's sensor model (hit p=0.7 -> +0.85, miss p=0.4 -> -0.4, clamp p in [0.12, 0.97]
 -> [-2, 3.5]) with a dead band for "unknown": a cell is occupied above +0.4 and free below -0.2, so one
@@ -27,6 +32,7 @@ free, and a saturated free cell needs three hits to turn occupied.
 
 from __future__ import annotations
 
+import math
 from typing import Optional, Union
 
 import torch
@@ -65,24 +71,46 @@ def bresenham_cells(
         raise ValueError(f"start and end must both be (R, 2), got {tuple(start.shape)} and {tuple(end.shape)}")
     if start.dtype != torch.long or end.dtype != torch.long:
         raise ValueError(f"start and end must be long tensors, got {start.dtype} and {end.dtype}")
+    ray_index, row, col = _bresenham(start, end, max_cells)
+    return ray_index, torch.stack((row, col), dim=1)
+
+
+def _bresenham(
+    start: torch.Tensor, end: torch.Tensor, max_cells: Optional[int] = None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Core of :func:`bresenham_cells`: (ray_index, row, col), each (N,) long."""
     delta = end - start
-    direction = torch.sign(delta)
     magnitude = delta.abs()
-    major_is_row = magnitude[:, 0] >= magnitude[:, 1]
-    major_len = magnitude.max(dim=1).values
-    minor_len = magnitude.min(dim=1).values
+    major_len, minor_len = magnitude.max(dim=1).values, magnitude.min(dim=1).values
+    row_major = (magnitude[:, 0] >= magnitude[:, 1]).long()
+    sign = torch.sign(delta)
     counts = major_len + 1
     if max_cells is not None:
         counts = counts.clamp(max=max_cells)
-
-    ray_index = torch.repeat_interleave(torch.arange(start.shape[0], device=start.device), counts)
     first = torch.cumsum(counts, 0) - counts
-    k = torch.arange(ray_index.shape[0], device=start.device) - first[ray_index]
-    length = major_len[ray_index]
-    minor_steps = torch.div(2 * k * minor_len[ray_index] + length, 2 * length.clamp_min(1), rounding_mode="floor")
-    row_major = major_is_row[ray_index]
-    steps = torch.stack((torch.where(row_major, k, minor_steps), torch.where(row_major, minor_steps, k)), dim=1)
-    return ray_index, start[ray_index] + direction[ray_index] * steps
+    # Per-ray coefficients, gathered once per cell: row = r0 + a_r k + b_r minor (same for col).
+    coefficients = torch.stack(
+        (
+            first,
+            2 * minor_len,
+            major_len,
+            2 * major_len.clamp_min(1),
+            start[:, 0],
+            sign[:, 0] * row_major,
+            sign[:, 0] * (1 - row_major),
+            start[:, 1],
+            sign[:, 1] * (1 - row_major),
+            sign[:, 1] * row_major,
+        ),
+        dim=1,
+    )
+    ray_index = torch.repeat_interleave(torch.arange(start.shape[0], device=start.device), counts)
+    per_cell = coefficients.index_select(0, ray_index).unbind(1)
+    k = torch.arange(ray_index.shape[0], device=start.device) - per_cell[0]
+    minor = torch.div(k * per_cell[1] + per_cell[2], per_cell[3], rounding_mode="floor")
+    row = per_cell[4] + per_cell[5] * k + per_cell[6] * minor
+    col = per_cell[7] + per_cell[8] * k + per_cell[9] * minor
+    return ray_index, row, col
 
 
 class OccupancyGrid:
@@ -131,6 +159,7 @@ class OccupancyGrid:
         """(B, H, W) float32 log-odds of occupancy; 0 = never observed."""
         self.origin_xy = torch.zeros(num_envs, 2, dtype=torch.float32, device=self.device)
         """(B, 2) float32 world xy of the corner of cell (0, 0), metres."""
+        self._padded = _PaddedGrid(num_envs, *self.shape, self.device)
 
     # ------------------------------------------------------------------ coordinates
     def world_to_cell(self, xy: torch.Tensor) -> torch.Tensor:
@@ -200,46 +229,121 @@ class OccupancyGrid:
         height = torch.as_tensor(flight_height_m, dtype=torch.float32, device=self.device).expand(B)
 
         points = points.to(self.device, torch.float32)
-        sensor_cell = self.world_to_cell(sensor_xy.to(self.device, torch.float32)[:, None])[:, 0]
+        sensor_units = (sensor_xy.to(self.device, torch.float32) - self.origin_xy) / self.cell_size_m
+        sensor_cell = torch.floor(sensor_units).long()
         sensor_outside = (sensor_cell < 0).any(1) | (sensor_cell[:, 0] >= H) | (sensor_cell[:, 1] >= W)
         if bool((sensor_outside & active_env).any()):
             raise ValueError("sensor_xy lies outside the grid for some updated env")
 
+        # Work on a grid padded by one cell: points beyond the grid clamp onto the padding ring, so
+        # every key is valid without a per-point inside test, and the ring flags them.
+        padded = self._padded
         active = valid.to(self.device) & active_env[:, None]
         in_band = (points[..., 2] - height[:, None]).abs() <= band_m
-        is_hit = active & in_band
-        is_carve = active & ~in_band if carve_free_from_out_of_band else torch.zeros_like(active)
+        cell = torch.floor((points[..., :2] - self.origin_xy[:, None]) / self.cell_size_m)
+        cell = torch.clamp(cell, min=padded.low, max=padded.high).long()
+        key = padded.env_base[:, None] + cell[..., 0] * (W + 2) + cell[..., 1]
 
-        # Endpoints in cell units; those beyond the grid are pulled back along their ray to the border.
-        cell_units = (points[..., :2] - self.origin_xy[:, None]) / self.cell_size_m
-        sensor_units = (sensor_xy.to(self.device, torch.float32) - self.origin_xy) / self.cell_size_m
-        endpoint, clipped = _clip_to_grid(sensor_units[:, None].expand_as(cell_units), cell_units, H, W)
-        env_of_point = torch.arange(B, device=self.device)[:, None].expand_as(active)
-        key = env_of_point * (H * W) + endpoint[..., 0] * W + endpoint[..., 1]
+        # Endpoints are deduplicated on dense per-cell masks (cheaper than sorting 4x256^2 keys).
+        hit = _mark_where(key, active & in_band, padded.size)
+        stop_at = _mark_where(key, active & ~in_band, padded.size) if carve_free_from_out_of_band else None
+        beyond = bool((hit & padded.ring).any()) or (stop_at is not None and bool((stop_at & padded.ring).any()))
+        hit &= ~padded.ring
+        ray_keys = [hit.nonzero()[:, 0]]
+        ray_passes_end = [torch.zeros_like(ray_keys[0], dtype=torch.bool)]
 
-        # Deduplicate endpoints per kind on dense masks (cheaper than sorting 4x256^2 keys).
-        # "through": rays that leave the grid, so their border endpoint is passed, not hit.
-        hit = _mark(key[is_hit & ~clipped], B * H * W, self.device)
-        through = _mark(key[(is_hit | is_carve) & clipped], B * H * W, self.device) & ~hit
-        carve = _mark(key[is_carve & ~clipped], B * H * W, self.device) & ~(hit | through)
+        # Rays that only clear space: to out-of-band points (if asked) and to points beyond the grid,
+        # pulled back to the border, whose cell they pass.
+        pass_at = torch.zeros_like(hit)
+        if beyond:
+            outside = active & padded.ring[key]
+            if not carve_free_from_out_of_band:
+                outside &= in_band
+            env, index = torch.nonzero(outside, as_tuple=True)
+            border, _ = _clip_to_grid(sensor_units[env], points[env, index, :2] / self.cell_size_m
+                                      - self.origin_xy[env] / self.cell_size_m, H, W)
+            border = torch.clamp(torch.floor(border), min=padded.low + 1, max=padded.high - 1).long()
+            pass_at[padded.env_base[env] + border[:, 0] * (W + 2) + border[:, 1]] = True
+            pass_at &= ~hit
+        if stop_at is not None or beyond:
+            stop_at = (stop_at & ~(hit | pass_at | padded.ring)) if stop_at is not None else torch.zeros_like(hit)
+            clear_keys = torch.cat((pass_at.nonzero()[:, 0], stop_at.nonzero()[:, 0]))
+            chosen = self._clearing_rays(clear_keys, ray_keys[0], sensor_units, padded)
+            ray_keys.append(clear_keys[chosen])
+            ray_passes_end.append(pass_at[clear_keys[chosen]])
 
-        endpoint_keys = torch.cat((hit.nonzero()[:, 0], through.nonzero()[:, 0], carve.nonzero()[:, 0]))
-        endpoint_passed = torch.zeros_like(endpoint_keys, dtype=torch.bool)
-        n_hit = int(hit.sum())
-        endpoint_passed[n_hit : n_hit + int(through.sum())] = True
-        ray_env = endpoint_keys // (H * W)
-        ray_end = torch.stack(((endpoint_keys % (H * W)) // W, endpoint_keys % W), dim=1)
-        ray_index, cells = bresenham_cells(sensor_cell[ray_env], ray_end)
-        is_last = torch.ones_like(ray_index, dtype=torch.bool)
-        is_last[:-1] = ray_index[1:] != ray_index[:-1]
-        passed = ~is_last | endpoint_passed[ray_index]
-        miss_keys = ray_env[ray_index[passed]] * (H * W) + cells[passed, 0] * W + cells[passed, 1]
-        miss = _mark(miss_keys, B * H * W, self.device) & ~hit
+        endpoint_keys, endpoint_passed = torch.cat(ray_keys), torch.cat(ray_passes_end)
+        ray_env, ray_row, ray_col = padded.split(endpoint_keys)
+        ray_index, row, col = _bresenham(sensor_cell[ray_env], torch.stack((ray_row, ray_col), dim=1))
+        passed = torch.ones_like(ray_index, dtype=torch.bool)  # every cell but the last of its ray ...
+        passed[:-1] = ray_index[1:] == ray_index[:-1]
+        passed[-1:] = False
+        passed |= endpoint_passed[ray_index]  # ... and the last where the ray runs on beyond the grid
+        miss_keys = padded.env_base[ray_env[ray_index[passed]]] + row[passed] * (W + 2) + col[passed]
+        miss = _mark(miss_keys, padded.size, self.device) & ~hit
 
-        flat = self.log_odds.view(-1)
-        flat += torch.where(hit, self.log_odds_hit, torch.where(miss, self.log_odds_miss, 0.0))
-        flat.clamp_(*self.clamp)
-        return hit.view(B, H, W)
+        update = torch.where(hit, self.log_odds_hit, torch.where(miss, self.log_odds_miss, 0.0))
+        self.log_odds += padded.interior(update)
+        self.log_odds.clamp_(*self.clamp)
+        return padded.interior(hit)
+
+    def _clearing_rays(
+        self, clear_keys: torch.Tensor, hit_keys: torch.Tensor, sensor_units: torch.Tensor, padded: "_PaddedGrid"
+    ) -> torch.Tensor:
+        """Which clearing endpoints (padded keys) get a ray: (n,) bool.
+
+        Out-of-band endpoints cover whole areas of floor or ceiling. Per (env, azimuth bin around the
+        sensor; about one bin per cell of circumference at the farthest endpoint) only the farthest
+        gets a ray, and only if no hit ray of that bin reaches as far (in a closed room the floor ends
+        at the walls, whose rays clear it already).
+        """
+        B = self.num_envs
+        clear_env, azimuth, distance = padded.polar(clear_keys, sensor_units)
+        if distance.numel() == 0:
+            return torch.zeros(0, dtype=torch.bool, device=self.device)
+        hit_env, hit_azimuth, hit_distance = padded.polar(hit_keys, sensor_units)
+        bins = max(8, math.ceil(2 * math.pi * float(distance.max())))
+        group = clear_env * bins + _azimuth_bin(azimuth, bins)
+        hit_group = hit_env * bins + _azimuth_bin(hit_azimuth, bins)
+        reach = torch.zeros(B * bins, device=self.device).scatter_reduce_(0, hit_group, hit_distance, "amax")
+        farthest = reach.clone().scatter_reduce_(0, group, distance, "amax")
+        return (distance >= farthest[group]) & (distance > reach[group] + 1.0)
+
+
+class _PaddedGrid:
+    """Flat indexing of B grids of (H + 2) x (W + 2) cells: the maps with a one-cell ring around them."""
+
+    def __init__(self, B: int, H: int, W: int, device: torch.device) -> None:
+        self.B, self.H, self.W = B, H, W
+        self.size = B * (H + 2) * (W + 2)
+        # Key of interior cell (i, j) of env b: env_base[b] + i * (W + 2) + j.
+        self.env_base = torch.arange(B, device=device) * ((H + 2) * (W + 2)) + (W + 2) + 1
+        self.low = torch.tensor([-1.0, -1.0], device=device)
+        self.high = torch.tensor([float(H), float(W)], device=device)
+        ring = torch.ones(B, H + 2, W + 2, dtype=torch.bool, device=device)
+        ring[:, 1:-1, 1:-1] = False
+        self.ring = ring.view(-1)
+
+    def interior(self, flat: torch.Tensor) -> torch.Tensor:
+        """(B, H, W) interior of a (size,) padded tensor."""
+        return flat.view(self.B, self.H + 2, self.W + 2)[:, 1:-1, 1:-1]
+
+    def split(self, keys: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(env, i, j) of padded keys (interior coordinates)."""
+        per_env = (self.H + 2) * (self.W + 2)
+        env, rest = keys // per_env, keys % per_env
+        return env, rest // (self.W + 2) - 1, rest % (self.W + 2) - 1
+
+    def polar(self, keys: torch.Tensor, sensor_units: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(env, azimuth rad, distance in cells) of cell centres ``keys`` seen from each env's sensor."""
+        env, i, j = self.split(keys)
+        offset = torch.stack((i, j), dim=1).to(torch.float32) + 0.5 - sensor_units[env]
+        return env, torch.atan2(offset[:, 1], offset[:, 0]), offset.norm(dim=1)
+
+
+def _azimuth_bin(azimuth: torch.Tensor, bins: int) -> torch.Tensor:
+    """Bin 0..bins-1 of azimuths in [-pi, pi]."""
+    return ((azimuth + math.pi) * (bins / (2 * math.pi))).long().clamp(0, bins - 1)
 
 
 def _mark(keys: torch.Tensor, size: int, device: torch.device) -> torch.Tensor:
@@ -249,16 +353,26 @@ def _mark(keys: torch.Tensor, size: int, device: torch.device) -> torch.Tensor:
     return mask
 
 
+def _mark_where(keys: torch.Tensor, select: torch.Tensor, size: int) -> torch.Tensor:
+    """(size,) bool mask, True at the ``keys`` where ``select`` (same shapes; others may be out of range).
+
+    Unselected keys are sent to a spare slot past the end, which avoids compacting the selection.
+    """
+    mask = torch.zeros(size + 1, dtype=torch.bool, device=keys.device)
+    mask[torch.where(select, keys, size)] = True
+    return mask[:size]
+
+
 def _clip_to_grid(
     start: torch.Tensor, end: torch.Tensor, height: int, width: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Cells of segment ends, pulled back along the segment onto the grid when they lie outside.
+    """Segment ends pulled back along the segment onto the grid where they lie outside it.
 
     Args:
         start, end: (..., 2) float positions in cell units; ``start`` must be inside [0, H) x [0, W).
 
     Returns:
-        cells: (..., 2) long, inside the grid.
+        ends: (..., 2) float, inside [0, H) x [0, W) (up to rounding; callers clamp the cell).
         clipped: (...,) bool, True where ``end`` was outside and got pulled back.
     """
     size = torch.tensor([height, width], dtype=end.dtype, device=end.device)
@@ -269,6 +383,4 @@ def _clip_to_grid(
     t_axis = torch.where(delta != 0, (limit - start) / torch.where(delta != 0, delta, 1.0), torch.ones_like(delta))
     t = t_axis.clamp(0.0, 1.0).min(-1).values
     pulled = start + t[..., None] * delta
-    cells = torch.floor(torch.where(inside[..., None], end, pulled)).long()
-    cells = torch.minimum(cells.clamp_min(0), size.long() - 1)
-    return cells, ~inside
+    return torch.where(inside[..., None], end, pulled), ~inside

@@ -521,7 +521,7 @@ def compose_frame(birdseye: torch.Tensor, map_panel: torch.Tensor, ego_panel: to
         |                   |                   | depth180 | depth270|
         +-------------------+-------------------+----------+---------+
 
-    Returns (B, header_h + S, 2 S + S/2, 3) uint8.
+    Returns (B, header_h + S, 2 S + S/2, 3) uint8; the inputs are not modified.
     """
     b, s, sw, _ = birdseye.shape
     half, quarter = s // 2, s // 4
@@ -531,7 +531,7 @@ def compose_frame(birdseye: torch.Tensor, map_panel: torch.Tensor, ego_panel: to
     tiles = [fit_image(d.to(device), quarter, quarter, mode="area") for d in depth_panels]
     while len(tiles) < 4:
         tiles.append(torch.zeros((b, quarter, quarter, 3), dtype=torch.uint8, device=device))
-    tiles = [label_panel(t, lab, font_size=max(9, quarter // 10)) for t, lab in zip(tiles, depth_labels)]
+    tiles = [label_panel(t.clone(), lab, font_size=max(9, quarter // 10)) for t, lab in zip(tiles, depth_labels)]
     depth_grid = torch.cat([torch.cat(tiles[:2], 2), torch.cat(tiles[2:4], 2)], 1)
     right = torch.cat([ego, depth_grid], 1)
     if right.shape[1] < s:  # odd sizes

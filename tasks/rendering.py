@@ -86,7 +86,8 @@ class ExploreRenderingMixin:
         if centre.shape[0] > 1 and not torch.allclose(centre, centre[:1].expand_as(centre)):
             eye_xyz = torch.cat([centre, torch.full((len(centre), 1), eye)], 1)
             target = torch.cat([centre, torch.zeros(len(centre), 1)], 1)
-            pose = sapien_utils.look_at(eye_xyz, target, up=[0, 1, 0])  # one pose per sub-scene
+            up = torch.tensor([[0.0, 1.0, 0.0]]).expand(len(centre), 3).contiguous()
+            pose = sapien_utils.look_at(eye_xyz, target, up=up)  # one pose per sub-scene
         else:
             c = centre[0].tolist()
             pose = sapien_utils.look_at([c[0], c[1], eye], [c[0], c[1], 0.0], up=[0, 1, 0])
@@ -155,6 +156,8 @@ class ExploreRenderingMixin:
         paths = self.last_path.detach().cpu().numpy() if self.last_path.shape[1] else None
         for k in range(self.num_envs):
             if np.abs(new[k] - prev[k]).max() < 1e-6 and (paths is None or lengths[k] <= 1):
+                # stayed (goal rejected): one chunk per step all the same, so fly-throughs replace the right one
+                self._render_traces[k].append(new[k:k + 1].astype(np.float32))
                 self._render_last_flight[k] = np.stack([prev[k], new[k]]).astype(np.float32)
                 continue
             pts = [prev[k:k + 1]]
@@ -369,7 +372,6 @@ class ExploreRenderingMixin:
         b = self.num_envs
         prev_yaw = self.pose_history[:, 0, 2].detach().cpu().numpy()
         new_yaw = self.agent_yaw.detach().cpu().numpy()
-        z = self.cfg.flight_height_m
         frames = []
         try:
             for f in range(1, num_frames + 1):

@@ -106,7 +106,7 @@ BROKEN = BrokenSource(name="test-broken", group="test-broken", kind="boxes")
 
 @pytest.fixture(scope="module")
 def env():
-    env = make_test_env(scenes=[TWO_ROOMS, BROKEN])
+    env = make_test_env(scenes=[TWO_ROOMS])
     yield env
     env.close()
 
@@ -190,8 +190,18 @@ def test_start_poses_are_shared_across_policies(env, tmp_path):
 
 
 @pytest.mark.render
-def test_a_scene_that_fails_to_load_is_reported_and_skipped(env, tmp_path, capsys):
-    summary = evaluate(settings_for(tmp_path, episodes_per_scene=1, max_scenes=None), env=env)
+def test_a_scene_that_fails_to_load_is_reported_and_skipped(tmp_path, capsys):
+    # The evaluator builds its own env over [broken, two rooms]; whichever scene the env builds first,
+    # the broken one is reported and skipped and the other one evaluated.
+    from gleam_ms.evaluate import _make_env_skipping_broken
+
+    settings = settings_for(tmp_path, episodes_per_scene=1, max_scenes=None)
+    failed = {}
+    env, pool = _make_env_skipping_broken(settings, [BROKEN, TWO_ROOMS], failed)
+    try:
+        summary = evaluate(settings, env=env)
+    finally:
+        env.close()
     assert "test-broken" in summary["failed_scenes"] and "corrupt" in summary["failed_scenes"]["test-broken"]
     assert summary["num_episodes"] == 1 and "failed to load" in capsys.readouterr().err
 

@@ -57,7 +57,7 @@ def test_locotransformer_tokens_and_positional_encoding():
     torch.manual_seed(0)
     model = _extractor()
     tokens = model.tokens(_obs(batch=2))
-    assert model.grid_shape == (12, 12) and tokens.shape == (2, 1 + 144, 96)
+    assert model.grid_shape == (12, 12) and tokens.shape == (2, 1 + 144, 64)
     # Same map content at every cell -> tokens differ only through the positional encoding.
     uniform = {"ego_map": torch.full((1, 128, 128), float(FREE)), "pose_history": torch.zeros(1, 30, 3)}
     t = model.tokens(uniform)[0, 1:]

@@ -5,7 +5,6 @@ One CPU env (render_mode="rgb_array", a small bird's-eye camera) is shared by th
 
 from __future__ import annotations
 
-import math
 
 import gymnasium as gym
 import numpy as np
@@ -15,6 +14,8 @@ import torch
 import gleam_ms
 from gleam_ms import visualization as vis
 from gleam_ms.constants import FREE, FRONTIER, OCCUPIED, UNKNOWN
+
+pytestmark = pytest.mark.render
 
 RENDER_SIZE = 256
 DRONE_SCALE = 8.0
@@ -91,14 +92,14 @@ class _KeepOpen(gym.Wrapper):
         pass
 
 
-def _run(env, steps: int, seed: int = 3, render: bool = False):
+def _run(env, steps: int, seed: int = 3, flythrough: int = 0):
     obs, _ = env.reset(seed=seed)
     out = [obs]
     rewards = []
     for t in range(steps):
         obs, reward, *_ = env.step(ACTIONS[t % len(ACTIONS)])
-        if render:
-            env.unwrapped.render()
+        if flythrough:
+            env.unwrapped.render_flythrough(flythrough)
         out.append(obs)
         rewards.append(reward)
     return out, torch.stack([torch.as_tensor(r).reshape(-1) for r in rewards])
@@ -121,15 +122,16 @@ def test_recorded_episode_mp4_and_no_effect_on_task(env, tmp_path):
     from mani_skill.utils.wrappers.record import RecordEpisode
     import imageio.v3 as iio
 
-    steps = 4
+    steps = 6
     plain_obs, plain_rewards = _run(env, steps)
     rec = RecordEpisode(_KeepOpen(env), str(tmp_path), save_trajectory=True, trajectory_name="traj", save_video=True,
                         info_on_video=False, video_fps=4)
-    rec_obs, rec_rewards = _run(rec, steps)
+    rec_obs, rec_rewards = _run(rec, steps, flythrough=1)
     frame_shape = tuple(env.unwrapped.render().shape[1:])
     rec.close()
 
     # rendering and recording did not change what the agent sees or earns
+    assert (plain_rewards > 0).any(), "the replayed actions should explore (else the comparison is empty)"
     assert torch.equal(plain_rewards, rec_rewards)
     for a, b in zip(plain_obs, rec_obs):
         assert torch.equal(a["extra"]["ego_map"], b["extra"]["ego_map"])

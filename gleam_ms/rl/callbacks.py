@@ -92,9 +92,11 @@ class TqdmProgressCallback(BaseCallback):
         self.total_timesteps = int(total_timesteps)
 
     def _on_training_start(self) -> None:
+        import sys
         from tqdm.auto import tqdm
+        interactive = sys.stderr.isatty()
         self.bar = tqdm(total=self.total_timesteps, initial=self.num_timesteps, unit="step", dynamic_ncols=True,
-                        smoothing=0.05)
+                        smoothing=0.05, mininterval=0.5 if interactive else 60.0)
 
     def _on_step(self) -> bool:
         self.bar.update(self.num_timesteps - self.bar.n)

@@ -107,12 +107,18 @@ class MapInput(nn.Module):
 
 
 class PoseHistoryMLP(nn.Module):
-    """(B, K, 3) poses -> (B, out_dim); yaw enters as (cos, sin) so +-pi are the same heading."""
+    """(B, K, 3) poses -> (B, out_dim); yaw enters as (cos, sin) so +-pi are the same heading.
 
-    def __init__(self, history_length: int, out_dim: int, hidden_dim: int = 256):
+    ``depth`` hidden layers of ``hidden_dim`` (the reference: 2 x 256, then a projection to the token size).
+    """
+
+    def __init__(self, history_length: int, out_dim: int, hidden_dim: int = 256, depth: int = 1):
         super().__init__()
-        self.net = nn.Sequential(nn.Linear(history_length * 4, hidden_dim), nn.ReLU(),
-                                 nn.Linear(hidden_dim, out_dim), nn.ReLU())
+        layers, width = [], history_length * 4
+        for _ in range(depth):
+            layers += [nn.Linear(width, hidden_dim), nn.ReLU()]
+            width = hidden_dim
+        self.net = nn.Sequential(*layers, nn.Linear(width, out_dim), nn.ReLU())
 
     def forward(self, poses: torch.Tensor) -> torch.Tensor:
         # Zero rows (before the episode start) become (0, 0, cos 0 = 1, 0): still distinguishable from
@@ -141,15 +147,17 @@ class LocoTransformerExtractor(BaseFeaturesExtractor):
         token_dim: width of the tokens and of the Transformer.
         num_layers, num_heads, ff_dim: Transformer encoder size (pre-norm, GELU, no dropout).
         pooling: ``mean`` (average of all tokens) or ``attention`` (a learned query attends to all tokens).
-        pose_hidden_dim: hidden width of the pose-history MLP.
+        pose_hidden_dim: hidden width of the pose-history MLP (two hidden layers, as the reference).
+        head_hidden_dim: hidden width of the readout MLP.
 
     Shapes: ego_map (B, H, W) -> tokens (B, 1 + h*w, token_dim) (h = w = 12 for 128 x 128)
-    -> features (B, features_dim). Default size: about 0.5 M parameters.
+    -> features (B, features_dim). Default size: about 0.5 M parameters, with the reference's token
+    width 64 (the Transformer's cost grows with tokens x width^2, which matters on CPUs).
     """
 
     def __init__(self, observation_space: gym.spaces.Dict, features_dim: int = 256, map_input: str = "semantic",
-                 map_embed_dim: int = 8, token_dim: int = 96, num_layers: int = 2, num_heads: int = 4,
-                 ff_dim: int = 384, pooling: str = "mean", pose_hidden_dim: int = 256):
+                 map_embed_dim: int = 8, token_dim: int = 64, num_layers: int = 2, num_heads: int = 4,
+                 ff_dim: int = 256, pooling: str = "mean", pose_hidden_dim: int = 256, head_hidden_dim: int = 512):
         super().__init__(observation_space, features_dim)
         (map_h, map_w), (history_length, _) = _check_spaces(observation_space)
         if pooling not in ("mean", "attention"):
@@ -165,7 +173,7 @@ class LocoTransformerExtractor(BaseFeaturesExtractor):
         self.row_embedding = nn.Parameter(torch.randn(self.grid_shape[0], token_dim) * 0.02)
         self.col_embedding = nn.Parameter(torch.randn(self.grid_shape[1], token_dim) * 0.02)
         self.pose_type_embedding = nn.Parameter(torch.randn(token_dim) * 0.02)
-        self.pose_encoder = PoseHistoryMLP(history_length, token_dim, pose_hidden_dim)
+        self.pose_encoder = PoseHistoryMLP(history_length, token_dim, pose_hidden_dim, depth=2)
         layer = nn.TransformerEncoderLayer(token_dim, num_heads, dim_feedforward=ff_dim, dropout=0.0,
                                            activation="gelu", batch_first=True, norm_first=True)
         self.transformer = nn.TransformerEncoder(layer, num_layers, norm=nn.LayerNorm(token_dim),
@@ -174,8 +182,8 @@ class LocoTransformerExtractor(BaseFeaturesExtractor):
         if pooling == "attention":
             self.pool_query = nn.Parameter(torch.randn(1, 1, token_dim) * 0.02)
             self.pool_attention = nn.MultiheadAttention(token_dim, num_heads, batch_first=True)
-        self.head = nn.Sequential(nn.Linear(2 * token_dim, features_dim), nn.ReLU(),
-                                  nn.Linear(features_dim, features_dim), nn.ReLU())
+        self.head = nn.Sequential(nn.Linear(2 * token_dim, head_hidden_dim), nn.ReLU(),
+                                  nn.Linear(head_hidden_dim, features_dim), nn.ReLU())
 
     def tokens(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         """(B, 1 + h*w, token_dim) input tokens: the pose token first, then the map tokens row-major."""
