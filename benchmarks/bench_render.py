@@ -8,7 +8,8 @@ the ``render_mode="rgb_array"`` env without rendering (the trajectory bookkeepin
 split into the bird's-eye camera and the composition of the panels, step + render (what
 ``RecordEpisode`` does per step, without the mp4 encoding at the end), and the ratio to the plain step.
 The two envs run in one process, interleaved step by step on the same seeded random actions (resetting
-when an episode ends), so a busy machine slows both alike and the ratios stay meaningful.
+when an episode ends), so a busy machine slows both alike. Each stage is given as wall-clock and as process
+CPU time (all threads, lavapipe's included), which other jobs on the machine disturb less.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ def _actions(n: int, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).normal(0.0, 0.5, size=(n, 3)).clip(-1, 1).astype(np.float32)
 
 
-def bench(args, shader: str) -> dict[str, list[float]]:
+def bench(args, shader: str) -> tuple[dict, dict]:
     """Interleave a plain env and a recording env step by step, so both see the same machine load."""
     from mani_skill.envs.sapien_env import BaseEnv
 
@@ -53,34 +54,39 @@ def bench(args, shader: str) -> dict[str, list[float]]:
     plain.reset(seed=args.seed)
     env.reset(seed=args.seed)
     out = {k: [] for k in ("plain", "step", "render", "camera", "panels", "flythrough")}
+    cpu = {k: [] for k in out}
+    clock = lambda: (time.perf_counter(), time.process_time())  # noqa: E731
     for i, a in enumerate(_actions(args.steps + 2, args.seed)):
-        t0 = time.perf_counter()
+        t0 = clock()
         _, _, p_term, p_trunc, _ = plain.step(a)
-        t1 = time.perf_counter()
+        t1 = clock()
         _, _, term, trunc, _ = env.step(a)
-        t2 = time.perf_counter()
+        t2 = clock()
         env.render()
-        t3 = time.perf_counter()
+        t3 = clock()
         BaseEnv.render_rgb_array(base, "render_camera")  # the camera alone
-        t4 = time.perf_counter()
+        t4 = clock()
         if i >= 2:  # drop warm-up
-            out["plain"].append(t1 - t0)
-            out["step"].append(t2 - t1)
-            out["render"].append(t3 - t2)
-            out["camera"].append(t4 - t3)
-            out["panels"].append(max((t3 - t2) - (t4 - t3), 0.0))
+            for c, store in ((0, out), (1, cpu)):
+                store["plain"].append(t1[c] - t0[c])
+                store["step"].append(t2[c] - t1[c])
+                store["render"].append(t3[c] - t2[c])
+                store["camera"].append(t4[c] - t3[c])
+                store["panels"].append(max((t3[c] - t2[c]) - (t4[c] - t3[c]), 0.0))
             if args.flythrough and i % 5 == 0:
-                t5 = time.perf_counter()
+                t5 = clock()
                 frames = base.render_flythrough(args.flythrough)
                 if frames:
-                    out["flythrough"].append((time.perf_counter() - t5) / len(frames))
+                    t6 = clock()
+                    out["flythrough"].append((t6[0] - t5[0]) / len(frames))
+                    cpu["flythrough"].append((t6[1] - t5[1]) / len(frames))
         if bool((p_term | p_trunc).any()):
             plain.reset()
         if bool((term | trunc).any()):
             env.reset()
     plain.close()
     env.close()
-    return out
+    return out, cpu
 
 
 def main() -> None:
@@ -97,32 +103,39 @@ def main() -> None:
 
     rows = []
     for shader in [s.strip() for s in args.shaders.split(",") if s.strip()]:
-        r = bench(args, shader)
-        plain = _ms(r["plain"])
-        step, render = _ms(r["step"]), _ms(r["render"])
-        both = _ms([a + b for a, b in zip(r["step"], r["render"])])
+        wall, cpu = bench(args, shader)
         tag = f"[{shader}]"
-        rows += [
-            (f"{tag} env.step, render_mode=None", plain, 1.0),
-            (f"{tag} env.step, render_mode=rgb_array, no render", step, step / plain),
-            (f"{tag} env.render() total", render, render / plain),
-            (f"{tag}   bird's-eye camera only", _ms(r["camera"]), _ms(r["camera"]) / plain),
-            (f"{tag}   panels + overlays + composition", _ms(r["panels"]), _ms(r["panels"]) / plain),
-            (f"{tag} step + render (RecordEpisode per step)", both, both / plain),
-        ]
-        if r["flythrough"]:
-            rows.append((f"{tag} one fly-through frame", _ms(r["flythrough"]), _ms(r["flythrough"]) / plain))
+
+        def row(name, key=None, values=None):
+            w = _ms(wall[key]) if key else _ms(values[0])
+            c = _ms(cpu[key]) if key else _ms(values[1])
+            rows.append((f"{tag} {name}", w, w / _ms(wall["plain"]), c, c / _ms(cpu["plain"])))
+
+        row("env.step, render_mode=None", "plain")
+        row("env.step, render_mode=rgb_array, no render", "step")
+        row("env.render() total", "render")
+        row("  bird's-eye camera only", "camera")
+        row("  panels + overlays + composition", "panels")
+        row("step + render (RecordEpisode per step)",
+            values=([a + b for a, b in zip(wall["step"], wall["render"])],
+                    [a + b for a, b in zip(cpu["step"], cpu["render"])]))
+        if wall["flythrough"]:
+            row("one fly-through frame", "flythrough")
 
     frame = f"{args.size + args.size // 16} x {args.size * 5 // 2}"
     print(f"\nGLEAM-Explore-v0 render cost, {args.scenes}, bird's-eye {args.size}^2 (frame {frame}), "
           f"{args.steps} steps, torch threads {args.threads}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} cpus")
+    try:
+        load = "load average %.1f" % os.getloadavg()[0]
+    except OSError:
+        load = ""
+    print(load)
     width = max(len(r[0]) for r in rows) + 2
-    print(f"{'stage':<{width}}{'median ms':>10}{'x plain step':>14}")
-    print("-" * (width + 24))
-    for name, ms, ratio in rows:
-        print(f"{name:<{width}}{ms:>10.1f}{ratio:>14.2f}")
-
+    print(f"{'stage':<{width}}{'wall ms':>9}{'x plain':>9}{'cpu ms':>9}{'x plain':>9}")
+    print("-" * (width + 36))
+    for name, w, wr, c, cr in rows:
+        print(f"{name:<{width}}{w:>9.1f}{wr:>9.2f}{c:>9.1f}{cr:>9.2f}")
 
 if __name__ == "__main__":
     main()

@@ -62,18 +62,19 @@ def depth_to_points(
     u = torch.arange(width, device=device, dtype=torch.float32) + 0.5
     v = torch.arange(height, device=device, dtype=torch.float32) + 0.5
 
-    # Camera-frame point in OpenGL axes: (x, -y, -z) of the OpenCV point.
-    x_gl = (u.view(1, 1, 1, width) - cx) / fx * depth
-    y_gl = -(v.view(1, 1, height, 1) - cy) / fy * depth
-    z_gl = -depth
-    camera_points = torch.stack((x_gl, y_gl, z_gl), dim=-1).view(batch, cameras, height * width, 3)
-    rotation, translation = pose[..., :3, :3], pose[..., :3, 3]
-    world = camera_points @ rotation.transpose(-1, -2) + translation.unsqueeze(-2)
+    # The OpenGL camera-frame point is depth * (a_u, b_v, -1) with a_u = (u - cx) / fx and
+    # b_v = -(v - cy) / fy, so world = t + depth * (a_u R[:, 0] + b_v R[:, 1] - R[:, 2]): the ray
+    # directions are sums of per-column and per-row terms, cheaper than a matmul per pixel.
+    a_u = ((u.view(1, 1, 1, width) - cx) / fx)[..., None]  # (B, C, 1, W, 1)
+    b_v = (-(v.view(1, 1, height, 1) - cy) / fy)[..., None]  # (B, C, H, 1, 1)
+    axes = pose[..., :3, :3].transpose(-1, -2)[:, :, None, None]  # (B, C, 1, 1, 3, 3): row k = axis k
+    direction = a_u * axes[..., 0, :] + (b_v * axes[..., 1, :] - axes[..., 2, :])  # (B, C, H, W, 3)
+    world = torch.addcmul(pose[:, :, None, None, :3, 3], depth[..., None], direction)
 
     valid = depth > 0
     if far_m is not None:
         valid &= depth <= far_m
-    return world.reshape(batch, cameras * height * width, 3), valid.reshape(batch, cameras * height * width)
+    return world.view(batch, cameras * height * width, 3), valid.view(batch, cameras * height * width)
 
 
 def add_depth_noise(

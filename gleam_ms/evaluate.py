@@ -712,7 +712,6 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
             real = len(batch)
             padded = batch + [batch[-1]] * (n_envs - real)
             scene_idxs = [ep.pool_index for ep in padded]
-            t0 = time.perf_counter()
             if scene_idxs != current_scenes:
                 try:
                     env.reset(seed=settings.seed, options={"reconfigure": True, "build_config_idxs": scene_idxs})
@@ -749,6 +748,7 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
             if settings.starts:
                 starts.save(starts_path)  # the folder always records the poses it used
             seeds = [episode_seed(settings.seed, ep.scene, ep.episode) for ep in padded]
+            t0 = time.perf_counter()  # per episode: reset + steps (building a scene is a per-scene cost)
             results = _run_batch(env, policy_obj, np.asarray(poses, np.float32), seeds, settings.budget)
             wall = (time.perf_counter() - t0) / real
             for b, ep in enumerate(batch):

@@ -22,7 +22,7 @@ import torch.nn.functional as F
 
 from gleam_ms.constants import FREE, FRONTIER, OCCUPIED, UNKNOWN
 
-__all__ = ["frontier_mask", "FrontierClusters", "frontier_clusters", "FRONTIER_VARIANTS"]
+__all__ = ["frontier_mask", "FrontierClusters", "frontier_clusters", "connected_components", "FRONTIER_VARIANTS"]
 
 FRONTIER_VARIANTS = ("yamauchi", "gleam_reference")
 
@@ -94,27 +94,36 @@ def connected_components(mask: torch.Tensor, connectivity: int = 8) -> torch.Ten
     """Label connected True regions of ``mask`` (B, H, W) bool -> (B, H, W) long.
 
     Each region gets the smallest row-major flat index (within its env) of its cells as its label;
-    cells outside the mask get ``H * W``. Method: every cell starts with its own index; repeat
-    "take the minimum label among the 4/8-neighbours in the mask" and two pointer-jumping steps
-    (``label <- label[label]``, which lets labels travel along chains of already merged cells instead of
-    one cell per round) until nothing changes.
+    cells outside the mask get ``H * W``. Method (Shiloach-Vishkin style, all cells in parallel): every
+    cell keeps a parent, initially itself. Each round, every cell takes the smallest parent among its
+    4/8-neighbours, and also hands it to its parent's parent ("hooking", which merges whole trees at
+    once instead of moving a label one cell per round), then parents are replaced by grandparents until
+    nothing changes ("pointer jumping"). Rounds stop when nothing changes; they grow with the log of
+    the region size rather than with its length (a 16k-cell spiral takes a few dozen).
     """
     if connectivity not in (4, 8):
         raise ValueError(f"connectivity must be 4 or 8, got {connectivity}")
     B, H, W = mask.shape
     none = H * W
-    index = torch.arange(H * W, device=mask.device).view(1, H, W).expand(B, H, W)
-    labels = torch.where(mask, index, none)
+    flat_mask = mask.reshape(B, H * W)
+    index = torch.arange(H * W, device=mask.device).expand(B, H * W)
+    parent = torch.where(flat_mask, index, none)
+    sentinel = torch.full((B, 1), none, dtype=torch.long, device=mask.device)
     while True:
-        updated = torch.where(mask, _neighbour_min(labels, connectivity, none), none)
-        flat = updated.view(B, H * W)
-        for _ in range(2):
-            jumped = torch.gather(flat, 1, flat.clamp(max=none - 1))
-            flat = torch.where(flat < none, torch.minimum(flat, jumped), flat)
-        updated = flat.view(B, H, W)
-        if torch.equal(updated, labels):
-            return labels
-        labels = updated
+        previous = parent
+        smallest = _neighbour_min(parent.view(B, H, W), connectivity, none).view(B, H * W)
+        smallest = torch.where(flat_mask, smallest, none)
+        # Hook: the parent of each cell adopts the smallest label seen next to the cell.
+        hooked = torch.cat((torch.minimum(parent, smallest), sentinel), dim=1)
+        hooked.scatter_reduce_(1, parent, smallest, "amin")
+        parent = hooked[:, :none]
+        while True:  # pointer jumping
+            jumped = torch.gather(torch.cat((parent, sentinel), dim=1), 1, parent)
+            if torch.equal(jumped, parent):
+                break
+            parent = jumped
+        if torch.equal(parent, previous):
+            return parent.view(B, H, W)
 
 
 def frontier_clusters(mask: torch.Tensor, connectivity: int = 8, min_size: int = 1) -> FrontierClusters:

@@ -20,9 +20,10 @@ call (a grazing ray must not erase the wall it just saw); values are clamped. Po
 are never hits; their rays are clipped at the grid border (whose cell they pass) and still carve what
 lies inside. Rays that only clear space (to out-of-band points and to points beyond the grid) end on
 whole areas of floor or ceiling, tens of thousands of cells; they are thinned to the farthest endpoint
-per azimuth bin around the sensor, with about one bin per cell of circumference at the farthest
-endpoint, so that the kept rays still pass through every cell the others would have crossed (to within
-the bin width) at a few percent of the cost.
+per azimuth bin around the sensor (two bins per cell of circumference at the farthest endpoint), and
+dropped where a hit ray of the same bin reaches as far; the kept rays still pass through nearly every
+cell the others would have crossed (a rare cell at the rim may wait for the next keyframe) at a few
+percent of the cost, and in a closed room none are left.
 
 Defaults are OctoMap's sensor model (hit p=0.7 -> +0.85, miss p=0.4 -> -0.4, clamp p in [0.12, 0.97]
 -> [-2, 3.5]) with a dead band for "unknown": a cell is occupied above +0.4 and free below -0.2, so one
@@ -246,28 +247,28 @@ class OccupancyGrid:
 
         # Endpoints are deduplicated on dense per-cell masks (cheaper than sorting 4x256^2 keys).
         hit = _mark_where(key, active & in_band, padded.size)
-        stop_at = _mark_where(key, active & ~in_band, padded.size) if carve_free_from_out_of_band else None
-        beyond = bool((hit & padded.ring).any()) or (stop_at is not None and bool((stop_at & padded.ring).any()))
+        stop_at = _mark_where(key, active & ~in_band & carve_free_from_out_of_band, padded.size)
+        beyond = bool(((hit | stop_at) & padded.ring).any())
         hit &= ~padded.ring
-        ray_keys = [hit.nonzero()[:, 0]]
-        ray_passes_end = [torch.zeros_like(ray_keys[0], dtype=torch.bool)]
+        stop_at &= ~padded.ring
 
-        # Rays that only clear space: to out-of-band points (if asked) and to points beyond the grid,
-        # pulled back to the border, whose cell they pass.
+        # Rays to points beyond the grid are pulled back to the border, whose cell they pass.
         pass_at = torch.zeros_like(hit)
         if beyond:
-            outside = active & padded.ring[key]
-            if not carve_free_from_out_of_band:
-                outside &= in_band
+            outside = active & padded.ring[key] & (in_band | carve_free_from_out_of_band)
             env, index = torch.nonzero(outside, as_tuple=True)
-            border, _ = _clip_to_grid(sensor_units[env], points[env, index, :2] / self.cell_size_m
-                                      - self.origin_xy[env] / self.cell_size_m, H, W)
+            end_units = (points[env, index, :2] - self.origin_xy[env]) / self.cell_size_m
+            border, _ = _clip_to_grid(sensor_units[env], end_units, H, W)
             border = torch.clamp(torch.floor(border), min=padded.low + 1, max=padded.high - 1).long()
             pass_at[padded.env_base[env] + border[:, 0] * (W + 2) + border[:, 1]] = True
             pass_at &= ~hit
-        if stop_at is not None or beyond:
-            stop_at = (stop_at & ~(hit | pass_at | padded.ring)) if stop_at is not None else torch.zeros_like(hit)
-            clear_keys = torch.cat((pass_at.nonzero()[:, 0], stop_at.nonzero()[:, 0]))
+        stop_at &= ~(hit | pass_at)
+
+        # One ray per hit cell; the rays that only clear space are thinned (see _clearing_rays).
+        ray_keys = [hit.nonzero()[:, 0]]
+        ray_passes_end = [torch.zeros_like(ray_keys[0], dtype=torch.bool)]
+        clear_keys = torch.cat((pass_at.nonzero()[:, 0], stop_at.nonzero()[:, 0]))
+        if clear_keys.numel():
             chosen = self._clearing_rays(clear_keys, ray_keys[0], sensor_units, padded)
             ray_keys.append(clear_keys[chosen])
             ray_passes_end.append(pass_at[clear_keys[chosen]])
@@ -279,13 +280,13 @@ class OccupancyGrid:
         passed[:-1] = ray_index[1:] == ray_index[:-1]
         passed[-1:] = False
         passed |= endpoint_passed[ray_index]  # ... and the last where the ray runs on beyond the grid
-        miss_keys = padded.env_base[ray_env[ray_index[passed]]] + row[passed] * (W + 2) + col[passed]
-        miss = _mark(miss_keys, padded.size, self.device) & ~hit
+        miss_keys = padded.env_base[ray_env][ray_index] + row * (W + 2) + col
+        miss = _mark_where(miss_keys, passed, padded.size) & ~hit
 
         update = torch.where(hit, self.log_odds_hit, torch.where(miss, self.log_odds_miss, 0.0))
         self.log_odds += padded.interior(update)
         self.log_odds.clamp_(*self.clamp)
-        return padded.interior(hit)
+        return padded.interior(hit).contiguous()
 
     def _clearing_rays(
         self, clear_keys: torch.Tensor, hit_keys: torch.Tensor, sensor_units: torch.Tensor, padded: "_PaddedGrid"
@@ -293,19 +294,24 @@ class OccupancyGrid:
         """Which clearing endpoints (padded keys) get a ray: (n,) bool.
 
         Out-of-band endpoints cover whole areas of floor or ceiling. Per (env, azimuth bin around the
-        sensor; about one bin per cell of circumference at the farthest endpoint) only the farthest
-        gets a ray, and only if no hit ray of that bin reaches as far (in a closed room the floor ends
-        at the walls, whose rays clear it already).
+        sensor; two bins per cell of circumference at the farthest endpoint, so that the 8-connected
+        rays leave no gaps between them) only the farthest gets a ray, and only if it lies beyond every
+        hit cell seen in that bin (in a closed room the floor ends at the walls, whose rays clear it).
         """
         B = self.num_envs
         clear_env, azimuth, distance = padded.polar(clear_keys, sensor_units)
         if distance.numel() == 0:
             return torch.zeros(0, dtype=torch.bool, device=self.device)
-        hit_env, hit_azimuth, hit_distance = padded.polar(hit_keys, sensor_units)
-        bins = max(8, math.ceil(2 * math.pi * float(distance.max())))
+        bins = max(8, math.ceil(4 * math.pi * float(distance.max())))
         group = clear_env * bins + _azimuth_bin(azimuth, bins)
-        hit_group = hit_env * bins + _azimuth_bin(hit_azimuth, bins)
-        reach = torch.zeros(B * bins, device=self.device).scatter_reduce_(0, hit_group, hit_distance, "amax")
+        reach = torch.zeros(B * bins, device=self.device)
+        hit_env, first_bin, bin_count, hit_distance = padded.angular_extent(hit_keys, sensor_units, bins)
+        if hit_env.numel():
+            # Spread every hit cell's distance over all the bins its square covers.
+            owner = torch.repeat_interleave(torch.arange(hit_env.shape[0], device=self.device), bin_count)
+            offset = torch.arange(owner.shape[0], device=self.device) - (torch.cumsum(bin_count, 0) - bin_count)[owner]
+            covered = hit_env[owner] * bins + (first_bin[owner] + offset) % bins
+            reach.scatter_reduce_(0, covered, hit_distance[owner], "amax")
         farthest = reach.clone().scatter_reduce_(0, group, distance, "amax")
         return (distance >= farthest[group]) & (distance > reach[group] + 1.0)
 
@@ -340,17 +346,28 @@ class _PaddedGrid:
         offset = torch.stack((i, j), dim=1).to(torch.float32) + 0.5 - sensor_units[env]
         return env, torch.atan2(offset[:, 1], offset[:, 0]), offset.norm(dim=1)
 
+    def angular_extent(
+        self, keys: torch.Tensor, sensor_units: torch.Tensor, bins: int
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Azimuth bins covered by the squares of cells ``keys``: (env, first bin, bin count, distance).
+
+        Corner azimuths are taken relative to the centre's, so squares across the -pi/pi cut work.
+        """
+        env, azimuth, distance = self.polar(keys, sensor_units)
+        _, i, j = self.split(keys)
+        corners = torch.tensor([[0.0, 0.0], [0.0, 1.0], [1.0, 0.0], [1.0, 1.0]], device=keys.device)
+        offset = torch.stack((i, j), dim=1).to(torch.float32)[:, None] + corners - sensor_units[env][:, None]
+        relative = torch.atan2(offset[..., 1], offset[..., 0]) - azimuth[:, None]
+        relative = torch.remainder(relative + math.pi, 2 * math.pi) - math.pi
+        scale = bins / (2 * math.pi)
+        first = torch.floor((azimuth + relative.min(1).values + math.pi) * scale).long()
+        last = torch.floor((azimuth + relative.max(1).values + math.pi) * scale).long()
+        return env, first % bins, (last - first + 1).clamp(1, bins), distance
+
 
 def _azimuth_bin(azimuth: torch.Tensor, bins: int) -> torch.Tensor:
     """Bin 0..bins-1 of azimuths in [-pi, pi]."""
     return ((azimuth + math.pi) * (bins / (2 * math.pi))).long().clamp(0, bins - 1)
-
-
-def _mark(keys: torch.Tensor, size: int, device: torch.device) -> torch.Tensor:
-    """(size,) bool mask, True at ``keys`` (duplicates allowed)."""
-    mask = torch.zeros(size, dtype=torch.bool, device=device)
-    mask[keys] = True
-    return mask
 
 
 def _mark_where(keys: torch.Tensor, select: torch.Tensor, size: int) -> torch.Tensor:

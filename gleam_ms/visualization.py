@@ -505,8 +505,7 @@ def label_panel(panel: torch.Tensor, label: str, font_size: int = 14) -> torch.T
 
 def compose_frame(birdseye: torch.Tensor, map_panel: torch.Tensor, ego_panel: torch.Tensor,
                   depth_panels: Sequence[torch.Tensor], header: torch.Tensor,
-                  depth_labels: Sequence[str] = ("front", "left", "back", "right"),
-                  gap: int = 0) -> torch.Tensor:
+                  depth_labels: Sequence[str] = ("front", "left", "back", "right")) -> torch.Tensor:
     """The fixed frame layout; S is the bird's-eye edge (its height).
 
     ::
@@ -526,19 +525,25 @@ def compose_frame(birdseye: torch.Tensor, map_panel: torch.Tensor, ego_panel: to
     b, s, sw, _ = birdseye.shape
     half, quarter = s // 2, s // 4
     device = birdseye.device
-    mp = fit_image(map_panel.to(device), s, sw)
-    ego = fit_image(ego_panel.to(device), half, 2 * quarter)
-    tiles = [fit_image(d.to(device), quarter, quarter, mode="area") for d in depth_panels]
-    while len(tiles) < 4:
-        tiles.append(torch.zeros((b, quarter, quarter, 3), dtype=torch.uint8, device=device))
-    tiles = [label_panel(t.clone(), lab, font_size=max(9, quarter // 10)) for t, lab in zip(tiles, depth_labels)]
-    depth_grid = torch.cat([torch.cat(tiles[:2], 2), torch.cat(tiles[2:4], 2)], 1)
-    right = torch.cat([ego, depth_grid], 1)
-    if right.shape[1] < s:  # odd sizes
-        pad = torch.zeros((b, s - right.shape[1], right.shape[2], 3), dtype=torch.uint8, device=device)
-        right = torch.cat([right, pad], 1)
-    body = torch.cat([birdseye, mp, right[:, :s]], 2)
     head = header.to(device)
-    if head.shape[2] != body.shape[2]:
-        head = fit_image(head, head.shape[1], body.shape[2])
-    return torch.cat([head, body], 1)
+    hh = head.shape[1]
+    width = sw + sw + 2 * quarter
+    if head.shape[2] != width:
+        head = fit_image(head, hh, width)
+    out = torch.empty((b, hh + s, width, 3), dtype=torch.uint8, device=device)
+    out[:, :hh] = head
+    body = out[:, hh:]
+    body[:, :, :sw] = birdseye
+    body[:, :, sw:2 * sw] = fit_image(map_panel.to(device), s, sw)
+    right = body[:, :, 2 * sw:]
+    right[:] = torch.tensor(COLORS["background"], dtype=torch.uint8, device=device)
+    right[:, :half] = fit_image(ego_panel.to(device), half, 2 * quarter)
+    for k in range(4):
+        r, c = divmod(k, 2)
+        top, left = half + r * quarter, c * quarter
+        if k < len(depth_panels):
+            tile = fit_image(depth_panels[k].to(device), quarter, quarter, mode="area").clone()
+            if k < len(depth_labels):
+                label_panel(tile, depth_labels[k], font_size=max(9, quarter // 10))
+            right[:, top:top + quarter, left:left + quarter] = tile
+    return out

@@ -52,8 +52,9 @@ class ExploreRenderingMixin:
     render_shader_pack: str = "minimal"
     """Shader of the bird's-eye camera. Looking straight down, the lit ``default`` shader looks almost the same
     as the unlit ``minimal`` one and costs about 3x as much on CPU (see docs/video.md)."""
-    render_background = (24, 26, 30)
-    """Colour that replaces the empty (pure black, ``minimal`` shader) background of the bird's-eye render."""
+    render_background = None
+    """An RGB colour to replace the empty (pure black with the ``minimal`` shader) background of the bird's-eye
+    render, or None to keep it (saves a pass over the image)."""
 
     # ------------------------------------------------------------------ camera
     def _render_scene_geometries(self) -> list:
@@ -210,7 +211,8 @@ class ExploreRenderingMixin:
         self._render_world_polylines(bev, view, trajectories, vis.COLORS["trajectory"], thick)
         starts = [t[:1] if t is not None and len(t) else None for t in trajectories]
         start_pts, n = vis.pad_polylines(starts, device=bev.device)
-        vis.draw_markers(bev, view.world_to_pixel(start_pts[:, 0]), vis.COLORS["start"], thick + 1, mask=n > 0)
+        away = (start_pts[:, 0] - agent_xy.to(bev.device).float()).norm(dim=-1) > 0.3  # don't cover the drone
+        vis.draw_markers(bev, view.world_to_pixel(start_pts[:, 0]), vis.COLORS["start"], thick + 1, mask=(n > 0) & away)
         goal_uv = view.world_to_pixel(self.goal_xy.to(bev.device).float())
         moving = (self.goal_xy - agent_xy.to(self.goal_xy.device)).norm(dim=-1) > 1e-3
         vis.draw_markers(bev, goal_uv, vis.COLORS["goal"], max(6.0, s / 60), kind="ring", mask=moving.to(bev.device))

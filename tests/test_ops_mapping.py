@@ -145,6 +145,24 @@ def test_out_of_band_points_carve_free_space_only_when_asked():
     assert torch.all(quiet.log_odds == 0)
 
 
+def test_floor_seen_all_around_clears_the_whole_disc():
+    # Floor points on an annulus 1.5..3 m around the sensor (no walls): the thinned clearing rays must
+    # still free every cell well inside (nearly all up to the rim), and nothing beyond.
+    grid = OccupancyGrid(1, (80, 80))
+    ii, jj = torch.meshgrid(torch.arange(80), torch.arange(80), indexing="ij")
+    centres = torch.stack((ii, jj), -1).reshape(-1, 2).float() * 0.1 + 0.05
+    sensor = torch.tensor([[4.05, 4.05]])
+    distance = (centres - sensor).norm(dim=1)
+    floor = centres[(distance >= 1.5) & (distance <= 3.0)]
+    points = torch.cat((floor, torch.zeros(len(floor), 1)), 1)[None]
+    hits = grid.integrate(points, torch.ones(1, len(floor), dtype=torch.bool), sensor, 1.5)
+    state = grid.state()[0].reshape(-1)
+    assert not hits.any()
+    assert torch.all(state[distance < 2.7] == FREE)
+    assert (state[distance < 2.85] == FREE).float().mean() > 0.995
+    assert torch.all(state[distance > 3.05] == UNKNOWN)
+
+
 def test_log_odds_updates_are_deduplicated_and_contrary_evidence_flips_cells():
     grid = OccupancyGrid(1, (20, 20))
     sensor = torch.tensor([[0.05, 0.05]])

@@ -130,6 +130,20 @@ def test_vacuum_goes_straight_when_safe_and_turns_by_9_degree_multiples_when_blo
     assert float(policy.act(None, env)[0, 2]) != 0.0
 
 
+def test_first_safe_goal_replays_the_task_planner():
+    from gleam_ms.policies.base import first_safe_goal, own_traversable
+
+    state = room_map(60, 30)
+    state[30:33, 2:8] = UNKNOWN  # an unseen pocket off one wall, x in [3.0, 3.3) m
+    env = FakeEnv(state, agent_xy=(1.05, 0.55))
+    loose, safe = own_traversable(env), own_traversable(env, 1, unknown_is_obstacle=True)
+    assert loose[0, 31, 9] and not safe[0, 31, 9]  # next to the pocket: plannable, but not safe
+    candidates = torch.tensor([[[50, 5], [20, 5]]])  # far (past the pocket, along the wall), then nearer
+    cell, found, index = first_safe_goal(env, candidates, torch.ones(1, 2, dtype=torch.bool), safe)
+    # the task's shortest path to (50, 5) hugs the wall and the pocket: rejected; (20, 5) is fine
+    assert bool(found[0]) and int(index[0]) == 1 and cell[0].tolist() == [20, 5]
+
+
 def corridor_map():
     """Two frontiers along a corridor of known-free cells: near one at x = 1.5 m, far one at x = 9.0 m."""
     state = np.full((120, 30), OCCUPIED, np.uint8)

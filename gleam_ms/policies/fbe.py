@@ -5,20 +5,24 @@ Everything is computed on the agent's *own* global map, batched over envs:
 1. **Frontiers.** :func:`gleam_ms.frontier.frontier_mask` (free cells next to unknown ones), grouped with
    :func:`gleam_ms.frontier.frontier_clusters`; clusters smaller than ``min_cluster_cells`` are noise and
    ignored.
-2. **Reachability.** The traversable cells are those the task's planner may use (known free, away from
-   known obstacles by the drone radius) with ``margin_cells`` of extra clearance.
-   :func:`gleam_ms.planning.geodesic_distance` from the agent gives the path length to every cell. A frontier
-   cell is a *goal candidate* when it, or one of its 8 neighbours, is traversable and reachable (frontier
-   cells hugging a wall are often inside the inflated obstacle while the cell next to them is not).
-3. **Choice.** The goal is the candidate with the smallest geodesic distance, i.e. the nearest cell of the
-   nearest reachable frontier cluster, skipping blacklisted cells and candidates closer than
-   ``min_goal_distance_m`` (a frontier that close survived the keyframe just taken there: it cannot be seen
-   from the navigable space, so it is blacklisted for good).
-4. **Waypoint.** When the goal lies beyond the action range (``|forward|, |left| <= translation_range_m`` in
-   the agent frame) or the path limit ``max_path_length_m``, the policy flies to the farthest cell of the
-   geodesic path that is still within both.
-5. **Blacklist.** When the task rejects a goal, a disc of ``blacklist_radius_m`` around the frontier cell
-   aimed at is blacklisted for the rest of the episode.
+2. **Safe cells.** Known-free cells farther than the drone radius plus ``margin_cells`` from known
+   obstacles *and from unknown cells*. The task's planner only keeps clear of known obstacles, but the
+   unknown cells a frontier borders are often obstacles the cameras have not seen yet, and the collision
+   check uses the real scene: flying onto a frontier cell would end many episodes. (When these rules
+   leave the agent no room at all, the planner's own rule is used for that step.)
+3. **Choice.** :func:`gleam_ms.planning.geodesic_distance` over the safe cells; a frontier cell's cost is
+   the distance of the nearest safe cell within ``radius`` cells of it (the clearance + 1), and the goal
+   is the frontier of least cost, i.e. the nearest reachable frontier cluster. Blacklisted cells and
+   frontiers whose approach is closer than ``min_goal_distance_m`` are skipped (a frontier that close
+   survived the keyframe just taken next to it: it cannot be seen from the navigable space, so it is
+   blacklisted for good).
+4. **Waypoint.** The policy flies along the geodesic path to the farthest cell still within the action
+   range (``|forward|, |left| <= translation_range_m`` in the agent frame) and the 20 m path limit. The task
+   re-plans that goal with its own rules, so the candidates (that cell, then nearer cells of the same path
+   down to its first step) are replayed through :func:`gleam_ms.navigation.plan_moves` and the first whose
+   task path stays on safe cells is flown to.
+5. **Blacklist.** When the task rejects a goal, or no candidate is safe, a disc of ``blacklist_radius_m``
+   (plus the approach radius) around the frontier cell aimed at is blacklisted for the episode.
 
 With no candidate left the agent stays where it is (exploration of its own map is complete).
 """

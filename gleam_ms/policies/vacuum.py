@@ -1,11 +1,11 @@
 """Vacuum baseline: fly straight while it is safe; when blocked, turn by a random multiple of 9 degrees.
 
 The robot-vacuum heuristic of Chen et al. (the paper's "Vacuum", Sec. 5) on this task's long-term goal
-actions. "Safe" is judged on the agent's own map, the way the task's planner judges it: a straight run
-is safe while it stays on known-free cells away from known obstacles (drone radius plus
-``margin_cells``). With ``terminate_on_collision`` a real collision ends the episode, so "blocked" here
-means: the straight run ahead is shorter than ``min_forward_m``, or the last goal was rejected or
-collided.
+actions. "Safe" is judged on the agent's own map: a straight run is safe while it stays on known-free
+cells farther than the drone radius plus ``margin_cells`` from known obstacles and from unknown cells
+(unseen space may hide obstacles, and the task's collision check uses the real scene). With
+``terminate_on_collision`` a real collision ends the episode, so "blocked" here means: the straight run
+ahead is shorter than ``min_forward_m``, or the last goal was rejected or collided.
 
 Per step and env:
 
@@ -14,6 +14,12 @@ Per step and env:
 2. Blocked: turn by ``k * 9`` degrees, ``k`` drawn uniformly from the turns whose straight run is at least
    ``min_forward_m`` (equivalently: draw random 9-degree multiples until one is safe), and fly that run in
    the same keyframe. If no heading is safe, turn in place by a random multiple.
+3. The task plans its own grid path to the goal, which may leave the straight line; the run is shortened
+   (to 70, 45, 25 % or one cell) until that path, replayed with :func:`gleam_ms.navigation.plan_moves`,
+   stays on safe cells. If none does, the agent only turns and picks a new direction next step.
+
+With ``goal_cell`` actions (which keep the heading) "straight ahead" is the direction of the last accepted
+move.
 """
 
 from __future__ import annotations
