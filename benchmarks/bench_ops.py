@@ -12,7 +12,8 @@ Prints one table of median milliseconds:
 * growth with the batch size B (1, 4, 16) and the grid size (128, 256, 512).
 
 Methods are interleaved repetition by repetition, so a busy machine slows them alike and the ratios
-stay meaningful.
+stay meaningful. Two tables: process CPU time (what the op costs, steady on a shared machine; with one
+torch thread it is the compute time) and wall-clock time.
 """
 
 from __future__ import annotations
@@ -92,17 +93,19 @@ def box_room_depth(eye, room_min, room_max, ceiling, size=256):
 
 
 # ------------------------------------------------------------------------------------------- timing
-def timed(functions: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
-    """Median milliseconds of each function, interleaved repetition by repetition (after one warm-up)."""
-    samples: dict[str, list[float]] = {name: [] for name in functions}
-    for name, fn in functions.items():
+def timed(functions: dict[str, Callable[[], object]], repeats: int) -> dict[str, tuple[float, float]]:
+    """Median (CPU, wall) milliseconds of each function, interleaved repetition by repetition."""
+    cpu: dict[str, list[float]] = {name: [] for name in functions}
+    wall: dict[str, list[float]] = {name: [] for name in functions}
+    for fn in functions.values():  # warm-up
         fn()
     for _ in range(repeats):
         for name, fn in functions.items():
-            start = time.perf_counter()
+            start_cpu, start_wall = time.process_time(), time.perf_counter()
             fn()
-            samples[name].append(time.perf_counter() - start)
-    return {name: 1000.0 * statistics.median(values) for name, values in samples.items()}
+            cpu[name].append(time.process_time() - start_cpu)
+            wall[name].append(time.perf_counter() - start_wall)
+    return {name: (1000.0 * statistics.median(cpu[name]), 1000.0 * statistics.median(wall[name])) for name in functions}
 
 
 def scipy_baseline(traversable: np.ndarray, starts: np.ndarray) -> np.ndarray:
@@ -180,20 +183,26 @@ def main() -> None:
 
     rows = []
     for batch, grid in ((1, 256), (4, 256), (16, 256), (1, 128), (1, 512)):
-        update, ego, wall_cells = map_update_case(batch, grid, args.device)
+        update, ego, _ = map_update_case(batch, grid, args.device)
         times = timed({"update": update, "ego": ego}, args.repeats)
-        geo = timed(geodesic_case(batch, grid, args.device), max(3, args.repeats // (2 if batch * grid > 1024 else 1)))
-        rows.append((batch, grid, times["update"], times["ego"], geo["sweep"], geo["auto"], geo["scipy"], wall_cells))
+        geodesic_repeats = max(3, args.repeats // (3 if batch * grid > 1024 else 1))
+        times.update(timed(geodesic_case(batch, grid, args.device), geodesic_repeats))
+        rows.append((batch, grid, times))
 
     header = ("B", "grid", "map update", "ego+frontier", "geo sweep", "geo auto", "scipy", "scipy/sweep", "scipy/auto")
-    print(" | ".join(f"{h:>12}" for h in header))
-    for batch, grid, update, ego, sweep, auto, scipy_ms, _ in rows:
-        cells = (batch, grid, f"{update:.2f}", f"{ego:.2f}", f"{sweep:.1f}", f"{auto:.1f}", f"{scipy_ms:.1f}",
-                 f"{scipy_ms / sweep:.2f}", f"{scipy_ms / auto:.2f}")
-        print(" | ".join(f"{c:>12}" for c in cells))
-    print("map update = depth_to_points + integrate of 4 x 256^2 depth per env; ego = 128^2 crop incl. global "
-          "frontiers; geo = 8-connected geodesic distance field on a synthetic house, scipy = vectorised graph "
-          "build + csgraph.dijkstra per env.")
+    for kind, column in (("CPU time", 0), ("wall time", 1)):
+        print(f"\n{kind}, ms")
+        print(" | ".join(f"{h:>12}" for h in header))
+        for batch, grid, t in rows:
+            value = {name: pair[column] for name, pair in t.items()}
+            cells = (batch, grid, f"{value['update']:.2f}", f"{value['ego']:.2f}", f"{value['sweep']:.1f}",
+                     f"{value['auto']:.1f}", f"{value['scipy']:.1f}", f"{value['scipy'] / value['sweep']:.2f}",
+                     f"{value['scipy'] / value['auto']:.2f}")
+            print(" | ".join(f"{c:>12}" for c in cells))
+    print("\nmap update = depth_to_points + integrate of 4 x 256^2 depth per env (box room, carving on); "
+          "ego = 128^2 rotated crop incl. frontiers on the global map; geo = exact 8-connected geodesic "
+          "distance field on a synthetic house (sweep = torch line sweeps, auto = SciPy Dijkstra on one "
+          "block-diagonal graph for CPU tensors); scipy = vectorised graph build + csgraph.dijkstra per env.")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,5 @@
-"""ManiSkill tasks of gleam-ms (installed as ``gleam_ms.tasks``)."""
+"""ManiSkill tasks of gleam-ms (installed as ``gleam_ms.tasks``); importing registers them."""
 
-try:  # DEVTEMP
-    from gleam_ms.tasks.explore import GleamExploreEnv
-except ModuleNotFoundError as _err:  # pragma: no cover
-    if "gleam_ms" not in str(_err):
-        raise
-    GleamExploreEnv = None
+from gleam_ms.tasks.explore import GleamExploreEnv
 
 __all__ = ["GleamExploreEnv"]
