@@ -17,6 +17,7 @@ test: setup
 bench: setup
 	$(PY) benchmarks/bench_step.py
 	$(PY) benchmarks/bench_ops.py
+	$(PY) benchmarks/bench_render.py
 
 device-check: setup
 	$(PY) scripts/device_check.py

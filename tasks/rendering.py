@@ -51,7 +51,7 @@ class ExploreRenderingMixin:
     """Depth mapped to the brightest colour of the depth panels."""
     render_shader_pack: str = "minimal"
     """Shader of the bird's-eye camera. Looking straight down, the lit ``default`` shader looks almost the same
-    as the unlit ``minimal`` one and costs about 3x as much on CPU (see docs/video.md)."""
+    as the unlit ``minimal`` one and its camera costs about 2.5x as much on CPU (see docs/video.md)."""
     render_background = None
     """An RGB colour to replace the empty (pure black with the ``minimal`` shader) background of the bird's-eye
     render, or None to keep it (saves a pass over the image)."""
