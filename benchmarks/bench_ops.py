@@ -124,7 +124,8 @@ def scipy_baseline(traversable: np.ndarray, starts: np.ndarray) -> np.ndarray:
             rows.append(index[a][ok])
             cols.append(index[b][ok])
             weights.append(np.full(int(ok.sum()), cost))
-        graph = coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(H * W, H * W))
+        edges = (np.concatenate(rows), np.concatenate(cols))
+        graph = coo_matrix((np.concatenate(weights), edges), shape=(H * W, H * W))
         out.append(dijkstra(graph.tocsr(), directed=False, indices=index[tuple(start)]).reshape(H, W))
     return np.stack(out)
 
@@ -173,7 +174,8 @@ def geodesic_case(batch: int, grid: int, device: str):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (the CPU is shared: 1 is steadier)")
+    parser.add_argument("--threads", type=int, default=1,
+                        help="torch.set_num_threads (the CPU is shared: 1 is steadier)")
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--device", default="cpu")
     args = parser.parse_args()
@@ -201,8 +203,9 @@ def main() -> None:
             print(" | ".join(f"{c:>12}" for c in cells))
     print("\nmap update = depth_to_points + integrate of 4 x 256^2 depth per env (box room, carving on); "
           "ego = 128^2 rotated crop incl. frontiers on the global map; geo = exact 8-connected geodesic "
-          "distance field on a synthetic house (sweep = torch line sweeps, auto = SciPy Dijkstra on one "
-          "block-diagonal graph for CPU tensors); scipy = vectorised graph build + csgraph.dijkstra per env.")
+          "distance field on a synthetic house (sweep = torch line sweeps, auto = what geodesic_distance "
+          "picks for CPU tensors: SciPy Dijkstra, one compiled call per env); scipy = a plain vectorised graph "
+          "build + csgraph.dijkstra per env.")
 
 
 if __name__ == "__main__":

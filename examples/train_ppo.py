@@ -43,11 +43,12 @@ class Args:
     policy_device: str = field(default="auto", metadata={"help": "torch device of the policy ('auto', 'cpu', 'cuda')"})
     torch_threads: int = field(default=2, metadata={"help": "torch threads of the trainer process"})
     quick: bool = field(default=False, metadata={"help": "smoke-test settings that finish in <= 10 min on 2 CPU "
-                                                         "cores (2 envs, 64x64 cameras, n_steps 64, 768 steps); "
+                                                         "cores (2 envs, 64x64 cameras, 16-step episodes, n_steps 64, 512 steps); "
                                                          "flags given explicitly still win"})
     resume: Optional[str] = field(default=None, metadata={"help": "continue from a checkpoint (zip, json or "
                                                                   "checkpoint dir): weights, Adam state, step "
-                                                                  "counter and trainer RNGs"})
+                                                                  "counter and trainer RNGs; the run's saved "
+                                                                  "arguments are the defaults"})
     init_from: Optional[str] = field(default=None, metadata={"help": "start from these weights and Adam state with a "
                                                                      "fresh step counter (curriculum stage 2)"})
     checkpoint_freq: int = field(default=20_000, metadata={"help": "save a checkpoint every this many env steps"})
@@ -102,7 +103,7 @@ class Args:
                                                                       "(reference: 0.05; off)"})
 
 
-QUICK = dict(num_envs=2, camera_size=64, n_steps=64, batch_size=64, n_epochs=2, total_timesteps=768,
+QUICK = dict(num_envs=2, camera_size=64, n_steps=64, batch_size=64, n_epochs=2, total_timesteps=512,
              checkpoint_freq=256, max_episode_steps=16)
 
 
@@ -121,10 +122,22 @@ def parse_args(argv: Optional[list[str]] = None) -> Args:
             parser.add_argument(flag, type=kind, default=None, metavar=kind.__name__.upper(),
                                 help=f"{help_text} (default: {f.default})")
     given = {k: v for k, v in vars(parser.parse_args(argv)).items() if v is not None}
-    values = {**(QUICK if given.get("quick") else {}), **given}
+    # On --resume, the checkpoint's own arguments are the defaults (flags given now still win).
+    saved = _checkpoint_args(given["resume"], parser) if given.get("resume") else {}
+    values = {**(QUICK if given.get("quick") else {}), **saved, **given}
     args = Args(**values)
     validate(args, parser)
     return args
+
+
+def _checkpoint_args(path: str, parser: argparse.ArgumentParser) -> dict:
+    from gleam_ms.rl.checkpoints import CheckpointError, resolve_checkpoint
+    try:
+        _, meta = resolve_checkpoint(path)
+    except CheckpointError as err:
+        parser.error(f"--resume: {err}")
+    names = {f.name for f in dataclasses.fields(Args)} - {"resume", "init_from", "quick"}
+    return {k: v for k, v in meta.get("args", {}).items() if k in names}
 
 
 def validate(args: Args, parser: argparse.ArgumentParser) -> None:

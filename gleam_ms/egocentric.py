@@ -18,8 +18,6 @@ rounding ambiguity) and cheaper.
 
 from __future__ import annotations
 
-from typing import Union
-
 import torch
 
 from gleam_ms.constants import FRONTIER, UNKNOWN

@@ -95,11 +95,11 @@ def connected_components(mask: torch.Tensor, connectivity: int = 8) -> torch.Ten
 
     Each region gets the smallest row-major flat index (within its env) of its cells as its label;
     cells outside the mask get ``H * W``. Method (Shiloach-Vishkin style, all cells in parallel): every
-    cell keeps a parent, initially itself. Each round, every cell takes the smallest parent among its
-    4/8-neighbours, and also hands it to its parent's parent ("hooking", which merges whole trees at
-    once instead of moving a label one cell per round), then parents are replaced by grandparents until
-    nothing changes ("pointer jumping"). Rounds stop when nothing changes; they grow with the log of
-    the region size rather than with its length (a 16k-cell spiral takes a few dozen).
+    cell keeps a parent, initially itself. Each round, every cell takes the smallest parent among itself
+    and its 4/8-neighbours and also hands that value to its parent ("hooking": the parent then passes
+    it on to its whole tree, instead of a label moving one cell per round), then parents are replaced
+    by grandparents until that changes nothing ("pointer jumping"). Rounds stop when nothing changes;
+    a 16k-cell spiral, which needs ~500 rounds of plain label propagation, takes 3.
     """
     if connectivity not in (4, 8):
         raise ValueError(f"connectivity must be 4 or 8, got {connectivity}")

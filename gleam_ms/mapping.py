@@ -72,46 +72,39 @@ def bresenham_cells(
         raise ValueError(f"start and end must both be (R, 2), got {tuple(start.shape)} and {tuple(end.shape)}")
     if start.dtype != torch.long or end.dtype != torch.long:
         raise ValueError(f"start and end must be long tensors, got {start.dtype} and {end.dtype}")
-    ray_index, row, col = _bresenham(start, end, max_cells)
-    return ray_index, torch.stack((row, col), dim=1)
+    row, col, step, length = _bresenham_padded(start, end)
+    keep = step <= length[:, None]
+    if max_cells is not None:
+        keep &= step < max_cells
+    ray_index = torch.nonzero(keep)[:, 0]
+    return ray_index, torch.stack((row[keep], col[keep]), dim=1).long()
 
 
-def _bresenham(
-    start: torch.Tensor, end: torch.Tensor, max_cells: Optional[int] = None
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Core of :func:`bresenham_cells`: (ray_index, row, col), each (N,) long."""
+def _bresenham_padded(
+    start: torch.Tensor, end: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Core of :func:`bresenham_cells` on a (R, K) block, K = longest ray + 1, with no per-cell gathers.
+
+    Returns row, col (R, K) int32, step (1, K) int32 and the major-axis length L (R,) int32 of every
+    ray (int32 halves the memory traffic; grids are far below 2^31 cells); entries with step > L
+    repeat the ray's last cell (padding, still a valid cell).
+    """
+    start, end = start.to(torch.int32), end.to(torch.int32)
     delta = end - start
     magnitude = delta.abs()
-    major_len, minor_len = magnitude.max(dim=1).values, magnitude.min(dim=1).values
-    row_major = (magnitude[:, 0] >= magnitude[:, 1]).long()
+    length, minor_length = magnitude.max(dim=1).values, magnitude.min(dim=1).values
+    row_major = magnitude[:, 0] >= magnitude[:, 1]
     sign = torch.sign(delta)
-    counts = major_len + 1
-    if max_cells is not None:
-        counts = counts.clamp(max=max_cells)
-    first = torch.cumsum(counts, 0) - counts
-    # Per-ray coefficients, gathered once per cell: row = r0 + a_r k + b_r minor (same for col).
-    coefficients = torch.stack(
-        (
-            first,
-            2 * minor_len,
-            major_len,
-            2 * major_len.clamp_min(1),
-            start[:, 0],
-            sign[:, 0] * row_major,
-            sign[:, 0] * (1 - row_major),
-            start[:, 1],
-            sign[:, 1] * (1 - row_major),
-            sign[:, 1] * row_major,
-        ),
-        dim=1,
-    )
-    ray_index = torch.repeat_interleave(torch.arange(start.shape[0], device=start.device), counts)
-    per_cell = coefficients.index_select(0, ray_index).unbind(1)
-    k = torch.arange(ray_index.shape[0], device=start.device) - per_cell[0]
-    minor = torch.div(k * per_cell[1] + per_cell[2], per_cell[3], rounding_mode="floor")
-    row = per_cell[4] + per_cell[5] * k + per_cell[6] * minor
-    col = per_cell[7] + per_cell[8] * k + per_cell[9] * minor
-    return ray_index, row, col
+    longest = int(length.max()) if length.numel() else 0
+    step = torch.arange(longest + 1, device=start.device, dtype=torch.int32)[None]
+    k = torch.minimum(step, length[:, None])
+    minor = torch.div(k * (2 * minor_length)[:, None] + length[:, None], (2 * length.clamp_min(1))[:, None],
+                      rounding_mode="floor")
+    row_sign, col_sign = sign[:, 0:1], sign[:, 1:2]
+    major_is_row = row_major[:, None]
+    row = start[:, 0:1] + row_sign * torch.where(major_is_row, k, minor)
+    col = start[:, 1:2] + col_sign * torch.where(major_is_row, minor, k)
+    return row, col, step, length
 
 
 class OccupancyGrid:
@@ -143,6 +136,8 @@ class OccupancyGrid:
         """
         if len(shape) != 2 or min(shape) < 1:
             raise ValueError(f"shape must be (H, W) with positive sizes, got {shape}")
+        if 2 * num_envs * (shape[0] + 2) * (shape[1] + 2) >= 2**31 - 1:
+            raise ValueError("num_envs * H * W is too large for int32 cell keys")
         if not (log_odds_hit > 0 > log_odds_miss):
             raise ValueError("need log_odds_hit > 0 > log_odds_miss")
         if not (clamp[0] < free_threshold <= 0 <= occupied_threshold < clamp[1]):
@@ -240,14 +235,23 @@ class OccupancyGrid:
         # every key is valid without a per-point inside test, and the ring flags them.
         padded = self._padded
         active = valid.to(self.device) & active_env[:, None]
-        in_band = (points[..., 2] - height[:, None]).abs() <= band_m
-        cell = torch.floor((points[..., :2] - self.origin_xy[:, None]) / self.cell_size_m)
-        cell = torch.clamp(cell, min=padded.low, max=padded.high).long()
-        key = padded.env_base[:, None] + cell[..., 0] * (W + 2) + cell[..., 1]
+        # One coordinate plane at a time: ops on (B, N) with scalar bounds take the fast paths.
+        x, y, z = points.unbind(-1)
+        in_band = (z - height[:, None]).abs() <= band_m
+        scale = torch.tensor(1.0 / self.cell_size_m, device=self.device)
+        i = torch.floor(torch.addcmul(-self.origin_xy[:, 0:1] * scale, x, scale)).clamp_(-1, H)
+        j = torch.floor(torch.addcmul(-self.origin_xy[:, 1:2] * scale, y, scale)).clamp_(-1, W)
+        # Keys in floating point (exact: padded.key_dtype holds every key) save int64 passes over N.
+        key = torch.add(j.to(padded.key_dtype) + padded.env_base_float[:, None], i.to(padded.key_dtype), alpha=W + 2)
 
-        # Endpoints are deduplicated on dense per-cell masks (cheaper than sorting 4x256^2 keys).
-        hit = _mark_where(key, active & in_band, padded.size)
-        stop_at = _mark_where(key, active & ~in_band & carve_free_from_out_of_band, padded.size)
+        # Endpoints are deduplicated on dense per-cell masks (cheaper than sorting 4x256^2 keys): hits
+        # in the first copy of the padded grid, out-of-band endpoints (when carving) in a second one.
+        if carve_free_from_out_of_band:
+            both = _mark_where(torch.where(in_band, key, key + padded.size), active, 2 * padded.size)
+            hit, stop_at = both[: padded.size], both[padded.size :]
+        else:
+            hit = _mark_where(key, active & in_band, padded.size)
+            stop_at = torch.zeros_like(hit)
         beyond = bool(((hit | stop_at) & padded.ring).any())
         hit &= ~padded.ring
         stop_at &= ~padded.ring
@@ -255,12 +259,13 @@ class OccupancyGrid:
         # Rays to points beyond the grid are pulled back to the border, whose cell they pass.
         pass_at = torch.zeros_like(hit)
         if beyond:
-            outside = active & padded.ring[key] & (in_band | carve_free_from_out_of_band)
+            outside = active & padded.ring[torch.where(active, key, 0).long()] & (in_band | carve_free_from_out_of_band)
             env, index = torch.nonzero(outside, as_tuple=True)
             end_units = (points[env, index, :2] - self.origin_xy[env]) / self.cell_size_m
-            border, _ = _clip_to_grid(sensor_units[env], end_units, H, W)
-            border = torch.clamp(torch.floor(border), min=padded.low + 1, max=padded.high - 1).long()
-            pass_at[padded.env_base[env] + border[:, 0] * (W + 2) + border[:, 1]] = True
+            border = _clip_to_grid(sensor_units[env], end_units, H, W)
+            border_i = torch.floor(border[:, 0]).clamp_(0, H - 1).long()
+            border_j = torch.floor(border[:, 1]).clamp_(0, W - 1).long()
+            pass_at[padded.env_base[env] + border_i * (W + 2) + border_j] = True
             pass_at &= ~hit
         stop_at &= ~(hit | pass_at)
 
@@ -275,12 +280,10 @@ class OccupancyGrid:
 
         endpoint_keys, endpoint_passed = torch.cat(ray_keys), torch.cat(ray_passes_end)
         ray_env, ray_row, ray_col = padded.split(endpoint_keys)
-        ray_index, row, col = _bresenham(sensor_cell[ray_env], torch.stack((ray_row, ray_col), dim=1))
-        passed = torch.ones_like(ray_index, dtype=torch.bool)  # every cell but the last of its ray ...
-        passed[:-1] = ray_index[1:] == ray_index[:-1]
-        passed[-1:] = False
-        passed |= endpoint_passed[ray_index]  # ... and the last where the ray runs on beyond the grid
-        miss_keys = padded.env_base[ray_env][ray_index] + row * (W + 2) + col
+        row, col, step, length = _bresenham_padded(sensor_cell[ray_env], torch.stack((ray_row, ray_col), dim=1))
+        # Every cell before the last of its ray, and the last where the ray runs on beyond the grid.
+        passed = (step < length[:, None]) | ((step == length[:, None]) & endpoint_passed[:, None])
+        miss_keys = padded.env_base[ray_env].to(torch.int32)[:, None] + row * (W + 2) + col
         miss = _mark_where(miss_keys, passed, padded.size) & ~hit
 
         update = torch.where(hit, self.log_odds_hit, torch.where(miss, self.log_odds_miss, 0.0))
@@ -324,8 +327,8 @@ class _PaddedGrid:
         self.size = B * (H + 2) * (W + 2)
         # Key of interior cell (i, j) of env b: env_base[b] + i * (W + 2) + j.
         self.env_base = torch.arange(B, device=device) * ((H + 2) * (W + 2)) + (W + 2) + 1
-        self.low = torch.tensor([-1.0, -1.0], device=device)
-        self.high = torch.tensor([float(H), float(W)], device=device)
+        self.key_dtype = torch.float32 if 2 * self.size < 2**24 else torch.float64  # keys reach 2 * size
+        self.env_base_float = self.env_base.to(self.key_dtype)
         ring = torch.ones(B, H + 2, W + 2, dtype=torch.bool, device=device)
         ring[:, 1:-1, 1:-1] = False
         self.ring = ring.view(-1)
@@ -374,23 +377,18 @@ def _mark_where(keys: torch.Tensor, select: torch.Tensor, size: int) -> torch.Te
     """(size,) bool mask, True at the ``keys`` where ``select`` (same shapes; others may be out of range).
 
     Unselected keys are sent to a spare slot past the end, which avoids compacting the selection.
+    ``keys`` may be integral floats.
     """
     mask = torch.zeros(size + 1, dtype=torch.bool, device=keys.device)
-    mask[torch.where(select, keys, size)] = True
+    mask[torch.where(select, keys, size).to(torch.int32 if size < 2**31 - 1 else torch.long)] = True
     return mask[:size]
 
 
-def _clip_to_grid(
-    start: torch.Tensor, end: torch.Tensor, height: int, width: int
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Segment ends pulled back along the segment onto the grid where they lie outside it.
+def _clip_to_grid(start: torch.Tensor, end: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """Segment ends (n, 2) pulled back along the segments from ``start`` (n, 2) onto the grid.
 
-    Args:
-        start, end: (..., 2) float positions in cell units; ``start`` must be inside [0, H) x [0, W).
-
-    Returns:
-        ends: (..., 2) float, inside [0, H) x [0, W) (up to rounding; callers clamp the cell).
-        clipped: (...,) bool, True where ``end`` was outside and got pulled back.
+    Positions are in cell units; ``start`` lies inside [0, H) x [0, W); ends already inside are kept.
+    The result is inside up to rounding (callers clamp the cell).
     """
     size = torch.tensor([height, width], dtype=end.dtype, device=end.device)
     inside = ((end >= 0) & (end < size)).all(-1)
@@ -399,5 +397,4 @@ def _clip_to_grid(
     limit = torch.where(delta > 0, size - 1e-3, torch.zeros_like(size))
     t_axis = torch.where(delta != 0, (limit - start) / torch.where(delta != 0, delta, 1.0), torch.ones_like(delta))
     t = t_axis.clamp(0.0, 1.0).min(-1).values
-    pulled = start + t[..., None] * delta
-    return torch.where(inside[..., None], end, pulled), ~inside
+    return torch.where(inside[..., None], end, start + t[..., None] * delta)

@@ -70,7 +70,9 @@ class SurfaceCoverage3D:
         self._surface_points: list[Optional[torch.Tensor]] = [None] * num_envs
 
     @classmethod
-    def from_ground_truth(cls, ground_truths: Sequence, device: Union[str, torch.device] = "cpu") -> "SurfaceCoverage3D":
+    def from_ground_truth(
+        cls, ground_truths: Sequence, device: Union[str, torch.device] = "cpu"
+    ) -> "SurfaceCoverage3D":
         """One env per SceneGroundTruth-like object, targets loaded."""
         coverage = cls(len(ground_truths), cls.grid_shape_for(ground_truths), device)
         coverage.reset_from_ground_truth(torch.arange(len(ground_truths)), ground_truths)
@@ -214,7 +216,8 @@ def chamfer_distance_batched(
         (B,) float32 metres; ``inf`` where nothing was observed, ``nan`` where the GT is empty.
     """
     if gt_points.dim() != 3 or observed_points.dim() != 3 or gt_points.shape[2] != observed_points.shape[2]:
-        raise ValueError(f"need (B, N, D) and (B, M, D) points, got {tuple(gt_points.shape)} and {tuple(observed_points.shape)}")
+        raise ValueError(f"need (B, N, D) and (B, M, D) points, got {tuple(gt_points.shape)} "
+                         f"and {tuple(observed_points.shape)}")
     if gt_valid.shape != gt_points.shape[:2] or observed_valid.shape != observed_points.shape[:2]:
         raise ValueError("validity masks must be (B, N) and (B, M)")
     B, N, _ = gt_points.shape
@@ -241,8 +244,8 @@ def chamfer_distance(gt_points: ArrayLike, observed_points: ArrayLike, max_pairs
 
     D is 2 or 3. Returns ``inf`` if nothing was observed and ``nan`` if the GT is empty.
     """
-    gt = torch.as_tensor(np.asarray(gt_points) if isinstance(gt_points, np.ndarray) else gt_points)
-    observed = torch.as_tensor(np.asarray(observed_points) if isinstance(observed_points, np.ndarray) else observed_points)
+    gt = torch.as_tensor(gt_points)
+    observed = torch.as_tensor(observed_points)
     if gt.dim() != 2 or observed.dim() != 2 or gt.shape[1] != observed.shape[1]:
         raise ValueError(f"need (N, D) and (M, D) point sets, got {tuple(gt.shape)} and {tuple(observed.shape)}")
     observed = observed.to(gt.device)
@@ -265,7 +268,8 @@ def _cell_centres(mask: torch.Tensor, origin_xy: torch.Tensor, cell_size_m: floa
     rank = torch.arange(env.shape[0], device=mask.device) - (torch.cumsum(count, 0) - count)[env]
     xy = torch.zeros(B, K, 2, device=mask.device)
     valid = torch.zeros(B, K, dtype=torch.bool, device=mask.device)
-    centres = origin_xy.to(mask.device, torch.float32)[env] + (torch.stack((i, j), dim=1).to(torch.float32) + 0.5) * cell_size_m
+    ij = torch.stack((i, j), dim=1).to(torch.float32)
+    centres = origin_xy.to(mask.device, torch.float32)[env] + (ij + 0.5) * cell_size_m
     xy[env, rank] = centres
     valid[env, rank] = True
     return xy, valid
@@ -284,7 +288,8 @@ def layout_chamfer_distance(
     Returns:
         (B,) float32; ``inf`` where nothing was observed, ``nan`` where the layout is empty.
     """
-    if layout.shape != observed.shape or layout.dim() != 3 or layout.dtype != torch.bool or observed.dtype != torch.bool:
+    same_shape = layout.shape == observed.shape and layout.dim() == 3
+    if not same_shape or layout.dtype != torch.bool or observed.dtype != torch.bool:
         raise ValueError("layout and observed must be (B, H, W) bool tensors of one shape")
     gt_xy, gt_valid = _cell_centres(layout, origin_xy, cell_size_m)
     seen_xy, seen_valid = _cell_centres(observed, origin_xy, cell_size_m)

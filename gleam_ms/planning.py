@@ -27,15 +27,16 @@ marked as a blocked move.
 
 **Which method.** The sweeps are a few dozen full-grid passes of memory-bound work (each a handful of
 kernels, batched over envs), which suits a GPU. On a CPU, SciPy's compiled Dijkstra does far less work
-for one map and is about 2-3x faster than the sweeps, so ``method="auto"`` runs SciPy for CPU tensors
-(one call for the whole batch on a block-diagonal graph) and the sweeps elsewhere; both are exact and
-``benchmarks/bench_ops.py`` times both.
+for one map and is about 1.5-2.5x faster than the sweeps, so ``method="auto"`` runs SciPy for CPU tensors
+(one compiled call per env) and the sweeps elsewhere; both are exact and ``benchmarks/bench_ops.py``
+times both.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -55,7 +56,8 @@ def _check_grid(traversable: torch.Tensor, name: str = "traversable") -> None:
 def _check_cells(cells: torch.Tensor, shape: tuple[int, int, int], name: str) -> None:
     B, H, W = shape
     if cells.shape != (B, 2) or cells.dtype != torch.long:
-        raise ValueError(f"{name} must be a ({B}, 2) long tensor of (i, j) cells, got {tuple(cells.shape)} {cells.dtype}")
+        raise ValueError(f"{name} must be a ({B}, 2) long tensor of (i, j) cells, "
+                         f"got {tuple(cells.shape)} {cells.dtype}")
     if bool(((cells < 0) | (cells >= torch.tensor([H, W], device=cells.device))).any()):
         raise ValueError(f"{name} has cells outside the {H}x{W} grid")
 
@@ -221,34 +223,31 @@ def _geodesic_sweeps(traversable: torch.Tensor, start: torch.Tensor, connectivit
 
 
 def _geodesic_dijkstra(traversable: torch.Tensor, start: torch.Tensor, connectivity: int) -> torch.Tensor:
-    """(B, H, W) float64 distances by SciPy's Dijkstra on one block-diagonal graph of the whole batch.
+    """(B, H, W) float64 distances by SciPy's compiled Dijkstra, one call per env.
 
-    One call for all envs: each env is its own connected component, so the distance to the nearest
-    of the B sources (``min_only``) is the distance from the env's own start.
+    (One call on a block-diagonal graph of the whole batch was measured twice as slow at B = 16: the
+    large graph misses the caches.)
     """
-    from scipy.sparse import csr_matrix
+    from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
 
     B, H, W = traversable.shape
-    cell = torch.arange(B * H * W).view(B, H, W)
-    sources, targets, weights = [], [], []
-    for (di, dj), allowed in _move_masks(traversable.cpu(), connectivity).items():
-        source = cell[allowed]
-        sources.append(source)
-        targets.append(source + di * W + dj)
-        weights.append(torch.full(source.shape, math.sqrt(2.0) if di and dj else 1.0, dtype=torch.float64))
-    graph = csr_matrix(
-        (torch.cat(weights).numpy(), (torch.cat(sources).numpy(), torch.cat(targets).numpy())),
-        shape=(B * H * W, B * H * W),
-    )
-    start = start.cpu()
-    flat_start = torch.arange(B) * (H * W) + start[:, 0] * W + start[:, 1]
-    start_ok = traversable.cpu()[torch.arange(B), start[:, 0], start[:, 1]]
-    distance = torch.full((B * H * W,), math.inf, dtype=torch.float64)
-    if bool(start_ok.any()):
-        found = dijkstra(graph, directed=False, indices=flat_start[start_ok].numpy(), min_only=True)
-        distance = torch.from_numpy(found)
-    return distance.view(B, H, W).to(traversable.device)
+    moves = {offset: ok.cpu().numpy() for offset, ok in _move_masks(traversable, connectivity).items()}
+    start_np = start.cpu().numpy()
+    start_ok = traversable.cpu().numpy()[np.arange(B), start_np[:, 0], start_np[:, 1]]
+    cell = np.arange(H * W).reshape(H, W)
+    distance = np.full((B, H * W), np.inf)
+    for b in np.flatnonzero(start_ok):  # each iteration is one compiled SciPy call
+        sources, targets, weights = [], [], []
+        for (di, dj), allowed in moves.items():
+            source = cell[allowed[b]]
+            sources.append(source)
+            targets.append(source + di * W + dj)
+            weights.append(np.full(source.shape, math.sqrt(2.0) if di and dj else 1.0))
+        edges = (np.concatenate(sources), np.concatenate(targets))
+        graph = coo_matrix((np.concatenate(weights), edges), shape=(H * W, H * W)).tocsr()
+        distance[b] = dijkstra(graph, directed=False, indices=int(cell[start_np[b, 0], start_np[b, 1]]))
+    return torch.from_numpy(distance).view(B, H, W).to(traversable.device)
 
 
 GEODESIC_METHODS = ("auto", "sweep", "dijkstra")
@@ -277,8 +276,9 @@ def geodesic_distance(
         traversable: (B, H, W) bool, cells the agent may occupy.
         start: (B, 2) long (i, j) start cell per env.
         connectivity: 4 (unit moves) or 8 (plus sqrt(2) diagonals without corner cutting).
-        method: "sweep" (batched torch line sweeps, any device), "dijkstra" (SciPy on the CPU, one call
-            for the batch) or "auto" (Dijkstra for CPU tensors, sweeps otherwise). Results agree to 1e-5.
+        method: "sweep" (batched torch line sweeps, any device), "dijkstra" (SciPy on the CPU, one
+            compiled call per env) or "auto" (Dijkstra for CPU tensors, sweeps otherwise). Both are exact
+            (they agree to 1e-5).
 
     Returns:
         (B, H, W) float32 distance in cells, on ``traversable``'s device; ``inf`` where unreachable, and

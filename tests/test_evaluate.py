@@ -217,3 +217,21 @@ def test_chamfer_kd_tree_path_equals_brute_force():
     g = torch.Generator().manual_seed(0)
     gt, seen = torch.rand(500, 3, generator=g) * 5, torch.rand(300, 3, generator=g) * 5
     assert _chamfer(gt, seen, kd_tree_above_pairs=0) == pytest.approx(_chamfer(gt, seen), rel=1e-5)
+
+
+def test_comparison_plot_of_result_folders(tmp_path):
+    from gleam_ms.plots import load_curves, plot_coverage_curves
+
+    for name, level in (("random", 0.3), ("fbe", 0.6)):
+        folder = tmp_path / name
+        folder.mkdir()
+        with open(folder / "curves.csv", "w", newline="") as f:
+            writer = csv.writer(f)
+            writer.writerow(["policy", "scene", "episode"] + [f"k{k}" for k in range(4)])
+            for e in range(3):
+                writer.writerow([name, "s", e] + [level * k / 3 + 0.01 * e for k in range(4)])
+        (folder / "summary.json").write_text(json.dumps({"policy": name}))
+    label, curves = load_curves(tmp_path / "fbe")
+    assert label == "FBE" and curves.shape == (3, 4)
+    out = plot_coverage_curves([tmp_path / "random", tmp_path / "fbe"], tmp_path / "img" / "curves.png")
+    assert out.exists() and out.stat().st_size > 10_000

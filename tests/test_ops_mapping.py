@@ -97,13 +97,13 @@ def box_room_depth(eye: np.ndarray, size: int = 64) -> tuple[np.ndarray, np.ndar
     return depth[None], np.repeat(K[None], 4, 0), poses[None]
 
 
-def room_map(device: str, eye=(2.0, 2.5, 1.5), size: int = 64, **integrate_kwargs) -> tuple[OccupancyGrid, torch.Tensor]:
+def room_map(device: str, eye=(2.0, 2.5, 1.5), size: int = 64, **kwargs) -> tuple[OccupancyGrid, torch.Tensor]:
     depth, K, poses = box_room_depth(np.array(eye), size)
     points, valid = depth_to_points(torch.tensor(depth, dtype=torch.float32, device=device),
                                     torch.tensor(K, dtype=torch.float32, device=device),
                                     torch.tensor(poses, dtype=torch.float32, device=device))
     grid = OccupancyGrid(1, (60, 60), cell_size_m=0.1, device=device)
-    hits = grid.integrate(points, valid, torch.tensor([eye[:2]], device=device), 1.5, **integrate_kwargs)
+    hits = grid.integrate(points, valid, torch.tensor([eye[:2]], device=device), 1.5, **kwargs)
     return grid, hits
 
 

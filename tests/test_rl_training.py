@@ -21,7 +21,8 @@ from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
 from gleam_ms.rl.callbacks import CheckpointCallback, EpisodeMetricsCallback
-from gleam_ms.rl.checkpoints import CheckpointError, load_checkpoint, resolve_checkpoint, save_checkpoint
+from gleam_ms.rl.checkpoints import (CheckpointError, export_policy, load_checkpoint, resolve_checkpoint,
+                                     save_checkpoint)
 from gleam_ms.rl.encoders import make_policy_kwargs
 from gleam_ms.rl.wrappers import flat_observation_space
 
@@ -127,6 +128,14 @@ def test_same_seed_same_result_and_save_load_roundtrip(tmp_path):
     a1, _ = model.predict(obs, deterministic=True)
     a2, _ = loaded.predict(obs, deterministic=True)
     assert np.array_equal(a1, a2)
+    # The zip records every extractor argument (defaults included), so it survives default changes.
+    assert {"token_dim", "num_layers", "pooling", "head_hidden_dim"} <= set(
+        loaded.policy_kwargs["features_extractor_kwargs"])
+
+    small = export_policy(path, tmp_path / "small.zip")
+    assert small.stat().st_size < 0.7 * path.stat().st_size
+    a3, _ = PPO.load(small, device="cpu").predict(obs, deterministic=True)
+    assert np.array_equal(a1, a3)
 
 
 def test_checkpoint_errors_are_clear(tmp_path):

@@ -118,14 +118,15 @@ def world_goal_to_action(env: Any, goal_xy: torch.Tensor, turn_rad: Optional[tor
     return rows.clamp(0, size - 1) * size + cols.clamp(0, size - 1)
 
 
-def own_traversable(env: Any, margin_cells: int = 0, unknown_is_obstacle: bool = False) -> torch.Tensor:
+def own_traversable(env: Any, clearance_m: Optional[float] = None, unknown_is_obstacle: bool = False) -> torch.Tensor:
     """(B, H, W) bool cells of the agents' *own* maps a baseline considers safe to fly through.
 
     With the defaults this is exactly the task planner's traversable set (known-free cells farther than
-    the drone radius from known obstacles). ``margin_cells`` adds clearance; ``unknown_is_obstacle`` keeps
-    the same clearance from unknown cells too (an unknown cell next to free space is often an obstacle
-    the cameras have not seen, and the task's collision check uses the real geometry). Each agent's own
-    cell always counts as traversable.
+    the planner's clearance, drone radius + ``planning_margin_m``, from known obstacles). ``clearance_m``
+    asks for at least that distance (centre of the drone to the obstacle) instead; ``unknown_is_obstacle``
+    keeps the same clearance from unknown cells too (an unknown cell next to free space is often an
+    obstacle the cameras have not seen, and the task's collision check uses the real scene). Each agent's
+    own cell always counts as traversable.
     """
     from gleam_ms.constants import FREE, OCCUPIED, UNKNOWN
     from gleam_ms.planning import inflate_obstacles
@@ -134,7 +135,7 @@ def own_traversable(env: Any, margin_cells: int = 0, unknown_is_obstacle: bool =
     hazard = state == OCCUPIED
     if unknown_is_obstacle:
         hazard = hazard | (state == UNKNOWN)
-    radius = planner_inflation_cells(env) + int(margin_cells)
+    radius = inflation_cells(env, clearance_m)
     blocked = inflate_obstacles(hazard, radius) if radius > 0 else hazard
     traversable = (state == FREE) & ~blocked
     cells = env.agent_cells()
@@ -143,9 +144,18 @@ def own_traversable(env: Any, margin_cells: int = 0, unknown_is_obstacle: bool =
 
 
 def planner_inflation_cells(env: Any) -> int:
-    """Obstacle inflation (cells) of the task's planner: the drone radius rounded up to cells."""
+    """Obstacle inflation (cells) of the task's planner: drone radius + planning margin, rounded up."""
     cfg = env.cfg
-    return int(np.ceil(cfg.drone_radius_m / cfg.map_cell_size_m - 1e-9))
+    clearance = cfg.drone_radius_m + float(getattr(cfg, "planning_margin_m", 0.0))
+    return int(np.ceil(clearance / cfg.map_cell_size_m - 1e-9))
+
+
+def inflation_cells(env: Any, clearance_m: Optional[float] = None) -> int:
+    """Cells of inflation for a clearance of at least ``clearance_m`` and never less than the planner's."""
+    cells = planner_inflation_cells(env)
+    if clearance_m is not None:
+        cells = max(cells, int(np.ceil(float(clearance_m) / env.cfg.map_cell_size_m - 1e-9)))
+    return cells
 
 
 def first_safe_goal(env: Any, candidates: torch.Tensor, valid: torch.Tensor,

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 __all__ = ["save_checkpoint", "resolve_checkpoint", "load_checkpoint", "restore_rng_state", "rng_state",
-           "CheckpointError"]
+           "CheckpointError", "export_policy"]
 
 
 class CheckpointError(ValueError):
@@ -127,3 +127,20 @@ def load_checkpoint(path: Union[str, Path], env=None, device: str = "auto", rest
     if restore_rng and rng_path.exists():
         restore_rng_state(torch.load(rng_path, weights_only=False))
     return model, meta
+
+
+def export_policy(path: Union[str, Path], out_path: Union[str, Path]) -> Path:
+    """Write a small inference copy of a checkpoint: same SB3 zip format (``PPO.load`` works), with the
+    Adam moments dropped (about a third of the size). Use the full checkpoint to continue training."""
+    from stable_baselines3 import PPO
+
+    zip_path, _ = resolve_checkpoint(path)
+    model = PPO.load(zip_path, device="cpu")
+    optimizer = model.policy.optimizer
+    model.policy.optimizer = type(optimizer)(model.policy.parameters(), **optimizer.defaults)
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_path.with_name(f".{out_path.stem}.tmp{os.getpid()}.zip")
+    model.save(tmp)
+    os.replace(tmp, out_path)
+    return out_path

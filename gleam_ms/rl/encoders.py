@@ -34,7 +34,7 @@ Encoders (``encoder``):
 
 from __future__ import annotations
 
-import math
+import inspect
 from typing import Any, Optional
 
 import gymnasium as gym
@@ -288,7 +288,15 @@ def make_policy_kwargs(encoder: str = "locotransformer", map_input: str = "seman
         raise ValueError(f"unknown encoder {encoder!r}; choose one of {ENCODERS}")
     if map_input not in MAP_INPUTS:
         raise ValueError(f"unknown map_input {map_input!r}; choose one of {MAP_INPUTS}")
-    kwargs = dict(features_dim=features_dim, map_input=map_input, **(extractor_kwargs or {}))
+    # Record every constructor argument, defaults included: SB3 stores policy_kwargs in the zip, so a
+    # saved model keeps its architecture even if these defaults change later.
+    signature = inspect.signature(_EXTRACTORS[encoder].__init__)
+    kwargs = {name: p.default for name, p in signature.parameters.items()
+              if name not in ("self", "observation_space") and p.default is not inspect.Parameter.empty}
+    unknown = set(extractor_kwargs or {}) - set(kwargs)
+    if unknown:
+        raise ValueError(f"unknown {encoder} options {sorted(unknown)}; valid: {sorted(kwargs)}")
+    kwargs.update(features_dim=features_dim, map_input=map_input, **(extractor_kwargs or {}))
     return dict(features_extractor_class=_EXTRACTORS[encoder], features_extractor_kwargs=kwargs,
                 share_features_extractor=True, net_arch=[], ortho_init=ortho_init,
                 optimizer_class=torch.optim.Adam, optimizer_kwargs=dict(eps=1e-5))
