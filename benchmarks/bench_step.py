@@ -4,12 +4,15 @@
 
 Prints one table: median milliseconds of the four depth captures alone (render-only), of each
 non-render stage (map update, egocentric map, planning), of a full ``env.step``, and the peak RSS.
+Both wall time and this process's CPU time are shown: on a shared machine the wall time also counts
+waiting for a core, while the CPU time of a single-threaded process is what a quiet core would take
+(the renderer runs in this process too).
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import os
 import platform
 import resource
 import statistics
@@ -28,6 +31,22 @@ def _median_ms(samples: list[float]) -> float:
     return 1000.0 * statistics.median(samples)
 
 
+class Timer:
+    """Collects wall and process-CPU durations of repeated blocks."""
+
+    def __init__(self) -> None:
+        self.wall: list[float] = []
+        self.cpu: list[float] = []
+
+    def __enter__(self) -> "Timer":
+        self._w, self._c = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.wall.append(time.perf_counter() - self._w)
+        self.cpu.append(time.process_time() - self._c)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--steps", type=int, default=60)
@@ -44,51 +63,45 @@ def main() -> None:
     base = env.unwrapped
     env.reset(seed=args.seed)
     rng = np.random.default_rng(args.seed)
-    render, step, mapping, ego, planning = [], [], [], [], []
+    render, step, mapping, ego, planning = Timer(), Timer(), Timer(), Timer(), Timer()
     for i in range(args.steps):
         action = rng.uniform(-0.5, 0.5, size=(3,)).astype(np.float32)
-        t0 = time.perf_counter()
-        _, _, terminated, truncated, _ = env.step(action)
-        step.append(time.perf_counter() - t0)
-
-        t0 = time.perf_counter()
-        base._capture_depth()
-        render.append(time.perf_counter() - t0)
-
-        state = base.map.state()
-        t0 = time.perf_counter()
-        egocentric_map(state, base.gt.origin_xy, base.cfg.map_cell_size_m, base.agent_xy, base.agent_yaw,
-                       size=base.cfg.ego_map_size, ego_cell_size_m=base.cfg.ego_cell_size_m)
-        ego.append(time.perf_counter() - t0)
-
-        t0 = time.perf_counter()
-        cells = base.agent_cells()
-        plan_moves(state, cells, cells + 20, inflate_cells=1, max_path_cells=200.0)
-        planning.append(time.perf_counter() - t0)
-
-        t0 = time.perf_counter()
-        base._dirty[:] = True
-        base._integrate_keyframe()
-        mapping.append(time.perf_counter() - t0 - render[-1])  # integrate re-renders once; subtract it
+        with step:
+            _, _, terminated, truncated, _ = env.step(action)
+        with render:
+            base._capture_depth()
+        state = base.map_state()
+        with ego:
+            egocentric_map(state, base.gt.origin_xy, base.cfg.map_cell_size_m, base.agent_xy, base.agent_yaw,
+                           size=base.cfg.ego_map_size, ego_cell_size_m=base.cfg.ego_cell_size_m)
+        with planning:
+            cells = base.agent_cells()
+            plan_moves(state, cells, cells + 20, inflate_cells=base._planning_inflation_cells(), max_path_cells=200.0)
+        with mapping:  # re-fuses the same keyframe: costs the same as the real one
+            base._dirty[:] = True
+            base._integrate_keyframe()
+        mapping.wall[-1] -= render.wall[-1]  # integrate renders once itself
+        mapping.cpu[-1] -= render.cpu[-1]
         if bool(terminated.any() or truncated.any()):
             env.reset()
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     rows = [
-        ("render only (4 depth captures)", _median_ms(render)),
-        ("map update (back-projection + ray casting)", max(_median_ms(mapping), 0.0)),
-        ("egocentric map + frontiers", _median_ms(ego)),
-        ("planning (geodesic + path)", _median_ms(planning)),
-        ("full env.step", _median_ms(step)),
+        ("render only (4 depth captures)", render),
+        ("map update (points, rays, coverage)", mapping),
+        ("egocentric map + frontiers", ego),
+        ("planning (geodesic + path)", planning),
+        ("full env.step", step),
     ]
-    print(f"GLEAM-Explore-v0 step benchmark: {platform.processor() or platform.machine()}, torch threads "
-          f"{torch.get_num_threads()}, {args.steps} steps, scenes={args.scenes}, 4 x {args.width}x{args.height}, "
-          f"map {tuple(base.gt.shape)}")
-    print(f"{'stage':<46}{'median ms':>10}")
-    for name, ms in rows:
-        print(f"{name:<46}{ms:>10.1f}")
-    ratio = rows[-1][1] / rows[0][1]
-    print(f"{'full step / render only':<46}{ratio:>10.2f}")
-    print(f"{'peak RSS (MB)':<46}{rss_mb:>10.0f}")
+    print(f"GLEAM-Explore-v0 step benchmark: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"load average {os.getloadavg()[0]:.1f}, torch threads {torch.get_num_threads()}, {args.steps} steps, "
+          f"scenes={args.scenes}, 4 x {args.width}x{args.height}, map {tuple(base.gt.shape)}")
+    print(f"{'stage':<40}{'wall ms':>10}{'CPU ms':>10}")
+    for name, timer in rows:
+        print(f"{name:<40}{max(_median_ms(timer.wall), 0):>10.1f}{max(_median_ms(timer.cpu), 0):>10.1f}")
+    wall_ratio = _median_ms(step.wall) / _median_ms(render.wall)
+    cpu_ratio = _median_ms(step.cpu) / _median_ms(render.cpu)
+    print(f"{'full step / render only':<40}{wall_ratio:>10.2f}{cpu_ratio:>10.2f}")
+    print(f"{'peak RSS (MB)':<40}{rss_mb:>10.0f}")
     env.close()
 
 

@@ -68,6 +68,9 @@ class SurfaceCoverage3D:
         self.voxel_size_m = torch.ones(num_envs, 3, device=self.device)
         """(B, 3) float32 voxel edge lengths, metres."""
         self._surface_points: list[Optional[torch.Tensor]] = [None] * num_envs
+        # Running counts keep coverage() O(B) instead of a pass over every voxel per keyframe.
+        self._seen_surface = torch.zeros(num_envs, dtype=torch.float32, device=self.device)
+        self._surface_total = torch.zeros(num_envs, dtype=torch.float32, device=self.device)
 
     @classmethod
     def from_ground_truth(
@@ -104,6 +107,7 @@ class SurfaceCoverage3D:
         n = env_idx.shape[0]
         if surface_voxels is None:
             self.hit[env_idx] = False
+            self._seen_surface[env_idx] = 0.0
             return
         if voxel_origin is None or voxel_size_m is None:
             raise ValueError("new surface_voxels need voxel_origin and voxel_size_m")
@@ -124,6 +128,8 @@ class SurfaceCoverage3D:
                 raise ValueError(f"surface voxels of env {row} lie outside the grid {self.grid_shape}")
             self.surface[row, ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
             self._surface_points[row] = None
+        self._seen_surface[env_idx] = 0.0
+        self._surface_total[env_idx] = self.surface[env_idx].flatten(1).sum(1).float()
 
     def reset_from_ground_truth(self, env_idx: torch.Tensor, ground_truths: Sequence) -> None:
         """:meth:`reset` from SceneGroundTruth-like objects (``surface_voxels``, ``voxel_origin``,
@@ -162,18 +168,24 @@ class SurfaceCoverage3D:
         if valid.shape != points.shape[:2] or valid.dtype != torch.bool:
             raise ValueError(f"valid must be a {tuple(points.shape[:2])} bool tensor")
         points, valid = points.to(self.device), valid.to(self.device)
-        ijk = torch.floor((points - self.voxel_origin[:, None]) / self.voxel_size_m[:, None]).long()
-        limit = torch.tensor([X, Y, Z], device=self.device)
-        keep = valid & ((ijk >= 0) & (ijk < limit)).all(dim=-1)
         if env_mask is not None:
-            keep &= env_mask.to(self.device)[:, None]
-        env = torch.arange(B, device=self.device)[:, None].expand_as(keep)
-        key = ((env * X + ijk[..., 0]) * Y + ijk[..., 1]) * Z + ijk[..., 2]
-        self.hit.view(-1)[key[keep]] = True
+            valid = valid & env_mask.to(self.device)[:, None]
+        ijk = torch.floor((points - self.voxel_origin[:, None]) / self.voxel_size_m[:, None])
+        limit = torch.tensor([X, Y, Z], device=self.device, dtype=ijk.dtype)
+        keep = valid & ((ijk >= 0) & (ijk < limit)).all(dim=-1)
+        ijk = ijk[keep].long()  # drop invalid points first: the rest is cheaper on fewer rows
+        env = torch.nonzero(keep)[:, 0]
+        key = ((env * X + ijk[:, 0]) * Y + ijk[:, 1]) * Z + ijk[:, 2]
+        hit, surface = self.hit.view(-1), self.surface.view(-1)
+        fresh = key[surface[key] & ~hit[key]]  # surface voxels seen for the first time (with repeats)
+        if fresh.numel():
+            fresh = torch.unique(fresh)
+            self._seen_surface += torch.bincount(fresh // (X * Y * Z), minlength=B).float()
+        hit[key] = True
 
     def coverage(self) -> torch.Tensor:
         """(B,) float32 observed surface voxels / surface voxels (0 for an empty target)."""
-        return _ratio((self.hit & self.surface).sum(dim=(1, 2, 3)), self.surface.sum(dim=(1, 2, 3)))
+        return _ratio(self._seen_surface, self._surface_total)
 
 
 def auc(coverage_curve: torch.Tensor, budget: int = 50) -> torch.Tensor:

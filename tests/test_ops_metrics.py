@@ -110,3 +110,20 @@ def test_layout_chamfer_distance_and_trajectory_length():
     assert trajectory_length(lengths).tolist() == [6.0, 10.0]
     valid = torch.tensor([[True, True, True], [True, True, False]])
     assert trajectory_length(lengths, valid).tolist() == [6.0, 1.0]
+
+
+def test_surface_coverage_running_count_matches_full_recount():
+    """The incremental count must equal a full recount after repeated, overlapping updates and resets."""
+    torch.manual_seed(0)
+    cov = SurfaceCoverage3D(2, (6, 5, 4))
+    rng = np.random.default_rng(0)
+    voxels = [np.argwhere(rng.random((6, 5, 4)) < 0.4), np.argwhere(rng.random((6, 5, 4)) < 0.2)]
+    cov.reset(torch.arange(2), voxels, np.zeros((2, 3)), np.full((2, 3), 0.5))
+    for step in range(6):
+        points = torch.rand(2, 50, 3) * torch.tensor([3.4, 2.9, 2.4]) - 0.2  # some outside the grid
+        valid = torch.rand(2, 50) < 0.8
+        cov.update(points, valid, env_mask=torch.tensor([True, step % 2 == 0]))
+        if step == 3:
+            cov.reset(torch.tensor([1]))
+        recount = (cov.hit & cov.surface).flatten(1).sum(1).float() / cov.surface.flatten(1).sum(1).float()
+        torch.testing.assert_close(cov.coverage(), recount)
