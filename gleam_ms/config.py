@@ -53,6 +53,9 @@ class ExploreConfig:
     ego_cell_size_m: float = 0.1
     frontier_variant: str = "yamauchi"
     """"yamauchi" (free cells next to unknown) or "gleam_reference" (the reference code's rule)."""
+    coverage_3d_pixel_stride: int = 2
+    """3D coverage marks voxels from every n-th pixel row and column: at 256^2 and 90 deg, two pixels
+    are 0.7 deg apart (6 cm at 5 m), finer than the ~8 cm ground-truth voxels, at a quarter of the cost."""
     pose_history_length: int = 30
     """K: number of previous keyframe poses in the observation."""
 
@@ -94,7 +97,7 @@ class ExploreConfig:
         """Raise ValueError naming the field and the fix for values that cannot work."""
         positive = ["camera_width", "camera_height", "camera_hfov_deg", "camera_near_m", "camera_far_m",
                     "flight_height_m", "translation_range_m", "max_path_length_m", "map_cell_size_m",
-                    "ego_map_size", "ego_cell_size_m", "pose_history_length"]
+                    "ego_map_size", "ego_cell_size_m", "pose_history_length", "coverage_3d_pixel_stride"]
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ValueError(f"ExploreConfig.{name} must be > 0, got {getattr(self, name)!r}")

@@ -135,15 +135,15 @@ def test_result_files_and_their_schema(env, tmp_path):
         reader = csv.reader(f)
         assert tuple(next(reader)) == EPISODE_FIELDS
     rows = read_episodes(tmp_path / "episodes.csv")
-    assert [(r["scene"], r["episode"]) for r in rows] == [("test-two-room-v1", 0), ("test-two-room-v1", 1)]
+    assert [(r["scene"], r["episode"]) for r in rows] == [("test-two-room-v2", 0), ("test-two-room-v2", 1)]
     for r in rows:
         assert 0 < r["coverage"] <= 1 and 0 < r["coverage_3d"] <= 1 and 0 < r["auc"] <= 1
         assert 1 <= r["keyframes"] <= 3 and r["chamfer"] > 0 and r["wall_time_s"] > 0
         assert r["end_reason"] in ("budget", "collision", "success", "stagnation")
     curves = read_curves(tmp_path / "curves.csv")
-    assert set(curves) == {("test-two-room-v1", 0), ("test-two-room-v1", 1)}
+    assert set(curves) == {("test-two-room-v2", 0), ("test-two-room-v2", 1)}
     assert all(len(c) == 4 for c in curves.values())  # keyframes 0..budget
-    assert rows[0]["auc"] == pytest.approx(area_under_curve(curves[("test-two-room-v1", 0)], 3))
+    assert rows[0]["auc"] == pytest.approx(area_under_curve(curves[("test-two-room-v2", 0)], 3))
     with open(tmp_path / "summary.json") as f:
         on_disk = json.load(f)
     assert on_disk["num_episodes"] == 2 and on_disk["complete"] is True
@@ -152,7 +152,7 @@ def test_result_files_and_their_schema(env, tmp_path):
     assert set(on_disk["groups"]) == {"test-two-room"}
     assert summary["overall"]["coverage"]["mean"] == pytest.approx(np.mean([r["coverage"] for r in rows]))
     assert (tmp_path / "table.md").read_text().count("| Random |") == 2
-    assert len(json.loads((tmp_path / "starts.json").read_text())["scenes"]["test-two-room-v1"]) == 2
+    assert len(json.loads((tmp_path / "starts.json").read_text())["scenes"]["test-two-room-v2"]) == 2
     with pytest.raises(FileExistsError, match="--resume"):  # never overwrite results silently
         evaluate(settings_for(tmp_path), env=env)
 
@@ -163,7 +163,7 @@ def test_resume_runs_only_the_missing_episodes(env, tmp_path):
     evaluate(settings_for(tmp_path, episodes_per_scene=1), policy=first, env=env)
     before = read_episodes(tmp_path / "episodes.csv")
     with open(tmp_path / "episodes.csv", "a") as f:
-        f.write("random,test-two-room-v1,test-two-room,0,1")  # a crash in the middle of a row
+        f.write("random,test-two-room-v2,test-two-room,0,1")  # a crash in the middle of a row
     second = CountingRandom(seed=0)
     summary = evaluate(settings_for(tmp_path, episodes_per_scene=3, resume=True), policy=second, env=env)
     rows = read_episodes(tmp_path / "episodes.csv")

@@ -194,7 +194,10 @@ def test_load_policy_names_and_errors(tmp_path):
 
 
 def two_room_geometry() -> SceneGeometry:
-    """Rooms A (x in [0, 5]) and B (x in [5, 10]), y in [0, 5], joined by a 1 m door at y in [2, 3]."""
+    """Rooms A (x in [0, 5]) and B (x in [5, 10]), y in [0, 5], joined by a 1 m door at y in [2, 3].
+
+    A partition in B (x = 7.5, y in [0, 3.5]) hides B's south-east corner from the door.
+    """
     t, height = 0.06, 2.6
     boxes, kinds = [], []
 
@@ -211,10 +214,11 @@ def two_room_geometry() -> SceneGeometry:
     add(5 - t, 5 + t, t, 2.0, 0, height, "wall")  # the dividing wall, door at y in [2, 3] ...
     add(5 - t, 5 + t, 3.0, 5 - t, 0, height, "wall")
     add(5 - t, 5 + t, 2.0, 3.0, 2.1, height, "wall")  # ... under a lintel
+    add(7.44, 7.56, t, 3.5, 0, height, "wall")  # a partition in room B: its east end hides behind it
     add(1.5, 2.3, 3.6, 4.4, 0, 0.75, "furniture")  # a low table in room A
     arr = np.asarray(boxes, np.float32)
     bounds = np.stack([(arr[:, :3] - arr[:, 3:]).min(0), (arr[:, :3] + arr[:, 3:]).max(0)]).astype(np.float32)
-    return SceneGeometry(name="test-two-room-v1", boxes=arr, box_kinds=kinds, bounds=bounds,
+    return SceneGeometry(name="test-two-room-v2", boxes=arr, box_kinds=kinds, bounds=bounds,
                          metadata={"footprint_rects": [[0.0, 0.0, 10.0, 5.0]], "rooms": 2})
 
 
@@ -226,7 +230,7 @@ class TwoRoomSource(SceneSource):
         return two_room_geometry()
 
 
-TWO_ROOMS = TwoRoomSource(name="test-two-room-v1", group="test-two-room", kind="boxes")
+TWO_ROOMS = TwoRoomSource(name="test-two-room-v2", group="test-two-room", kind="boxes")
 SMALL_CAMERAS = dict(camera_width=64, camera_height=64)
 """Test renders: 64 x 64 pixels per camera map the rooms as well and render much faster."""
 
@@ -236,7 +240,7 @@ def make_test_env(**kwargs):
 
     kwargs.setdefault("render_backend", "cpu")
     kwargs.setdefault("scenes", [TWO_ROOMS])
-    config = dict(SMALL_CAMERAS, scene_update_prob=0.0)
+    config = dict(SMALL_CAMERAS, scene_update_prob=0.0, success_coverage=1.0)  # episodes run their budget
     config.update(kwargs.pop("config", {}))
     return gym.make(gleam_ms.ENV_ID, obs_mode="state_dict", config=config, **kwargs)
 
