@@ -274,7 +274,8 @@ class StartPoses:
             rng = np.random.default_rng(np.random.SeedSequence([self.seed, zlib.crc32(scene.encode()), e]))
             cell = start_cells[rng.integers(0, len(start_cells))].astype(np.float64)
             xy = origin_xy + (cell + 0.25 + 0.5 * rng.random(2)) * cell_size_m
-            poses.append([round(float(xy[0]), 6), round(float(xy[1]), 6), round(float(rng.uniform(-math.pi, math.pi)), 6)])
+            yaw = rng.uniform(-math.pi, math.pi)
+            poses.append([round(float(xy[0]), 6), round(float(xy[1]), 6), round(float(yaw), 6)])
         self.poses[scene] = poses + self.poses.get(scene, [])[count:]
         return np.asarray(poses, np.float64)
 
@@ -494,7 +495,8 @@ def format_table(summaries: Sequence[tuple[str, dict]]) -> str:
     for name, s in summaries:
         o = s["overall"]
         lines.append("| " + " | ".join([
-            name, str(s.get("num_episodes", "-")), _pct(o["coverage"]), _pct(o["coverage_3d"]), _metres(o["chamfer_3d"]),
+            name, str(s.get("num_episodes", "-")), _pct(o["coverage"]), _pct(o["coverage_3d"]),
+            _metres(o["chamfer_3d"]),
             _plain(o["keyframes"]), _metres(o["trajectory_length"]), _plain(o["collisions"]), _pct(o["success"]),
             f"{_plain(o['wall_time_s'], 1)} s"]) + " |")
     return "\n".join(lines) + "\n"
@@ -545,7 +547,8 @@ def machine_description() -> str:
     except OSError:
         pass
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
-    return f"{cpu}, {os.cpu_count()} logical cores, {gpu}, torch {torch.__version__}, python {platform.python_version()}"
+    return (f"{cpu}, {os.cpu_count()} logical cores, {gpu}, torch {torch.__version__}, "
+            f"python {platform.python_version()}")
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -898,7 +901,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m gleam_ms.evaluate", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     d = EvalSettings()
-    p.add_argument("--policy", default=d.policy, help="random, vacuum, fbe, or the path of an SB3 .zip")
+    p.add_argument("--policy", default=None, help="random, vacuum, fbe, or the path of an SB3 .zip (required)")
     p.add_argument("--scenes", default=d.scenes, help="scene spec (gleam_ms.scene_builders.catalog)")
     p.add_argument("--episodes-per-scene", type=int, default=d.episodes_per_scene)
     p.add_argument("--budget", type=int, default=d.budget, help="keyframes per episode (max_episode_steps)")
@@ -909,7 +912,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", choices=("auto", "cpu", "gpu"), default=d.device)
     p.add_argument("--starts", default=None, help="reuse the start poses of this starts.json")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/episodes.csv")
-    p.add_argument("--pose-noise", type=float, default=0.0, help="pose noise standard deviation, metres")
+    p.add_argument("--pose-noise", type=float, default=0.0,
+                   help="pose noise standard deviation, metres (the paper's table labels its values sigma^2 yet gives "
+                        "metres: see docs/evaluation.md)")
     p.add_argument("--pose-noise-mode", choices=("cumulative", "per-step"), default=d.pose_noise_mode)
     p.add_argument("--depth-noise", type=float, default=0.0, help="depth noise standard deviation, metres")
     p.add_argument("--stagnation", action="store_true",
@@ -946,6 +951,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             Path(args.table_out).parent.mkdir(parents=True, exist_ok=True)
             _write_text_atomic(args.table_out, table)
         return 0
+    if args.policy is None:
+        build_parser().error("--policy is required (random, vacuum, fbe or an SB3 .zip), unless --compare is given")
     settings = EvalSettings(policy=args.policy, scenes=args.scenes, episodes_per_scene=args.episodes_per_scene,
                             budget=args.budget, max_scenes=args.max_scenes, seed=args.seed, out=args.out,
                             num_envs=args.num_envs, starts=args.starts, resume=args.resume,

@@ -178,8 +178,8 @@ def test_resume_runs_only_the_missing_episodes(env, tmp_path):
 def test_start_poses_are_shared_across_policies(env, tmp_path):
     evaluate(settings_for(tmp_path / "random"), env=env)
     evaluate(settings_for(tmp_path / "fbe", policy="fbe"), env=env)
-    evaluate(settings_for(tmp_path / "reused", policy="vacuum", seed=7, starts=str(tmp_path / "random" / "starts.json")),
-             env=env)
+    reuse = str(tmp_path / "random" / "starts.json")
+    evaluate(settings_for(tmp_path / "reused", policy="vacuum", seed=7, starts=reuse), env=env)
     starts = [json.loads((tmp_path / d / "starts.json").read_text())["scenes"] for d in ("random", "fbe", "reused")]
     assert starts[0] == starts[1] == starts[2]
     xs = [[(r["start_x"], r["start_y"], r["start_yaw"]) for r in read_episodes(tmp_path / d / "episodes.csv")]

@@ -260,23 +260,24 @@ def run_episode(env, policy, start=START_A, budget=50, seed=0):
     obs, info = env.reset(seed=seed, options={"start_pose": start})
     base = env.unwrapped
     policy.reset(base, seed=seed)
-    xs, steps = [float(base.agent_xy[0, 0])], 0
+    xys, steps = [base.agent_xy[0].tolist()], 0
     for steps in range(1, budget + 1):
         action = policy.act(obs, base)
         assert base.single_action_space.contains(np.asarray(action.cpu()[0], np.float32))
         obs, _, terminated, truncated, info = env.step(action)
-        xs.append(float(base.agent_xy[0, 0]))
+        xys.append(base.agent_xy[0].tolist())
         if bool(terminated[0]) or bool(truncated[0]):
             break
-    return xs, info, steps
+    return np.asarray(xys), info, steps
 
 
 @pytest.mark.render
 def test_fbe_reaches_the_far_room(env):
-    xs, info, steps = run_episode(env, FrontierPolicy(), budget=20)
-    assert max(xs) > 5.3, f"FBE never entered room B: x positions {xs}"
+    xys, info, steps = run_episode(env, FrontierPolicy(), budget=20)
+    behind_partition = (xys[:, 0] > 7.6) & (xys[:, 1] < 3.4)
+    assert behind_partition.any(), f"FBE never got behind room B's partition: positions {xys.round(2).tolist()}"
     assert not bool(info["collision"][0])
-    assert float(info["coverage"][0]) > 0.6
+    assert float(info["coverage"][0]) > 0.9
 
 
 @pytest.mark.render
@@ -284,11 +285,11 @@ def test_fbe_reaches_the_far_room(env):
 def test_baselines_run_a_full_episode(env, name):
     budget = 25
     policy = load_policy(name, env.unwrapped, seed=0)
-    xs, info, steps = run_episode(env, policy, budget=budget)
+    xys, info, steps = run_episode(env, policy, budget=budget)
     assert steps == budget or bool(info["fail"][0]) or bool(info["success"][0])
     assert 0.0 < float(info["coverage"][0]) <= 1.0
     if name != "random":  # the heuristics judge safety on their own map: no crash in this plain scene
-        assert not bool(info["collision"][0]) and max(xs) - min(xs) > 1.0
+        assert not bool(info["collision"][0]) and np.ptp(xys[:, 0]) > 1.0
 
 
 @pytest.mark.render

@@ -6,8 +6,8 @@ Everything is computed on the agent's *own* global map, batched over envs:
    :func:`gleam_ms.frontier.frontier_clusters`; clusters smaller than ``min_cluster_cells`` are noise and
    ignored.
 2. **Safe cells.** Known-free cells at least ``clearance_m`` (0.2 m, never less than the task planner's
-   clearance) from known obstacles *and from unknown cells*. The task's planner only keeps clear of known obstacles, but the
-   unknown cells a frontier borders are often obstacles the cameras have not seen yet, and the collision
+   clearance) from known obstacles *and from unknown cells*. The task's planner only keeps clear of known
+   obstacles, but the unknown cells a frontier borders are often obstacles the cameras have not seen yet, and the collision
    check uses the real scene: flying onto a frontier cell would end many episodes. (When these rules
    leave the agent no room at all, the planner's own rule is used for that step.)
 3. **Choice.** :func:`gleam_ms.planning.geodesic_distance` over the safe cells; a frontier cell's cost is

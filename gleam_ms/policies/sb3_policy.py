@@ -84,8 +84,9 @@ class SB3Policy(ExplorationPolicy):
                                  "trained with)")
         act_space = self.model.action_space
         env_space = env.single_action_space
-        if type(act_space) is not type(env_space) or getattr(act_space, "shape", None) != getattr(env_space, "shape", None) \
-                or getattr(act_space, "n", None) != getattr(env_space, "n", None):
+        same = type(act_space) is type(env_space) and getattr(act_space, "shape", None) == getattr(env_space, "shape", None) \
+            and getattr(act_space, "n", None) == getattr(env_space, "n", None)
+        if not same:
             raise ValueError(f"checkpoint {self.name!r} acts in {act_space}, the env's control mode "
                              f"{env.control_mode!r} needs {env_space}")
 

@@ -67,9 +67,11 @@ def straight_run_lengths(traversable: torch.Tensor, origin_xy: torch.Tensor, cel
     ok = traversable[env, cells[..., 0].clamp(0, h - 1), cells[..., 1].clamp(0, w - 1)] & inside
     ok |= (cells == start_cell[:, None, None, :]).all(-1)
     blocked = ~ok
-    first_blocked = torch.where(blocked.any(-1), blocked.float().argmax(-1), torch.full_like(blocked[..., 0], len(distances), dtype=torch.long))
+    none_blocked = torch.full_like(blocked[..., 0], len(distances), dtype=torch.long)
+    first_blocked = torch.where(blocked.any(-1), blocked.float().argmax(-1), none_blocked)
     # The run ends at the last passing sample before the first blocked one.
-    run = torch.where(first_blocked > 0, distances[(first_blocked - 1).clamp(min=0)], torch.zeros_like(first_blocked, dtype=torch.float32))
+    run = torch.where(first_blocked > 0, distances[(first_blocked - 1).clamp(min=0)],
+                      torch.zeros_like(first_blocked, dtype=torch.float32))
     return torch.where(first_blocked >= len(distances), torch.full_like(run, max_length_m), run)
 
 
