@@ -470,10 +470,10 @@ def _plain(stat: dict, digits: int = 2) -> str:
 def format_table(summaries: Sequence[tuple[str, dict]]) -> str:
     """Markdown tables laid out like the paper's main table (and its keyframes table) for named summaries.
 
-    Columns: Overall, then each scene group (sorted), each with Cov. / AUC / CD (2D Chamfer, metres). A
+    Columns: Overall, then each scene group (in the order the scene spec lists them), each with Cov. / AUC / CD (2D Chamfer, metres). A
     second table adds 3D coverage, 3D Chamfer, keyframes, trajectory length, collisions and wall time.
     """
-    groups = sorted({g for _, s in summaries for g in s.get("groups", {})})
+    groups = list(dict.fromkeys(g for _, s in summaries for g in s.get("groups", {})))  # order of first appearance
     blocks = [("Overall", None)] + [(g, g) for g in groups]
     head = ["Exploration policy"]
     for label, _ in blocks:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any, Optional, Sequence, Union
 
 import gymnasium as gym
@@ -108,6 +109,9 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
                                            drone_radius_m=self.cfg.drone_radius_m,
                                            start_margin_m=self.cfg.start_margin_m)
         self.drone_visual_scale = drone_visual_scale
+        self.episode_budget: Optional[int] = self._budget_from_gym_make()
+        """Steps after which the episode is truncated (set from ``gym.make``; set it yourself when
+        building the class directly): the end-of-episode bonus is also paid there."""
         self._loaded_scenes: dict[int, Scene] = {}
         self._scene_rng = np.random.RandomState(0)
         self._control_mode_name = control_mode
@@ -167,11 +171,10 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
 
     def _load_scene(self, options: dict):
         self.scene_idxs = self._pick_scene_idxs(options)
-        scenes = [self._scene(i) for i in range(len(self.scene_sources)) if i in set(self.scene_idxs)]
-        by_idx = {i: self._scene(i) for i in set(self.scene_idxs)}
-        self.scene_builder = GleamSceneBuilder(self, [by_idx[i] for i in sorted(by_idx)])
-        local = {i: k for k, i in enumerate(sorted(by_idx))}
-        self.scene_builder.build([local[i] for i in self.scene_idxs])
+        used = sorted(set(self.scene_idxs))
+        scenes = [self._scene(i) for i in used]
+        self.scene_builder = GleamSceneBuilder(self, scenes)
+        self.scene_builder.build([used.index(i) for i in self.scene_idxs])
         bounds = np.stack([s.geometry.bounds for s in scenes])
         self._scene_extent_xy = (bounds[:, 1, :2] - bounds[:, 0, :2]).max(0)
 
@@ -504,11 +507,26 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         return self.compute_dense_reward(obs, action, info) / self.cfg.coverage_reward_scale
 
     def _at_budget(self) -> torch.Tensor:
-        spec = getattr(self, "spec", None)
-        limit = getattr(spec, "max_episode_steps", None) if spec is not None else None
-        if limit is None:
+        if self.episode_budget is None:
             return torch.zeros(self.num_envs, dtype=torch.bool, device=self.device)
-        return self.elapsed_steps >= limit
+        return self.elapsed_steps >= self.episode_budget
+
+    @staticmethod
+    def _budget_from_gym_make() -> Optional[int]:
+        """The ``max_episode_steps`` that ``gym.make`` will truncate at.
+
+        gymnasium hands it only to the TimeLimit wrappers, yet the end-of-episode bonus needs it; read
+        it from the calling ``gym.make`` frame, as ManiSkill's own TimeLimitWrapper does.
+        """
+        frame = sys._getframe(1)
+        while frame is not None:
+            if frame.f_code.co_name == "make" and "gymnasium" in frame.f_code.co_filename:
+                steps = frame.f_locals.get("max_episode_steps")
+                if steps is None and frame.f_locals.get("env_spec") is not None:
+                    steps = frame.f_locals["env_spec"].max_episode_steps
+                return steps
+            frame = frame.f_back
+        return None
 
     # ------------------------------------------------------------------ public helpers
     def map_state(self) -> torch.Tensor:

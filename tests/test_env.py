@@ -237,3 +237,18 @@ def test_goal_cell_mode_and_depth_obs():
             np.testing.assert_allclose(base.agent_xy[0].numpy(), expected, atol=1e-4)
     finally:
         env.close()
+
+
+def test_end_of_episode_bonus_at_the_budget():
+    """+1 at the last step of the budget when coverage > termination_bonus_coverage (here 0)."""
+    env = make_env(max_episode_steps=2, termination_bonus_coverage=0.0, camera_width=32, camera_height=32)
+    try:
+        env.reset(seed=0)
+        assert env.unwrapped.episode_budget == 2
+        _, r1, _, trunc1, _ = env.step(np.zeros(3, np.float32))
+        _, r2, _, trunc2, info = env.step(np.zeros(3, np.float32))
+        assert not bool(trunc1) and bool(trunc2)
+        assert float(r2) == pytest.approx(100 * float(info["coverage_gain"]) + 1.0, abs=1e-4)
+        assert float(r1) < 0.5
+    finally:
+        env.close()
