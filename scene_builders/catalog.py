@@ -39,13 +39,13 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence, Union
 
 import numpy as np
 
+from gleam_ms.atomic import atomic_path
 from gleam_ms.scene import Scene, SceneGeometry, SceneGroundTruth
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, compute_ground_truth, config_hash
 from gleam_ms.scene_builders.procedural import PROGRAMS, generate_apartment, scene_name
@@ -125,16 +125,8 @@ def _save_gt(gt: SceneGroundTruth, path: Path) -> None:
     arrays = {k: np.asarray(getattr(gt, k)) for k in _GT_ARRAYS}
     arrays["scalars"] = np.array([gt.cell_size_m, gt.flight_height_m], np.float64)
     arrays["voxel_shape"] = np.asarray(gt.voxel_shape, np.int64)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **arrays)
 
 
 def _load_gt(path: Path) -> SceneGroundTruth:

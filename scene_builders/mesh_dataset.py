@@ -24,14 +24,13 @@ reported as a warning and skipped (:func:`load_mesh_folder`).
 from __future__ import annotations
 
 import hashlib
-import os
-import tempfile
 import warnings
 from pathlib import Path
 from typing import Optional, Union
 
 import numpy as np
 
+from gleam_ms.atomic import atomic_path
 from gleam_ms.scene import SceneGeometry
 
 __all__ = [
@@ -192,17 +191,8 @@ def split_ceiling(mesh, flight_height_m: float = 1.5):
 
 
 def _atomic_export(mesh, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + path.stem + ".", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         mesh.export(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _digest(path: Path, extra: str) -> str:
@@ -218,7 +208,6 @@ def load_mesh_geometry(path: Union[str, Path], cache_dir: Union[str, Path, None]
                        up_axis: str = "auto", units: Union[str, float] = "auto", split_ceiling_mesh: bool = True,
                        flight_height_m: float = 1.5, check_navigable: bool = True) -> SceneGeometry:
     """Preprocess (once, cached) a mesh file into a :class:`SceneGeometry` with ``mesh_path`` set."""
-    import trimesh
 
     from gleam_ms.scene_builders.catalog import default_cache_dir
 
@@ -255,10 +244,8 @@ def load_mesh_geometry(path: Union[str, Path], cache_dir: Union[str, Path, None]
             "ceiling_z": float(z_ceil) if z_ceil is not None else float("nan"),
             "num_faces": int(len(mesh.faces))}
     bounds = np.stack([lo, hi]).astype(np.float32)
-    fd, tmp = tempfile.mkstemp(prefix="." + info_p.stem + ".", suffix=".npz", dir=out_dir)
-    with os.fdopen(fd, "wb") as f:
-        np.savez(f, bounds=bounds, **{k: np.asarray(v) for k, v in meta.items()})
-    os.replace(tmp, info_p)
+    with atomic_path(info_p) as tmp:
+        np.savez(tmp, bounds=bounds, **{k: np.asarray(v) for k, v in meta.items()})
     return SceneGeometry(name=f"{stem}-{key[:8]}", mesh_path=str(main_p),
                          ceiling_mesh_path=str(ceil_p) if ceil is not None else None,
                          bounds=bounds, metadata={"source": "mesh", "file": str(path), **meta})

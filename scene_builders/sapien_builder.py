@@ -10,7 +10,6 @@ The scene needs no collision shapes: collisions are checked against the ground-t
 from __future__ import annotations
 
 import hashlib
-import os
 from pathlib import Path
 from typing import Sequence
 
@@ -19,7 +18,9 @@ import trimesh
 
 from mani_skill.utils.scene_builder import SceneBuilder
 
+from gleam_ms.atomic import atomic_path
 from gleam_ms.scene import Scene, SceneGeometry
+from gleam_ms.scene_builders.catalog import default_cache_dir
 
 SURFACE_COLORS = {
     "floor": (0.62, 0.55, 0.47),
@@ -30,11 +31,6 @@ SURFACE_COLORS = {
 }
 
 
-def default_cache_dir() -> Path:
-    """``$GLEAM_MS_CACHE`` or ``~/.cache/gleam_ms``."""
-    return Path(os.environ.get("GLEAM_MS_CACHE", Path.home() / ".cache" / "gleam_ms"))
-
-
 def boxes_to_trimesh(boxes: np.ndarray) -> trimesh.Trimesh:
     """Axis-aligned boxes (K, 6: centre, half size) -> one mesh with outward-facing triangles."""
     unit = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
@@ -42,13 +38,6 @@ def boxes_to_trimesh(boxes: np.ndarray) -> trimesh.Trimesh:
     verts = boxes[:, None, :3] + unit.vertices[None] * boxes[:, None, 3:]
     faces = unit.faces[None] + 8 * np.arange(len(boxes))[:, None, None]
     return trimesh.Trimesh(verts.reshape(-1, 3), faces.reshape(-1, 3), process=False)
-
-
-def _atomic_export(mesh: trimesh.Trimesh, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
-    mesh.export(tmp)
-    os.replace(tmp, path)
 
 
 def visual_mesh_files(geometry: SceneGeometry, cache_dir: Path | None = None) -> list[tuple[str, str]]:
@@ -66,7 +55,8 @@ def visual_mesh_files(geometry: SceneGeometry, cache_dir: Path | None = None) ->
             digest = hashlib.sha1(boxes.tobytes()).hexdigest()[:16]
             path = mesh_dir / f"{geometry.name}-{kind}-{digest}.obj"
             if not path.exists():
-                _atomic_export(boxes_to_trimesh(boxes), path)
+                with atomic_path(path) as tmp:
+                    boxes_to_trimesh(boxes).export(tmp)
             files.append((kind, str(path)))
     if not files:
         raise ValueError(f"scene {geometry.name!r} has neither boxes nor a mesh file: nothing to build")

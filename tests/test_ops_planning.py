@@ -116,7 +116,6 @@ def assert_valid_path(trav, path, length, cost, start, goal, distance, connectiv
 @pytest.mark.parametrize("device", devices())
 @pytest.mark.parametrize("connectivity", [4, 8])
 def test_shortest_paths_are_valid_and_as_long_as_the_distance(device, connectivity):
-    rng = np.random.default_rng(10 + connectivity)
     trav = np.stack([rooms_map(30, s) for s in range(4)])
     starts = np.array([[3, 3], [25, 25], [15, 4], [7, 7]])
     goals = np.array([[26, 26], [3, 27], [15, 4], [12, 12]])  # env 2: start == goal
