@@ -9,8 +9,11 @@ single ~2 cm voxel slab just below 1.5 m with cameras 0.1 m above it, so walls n
 never reach the slab; a 0.5 m band around a camera at flight height catches every wall the horizontal
 rows of the image see, near or far, and is about the size of a drone (anything in it is an obstacle
 to fly through). Points below the band (floor, low furniture) or above it (ceiling) are not obstacles,
-but their rays prove that the column is free at flight height up to them, so by default
-(``carve_free_from_out_of_band=True``) they carve free space along the ray without a hit at their cell.
+and their rays prove free space only where the ray itself is near flight height: a ray rising to
+the ceiling passes over a cabinet whose top is at 1.6 m. So by default
+(``carve_free_from_out_of_band=True``) such a ray carves free space, without a hit, only up to where it
+leaves ``flight_height_m +- carve_band_m`` (0.1 m, the drone's own band); beyond that it proves nothing
+at flight height.
 
 **Update rule (per integrate call).** Hit endpoint cells are deduplicated per env first (4x256^2 points
 collapse to a few thousand cells), then one 2D Bresenham ray is cast from the sensor's cell to each
@@ -43,6 +46,8 @@ from gleam_ms.constants import FREE, OCCUPIED, UNKNOWN
 __all__ = ["bresenham_cells", "OccupancyGrid", "DEFAULT_BAND_M"]
 
 DEFAULT_BAND_M: float = 0.25
+DEFAULT_CARVE_BAND_M: float = 0.1
+"""Rays to out-of-band points carve free space only while within this height of the flight height."""
 """Half height of the obstacle band around flight height, metres."""
 
 
@@ -197,6 +202,7 @@ class OccupancyGrid:
         band_m: float = DEFAULT_BAND_M,
         env_mask: Optional[torch.Tensor] = None,
         carve_free_from_out_of_band: bool = True,
+        carve_band_m: float = DEFAULT_CARVE_BAND_M,
     ) -> torch.Tensor:
         """Fuse one keyframe of depth points into the maps (update rule: module doc).
 
@@ -208,6 +214,8 @@ class OccupancyGrid:
             band_m: half height of the obstacle band, metres.
             env_mask: (B,) bool, update only these envs (default: all).
             carve_free_from_out_of_band: let points below/above the band carve free space.
+            carve_band_m: such a ray carves only while it stays within this height of the band's
+                centre (the sensor's height): farther on it passes above or below what stands there.
 
         Returns:
             (B, H, W) bool, the cells hit by an in-band point this call (all False for masked envs).
@@ -237,7 +245,16 @@ class OccupancyGrid:
         active = valid.to(self.device) & active_env[:, None]
         # One coordinate plane at a time: ops on (B, N) with scalar bounds take the fast paths.
         x, y, z = points.unbind(-1)
-        in_band = (z - height[:, None]).abs() <= band_m
+        dz = (z - height[:, None]).abs()
+        in_band = dz <= band_m
+        if carve_free_from_out_of_band:
+            # A ray to a floor or ceiling point proves free space only while it is near flight height;
+            # past that it flies over (or under) a low (or hanging) obstacle. Pull its endpoint back
+            # to where it leaves the carving band (the sensor sits at the band's centre).
+            shrink = torch.where(in_band, 1.0, (carve_band_m / dz.clamp_min(1e-6)).clamp_max(1.0))
+            sensor = sensor_xy.to(self.device, torch.float32)
+            x = torch.addcmul(sensor[:, 0:1], x - sensor[:, 0:1], shrink)
+            y = torch.addcmul(sensor[:, 1:2], y - sensor[:, 1:2], shrink)
         scale = torch.tensor(1.0 / self.cell_size_m, device=self.device)
         i = torch.floor(torch.addcmul(-self.origin_xy[:, 0:1] * scale, x, scale)).clamp_(-1, H)
         j = torch.floor(torch.addcmul(-self.origin_xy[:, 1:2] * scale, y, scale)).clamp_(-1, W)

@@ -136,13 +136,27 @@ def test_out_of_band_points_carve_free_space_only_when_asked():
     valid = torch.ones(1, 1, dtype=torch.bool)
     sensor = torch.tensor([[1.05, 1.05]])
     grid = OccupancyGrid(1, (40, 40))
-    hits = grid.integrate(points, valid, sensor, 1.5)
+    hits = grid.integrate(points, valid, sensor, 1.5, carve_band_m=10.0)  # carve the whole ray
     state = grid.state()[0]
     assert not hits.any()
     assert torch.all(state[10:30, 10] == FREE) and state[30, 10] == UNKNOWN
     quiet = OccupancyGrid(1, (40, 40))
     quiet.integrate(points, valid, sensor, 1.5, carve_free_from_out_of_band=False)
     assert torch.all(quiet.log_odds == 0)
+
+
+def test_out_of_band_rays_carve_only_while_near_flight_height():
+    # A ray from 1.5 m to a ceiling point 4 m away at 1.9 m rises 0.1 m (the carving band) in its
+    # first metre: past that it may pass over a cabinet top at 1.6 m, so it must not clear those cells.
+    grid = OccupancyGrid(1, (60, 60))
+    sensor = torch.tensor([[1.05, 1.05]])
+    points = torch.tensor([[[5.05, 1.05, 1.9], [1.05, 3.05, 0.0]]])  # ceiling along +x, floor along +y
+    grid.integrate(points, torch.ones(1, 2, dtype=torch.bool), sensor, 1.5)
+    state = grid.state()[0]
+    assert torch.all(state[10:19, 10] == FREE)  # up to 1 m along x
+    assert torch.all(state[21:60, 10] == UNKNOWN)
+    # The floor ray descends 1.5 m over 2 m: it leaves the band after about 0.13 m.
+    assert torch.all(state[10, 13:60] == UNKNOWN)
 
 
 def test_floor_seen_all_around_clears_the_whole_disc():
@@ -155,7 +169,7 @@ def test_floor_seen_all_around_clears_the_whole_disc():
     distance = (centres - sensor).norm(dim=1)
     floor = centres[(distance >= 1.5) & (distance <= 3.0)]
     points = torch.cat((floor, torch.zeros(len(floor), 1)), 1)[None]
-    hits = grid.integrate(points, torch.ones(1, len(floor), dtype=torch.bool), sensor, 1.5)
+    hits = grid.integrate(points, torch.ones(1, len(floor), dtype=torch.bool), sensor, 1.5, carve_band_m=10.0)
     state = grid.state()[0].reshape(-1)
     assert not hits.any()
     assert torch.all(state[distance < 2.7] == FREE)
