@@ -260,8 +260,15 @@ def main(argv: Optional[list[str]] = None) -> int:
     remaining = args.total_timesteps - model.num_timesteps
     start, steps_before = time.time(), model.num_timesteps
     if remaining > 0:
-        model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=not args.resume,
-                    tb_log_name="PPO", progress_bar=False)
+        try:
+            model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=not args.resume,
+                        tb_log_name="PPO", progress_bar=False)
+        except (EOFError, ConnectionError) as err:
+            # An env process died (e.g. killed by a signal sent to the whole process group); the model
+            # itself is intact, so still save it below.
+            print(f"[train] an environment process stopped ({type(err).__name__}); saving and exiting",
+                  file=sys.stderr, flush=True)
+            interrupt.requested = True
     elapsed = time.time() - start
     steps = model.num_timesteps - steps_before
     status = "interrupted" if interrupt.requested else "finished"
@@ -273,7 +280,10 @@ def main(argv: Optional[list[str]] = None) -> int:
     checkpoints.save()
     final = save_checkpoint(model, out, dataclasses.asdict(args), name="final", extra=extra)
     print(f"[train] saved {final}", flush=True)
-    vec_env.close()
+    try:
+        vec_env.close()
+    except (EOFError, ConnectionError, BrokenPipeError):
+        pass
     return 0
 
 

@@ -62,8 +62,11 @@ def make_single_env(scenes: Union[str, Sequence[str]] = "procthor:train", seed: 
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
     if multiprocessing.parent_process() is not None:
-        # Worker process: Ctrl-C is for the trainer, which stops, saves and then closes the workers.
+        # Worker process: Ctrl-C and SIGTERM sent to the whole process group (a terminal, `timeout`)
+        # are for the trainer, which stops, saves and then closes the workers. A worker whose trainer
+        # died exits on its own (end of file on the pipe).
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         torch.set_num_threads(1)
     kwargs = dict(obs_mode="state_dict", render_backend="cpu", sim_backend="physx_cpu")
     kwargs.update(env_kwargs or {})
