@@ -199,8 +199,9 @@ def _geodesic_fixed_point(
     return distance[:, : H * W], scale, unreached
 
 
-def _geodesic_sweeps(traversable: torch.Tensor, start: torch.Tensor, connectivity: int) -> torch.Tensor:
-    """(B, H, W) float64 distances by line sweeps, run on the bounding box of all traversable cells."""
+def _on_bounding_box(solve, traversable: torch.Tensor, start: torch.Tensor, connectivity: int) -> torch.Tensor:
+    """Run ``solve(box, local_start, connectivity) -> (B, h, w) float64`` on the bounding box of all
+    traversable cells (early in an episode a small part of the map) and paste the result back."""
     B, H, W = traversable.shape
     result = torch.full((B, H, W), math.inf, dtype=torch.float64, device=traversable.device)
     rows = torch.nonzero(traversable.any(dim=2).any(dim=0))[:, 0]
@@ -216,10 +217,18 @@ def _geodesic_sweeps(traversable: torch.Tensor, start: torch.Tensor, connectivit
     inside = ((start >= low) & (start <= high)).all(dim=1)
     local_start = torch.minimum(torch.maximum(start, low), high) - low
     box = box & inside[:, None, None]
-    fixed, scale, unreached = _geodesic_fixed_point(box, local_start, connectivity)
-    box_distance = torch.where(fixed >= unreached, math.inf, fixed / scale).view(B, i1 - i0, j1 - j0)
-    result[:, i0:i1, j0:j1] = box_distance
+    result[:, i0:i1, j0:j1] = solve(box, local_start, connectivity)
     return result
+
+
+def _geodesic_sweeps_box(box: torch.Tensor, start: torch.Tensor, connectivity: int) -> torch.Tensor:
+    fixed, scale, unreached = _geodesic_fixed_point(box, start, connectivity)
+    return torch.where(fixed >= unreached, math.inf, fixed / scale).view(box.shape)
+
+
+def _geodesic_sweeps(traversable: torch.Tensor, start: torch.Tensor, connectivity: int) -> torch.Tensor:
+    """(B, H, W) float64 distances by line sweeps, run on the bounding box of all traversable cells."""
+    return _on_bounding_box(_geodesic_sweeps_box, traversable, start, connectivity)
 
 
 def _geodesic_dijkstra(traversable: torch.Tensor, start: torch.Tensor, connectivity: int) -> torch.Tensor:
@@ -258,7 +267,7 @@ def _geodesic_float64(traversable: torch.Tensor, start: torch.Tensor, connectivi
     if method not in GEODESIC_METHODS:
         raise ValueError(f"method must be one of {GEODESIC_METHODS}, got {method!r}")
     if method == "dijkstra" or (method == "auto" and traversable.device.type == "cpu"):
-        return _geodesic_dijkstra(traversable, start, connectivity)
+        return _on_bounding_box(_geodesic_dijkstra, traversable, start, connectivity)
     return _geodesic_sweeps(traversable, start, connectivity)
 
 
