@@ -136,7 +136,7 @@ def test_first_safe_goal_replays_the_task_planner():
     state = room_map(60, 30)
     state[30:33, 2:8] = UNKNOWN  # an unseen pocket off one wall, x in [3.0, 3.3) m
     env = FakeEnv(state, agent_xy=(1.05, 0.55))
-    loose, safe = own_traversable(env), own_traversable(env, 0.3, unknown_is_obstacle=True)
+    loose, safe = own_traversable(env), own_traversable(env, 0.1, unknown_is_obstacle=True)
     assert loose[0, 31, 9] and not safe[0, 31, 9]  # next to the pocket: plannable, but not safe
     candidates = torch.tensor([[[50, 5], [20, 5]]])  # far (past the pocket, along the wall), then nearer
     cell, found, index = first_safe_goal(env, candidates, torch.ones(1, 2, dtype=torch.bool), safe)

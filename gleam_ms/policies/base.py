@@ -118,15 +118,15 @@ def world_goal_to_action(env: Any, goal_xy: torch.Tensor, turn_rad: Optional[tor
     return rows.clamp(0, size - 1) * size + cols.clamp(0, size - 1)
 
 
-def own_traversable(env: Any, clearance_m: Optional[float] = None, unknown_is_obstacle: bool = False) -> torch.Tensor:
+def own_traversable(env: Any, extra_clearance_m: float = 0.0, unknown_is_obstacle: bool = False) -> torch.Tensor:
     """(B, H, W) bool cells of the agents' *own* maps a baseline considers safe to fly through.
 
     With the defaults this is exactly the task planner's traversable set (known-free cells farther than
-    the planner's clearance, drone radius + ``planning_margin_m``, from known obstacles). ``clearance_m``
-    asks for at least that distance (centre of the drone to the obstacle) instead; ``unknown_is_obstacle``
-    keeps the same clearance from unknown cells too (an unknown cell next to free space is often an
-    obstacle the cameras have not seen, and the task's collision check uses the real scene). Each agent's
-    own cell always counts as traversable.
+    the planner's clearance, drone radius + ``planning_margin_m``, from known obstacles).
+    ``extra_clearance_m`` keeps that much more distance; ``unknown_is_obstacle`` keeps the same clearance
+    from unknown cells too (an unknown cell next to free space is often an obstacle the cameras have not
+    seen, and the task's collision check uses the real scene). Each agent's own cell always counts as
+    traversable.
     """
     from gleam_ms.constants import FREE, OCCUPIED, UNKNOWN
     from gleam_ms.planning import inflate_obstacles
@@ -135,7 +135,7 @@ def own_traversable(env: Any, clearance_m: Optional[float] = None, unknown_is_ob
     hazard = state == OCCUPIED
     if unknown_is_obstacle:
         hazard = hazard | (state == UNKNOWN)
-    radius = inflation_cells(env, clearance_m)
+    radius = inflation_cells(env, extra_clearance_m)
     blocked = inflate_obstacles(hazard, radius) if radius > 0 else hazard
     traversable = (state == FREE) & ~blocked
     cells = env.agent_cells()
@@ -150,12 +150,10 @@ def planner_inflation_cells(env: Any) -> int:
     return int(np.ceil(clearance / cfg.map_cell_size_m - 1e-9))
 
 
-def inflation_cells(env: Any, clearance_m: Optional[float] = None) -> int:
-    """Cells of inflation for a clearance of at least ``clearance_m`` and never less than the planner's."""
-    cells = planner_inflation_cells(env)
-    if clearance_m is not None:
-        cells = max(cells, int(np.ceil(float(clearance_m) / env.cfg.map_cell_size_m - 1e-9)))
-    return cells
+def inflation_cells(env: Any, extra_clearance_m: float = 0.0) -> int:
+    """The planner's inflation plus ``extra_clearance_m`` rounded up to cells."""
+    return planner_inflation_cells(env) + int(np.ceil(max(float(extra_clearance_m), 0.0) / env.cfg.map_cell_size_m
+                                                      - 1e-9))
 
 
 def first_safe_goal(env: Any, candidates: torch.Tensor, valid: torch.Tensor,

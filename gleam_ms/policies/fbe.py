@@ -5,10 +5,12 @@ Everything is computed on the agent's *own* global map, batched over envs:
 1. **Frontiers.** :func:`gleam_ms.frontier.frontier_mask` (free cells next to unknown ones), grouped with
    :func:`gleam_ms.frontier.frontier_clusters`; clusters smaller than ``min_cluster_cells`` are noise and
    ignored.
-2. **Safe cells.** Known-free cells at least ``clearance_m`` (0.2 m, never less than the task planner's
-   clearance) from known obstacles *and from unknown cells*. The task's planner only keeps clear of known
-   obstacles, but the unknown cells a frontier borders are often obstacles the cameras have not seen yet, and the collision
-   check uses the real scene: flying onto a frontier cell would end many episodes. (When these rules
+2. **Safe cells.** Known-free cells farther than the task planner's clearance (drone radius + planning
+   margin) plus ``extra_clearance_m`` (0.1 m) from known obstacles *and from unknown cells*. The task's
+   planner only keeps clear of known obstacles, but the unknown cells a frontier borders are often
+   obstacles the cameras have not seen yet, and the collision check uses the real scene: flying onto a
+   frontier cell would end many episodes. The extra clearance keeps the agent from ending a move so
+   close to a wall seen only afterwards that the planner's inflation boxes it in. (When these rules
    leave the agent no room at all, the planner's own rule is used for that step.)
 3. **Choice.** :func:`gleam_ms.planning.geodesic_distance` over the safe cells; a frontier cell's cost is
    the distance of the nearest safe cell within ``radius`` cells of it (the clearance + 1), and the goal
@@ -54,13 +56,13 @@ class FrontierPolicy(ExplorationPolicy):
     name = "fbe"
 
     def __init__(self, min_cluster_cells: int = 3, min_goal_distance_m: float = 0.5,
-                 blacklist_radius_m: float = 0.5, clearance_m: float = 0.2, frontier_variant: str = "yamauchi",
-                 seed: Optional[int] = None) -> None:
+                 blacklist_radius_m: float = 0.5, extra_clearance_m: float = 0.1,
+                 frontier_variant: str = "yamauchi", seed: Optional[int] = None) -> None:
         super().__init__(seed)
         self.min_cluster_cells = int(min_cluster_cells)
         self.min_goal_distance_m = float(min_goal_distance_m)
         self.blacklist_radius_m = float(blacklist_radius_m)
-        self.clearance_m = float(clearance_m)
+        self.extra_clearance_m = float(extra_clearance_m)
         self.frontier_variant = frontier_variant
         self._approach_radius = 3
         self.candidate_fractions = (1.0, 0.75, 0.5, 0.3, 0.15, 0.0)
@@ -101,7 +103,7 @@ class FrontierPolicy(ExplorationPolicy):
             self._blacklist_around(self.target_cell, rejected, cell_m)
 
         start = env.agent_cells()
-        safe = own_traversable(env, self.clearance_m, unknown_is_obstacle=True)
+        safe = own_traversable(env, self.extra_clearance_m, unknown_is_obstacle=True)
         distance = geodesic_distance(safe, start, connectivity=cfg.path_connectivity)  # (B, H, W) cells
         boxed = torch.isfinite(distance).flatten(1).sum(1) <= 1
         if bool(boxed.any()):  # hemmed in by unseen space (e.g. right at a wall): the planner's own rule
@@ -114,7 +116,7 @@ class FrontierPolicy(ExplorationPolicy):
         in_cluster = clusters.labels > 0
         # Frontier cells border unknown space, so they are never safe themselves: a frontier is approached
         # to a safe cell within `radius` cells; its cost is the geodesic distance of that cell.
-        radius = inflation_cells(env, self.clearance_m) + 1
+        radius = inflation_cells(env, self.extra_clearance_m) + 1
         self._approach_radius = radius
         finite = distance.masked_fill(torch.isinf(distance), 1e9)[:, None]
         reach = -F.max_pool2d(-finite, kernel_size=2 * radius + 1, stride=1, padding=radius)[:, 0]

@@ -2,8 +2,8 @@
 
 The robot-vacuum heuristic of Chen et al. (the paper's "Vacuum", Sec. 5) on this task's long-term goal
 actions. "Safe" is judged on the agent's own map: a straight run is safe while it stays on known-free
-cells at least ``clearance_m`` (0.2 m, never less than the task planner's clearance) from known obstacles
-and from unknown cells
+cells farther than the task planner's clearance (drone radius + planning margin) plus ``extra_clearance_m``
+(0.1 m) from known obstacles and from unknown cells
 (unseen space may hide obstacles, and the task's collision check uses the real scene). With
 ``terminate_on_collision`` a real collision ends the episode, so "blocked" here means: the straight run
 ahead is shorter than ``min_forward_m``, or the last goal was rejected or collided.
@@ -81,7 +81,7 @@ class VacuumPolicy(ExplorationPolicy):
     name = "vacuum"
 
     def __init__(self, turn_step_deg: float = 9.0, min_forward_m: float = 0.5, stop_margin_m: float = 0.2,
-                 clearance_m: float = 0.2, seed: Optional[int] = None) -> None:
+                 extra_clearance_m: float = 0.1, seed: Optional[int] = None) -> None:
         super().__init__(seed)
         if not 0 < turn_step_deg <= 180:
             raise ValueError(f"turn_step_deg must be in (0, 180], got {turn_step_deg}")
@@ -89,7 +89,7 @@ class VacuumPolicy(ExplorationPolicy):
         self.num_turns = int(round(360.0 / turn_step_deg))
         self.min_forward_m = float(min_forward_m)
         self.stop_margin_m = float(stop_margin_m)
-        self.clearance_m = float(clearance_m)
+        self.extra_clearance_m = float(extra_clearance_m)
         self._heading: Optional[torch.Tensor] = None
         self._pending_heading: Optional[torch.Tensor] = None
         self._force_turn: Any = False
@@ -103,7 +103,7 @@ class VacuumPolicy(ExplorationPolicy):
         turns = torch.where(turns <= -math.pi + 1e-6, torch.full_like(turns, math.pi), turns)
         heading_now = self._current_heading(env)
         headings = heading_now[:, None] + turns[None]
-        safe_map = own_traversable(env, self.clearance_m, unknown_is_obstacle=True)
+        safe_map = own_traversable(env, self.extra_clearance_m, unknown_is_obstacle=True)
         reach = cfg.translation_range_m  # forward-only moves always fit in the action box
         runs = straight_run_lengths(safe_map, env.gt.origin_xy, cfg.map_cell_size_m, env.agent_xy, headings, reach,
                                     step_m=cfg.map_cell_size_m / 2)
