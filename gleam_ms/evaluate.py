@@ -114,6 +114,9 @@ class EvalSettings:
     config: dict = field(default_factory=dict)
     """Extra ExploreConfig overrides (e.g. {"camera_height": 32})."""
     progress: bool = True
+    skip_failed_episodes: bool = True
+    """An episode whose env step raises is reported (stderr, ``summary.json["failed_episodes"]``) and left
+    out instead of ending the run; ``--resume`` retries it. False: the exception propagates."""
 
     def validate(self) -> None:
         if self.episodes_per_scene < 1:
@@ -659,6 +662,7 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
             if p.exists():
                 p.unlink()
     failed: dict[str, str] = {}
+    failed_episodes: dict[str, str] = {}
     config_record = {"protocol": settings.protocol(), "settings": dataclasses.asdict(settings),
                      "machine": machine_description(), "started": time.strftime("%Y-%m-%d %H:%M:%S"),
                      "command": " ".join(sys.argv)}
@@ -672,8 +676,9 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
     def write_outputs() -> dict:
         summary = summarize(rows) if rows else {"num_episodes": 0, "num_scenes": 0, "overall": {}, "groups": {}}
         summary.update(policy=settings.policy, policy_label=_policy_label(settings.policy),
-                       settings=settings.describe(), failed_scenes=failed, machine=config_record["machine"],
-                       scenes_requested=len(sources), complete=not todo_left())
+                       settings=settings.describe(), failed_scenes=failed, failed_episodes=failed_episodes,
+                       machine=config_record["machine"], scenes_requested=len(sources),
+                       complete=not todo_left() and not failed_episodes)
         _write_json_atomic(out / "summary.json", summary)
         if rows:
             _write_text_atomic(out / "table.md", "Settings: " + _settings_line(settings.describe()) + ".\n\n"
@@ -752,7 +757,22 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
                 starts.save(starts_path)  # the folder always records the poses it used
             seeds = [episode_seed(settings.seed, ep.scene, ep.episode) for ep in padded]
             t0 = time.perf_counter()  # per episode: reset + steps (building a scene is a per-scene cost)
-            results = _run_batch(env, policy_obj, np.asarray(poses, np.float32), seeds, settings.budget)
+            try:
+                results = _run_batch(env, policy_obj, np.asarray(poses, np.float32), seeds, settings.budget)
+            except Exception as error:  # noqa: BLE001 - one broken episode must not end a long benchmark
+                if not settings.skip_failed_episodes:
+                    raise
+                current_scenes = None  # rebuild before the next batch: the env may be in a bad state
+                for ep in batch:
+                    key = f"{ep.scene}#{ep.episode}"
+                    failed_episodes[key] = f"{type(error).__name__}: {error}"
+                    print(f"[gleam_ms.evaluate] episode {key} raised {type(error).__name__}: {error}; it is left "
+                          "out (not written, so --resume retries it)", file=sys.stderr)
+                remaining["count"] -= real
+                if progress is not None:
+                    progress.update(real)
+                write_outputs()
+                continue
             wall = (time.perf_counter() - t0) / real
             for b, ep in enumerate(batch):
                 r = results[b]
@@ -783,7 +803,8 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
         if own_env and env is not None:
             env.close()
     if not rows:
-        raise RuntimeError(f"no episode could be evaluated: every scene failed to load ({failed})")
+        raise RuntimeError(f"no episode could be evaluated (failed scenes: {failed}; failed episodes: "
+                           f"{failed_episodes})")
     return write_outputs()
 
 
@@ -923,6 +944,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="extra ExploreConfig override (JSON value), repeatable, e.g. --set camera_height=32")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--fail-fast", action="store_true",
+                   help="stop at the first episode that raises (default: report it, leave it out, go on)")
     p.add_argument("--compare", nargs="+", metavar="DIR", default=None,
                    help="print the combined table of these result folders and exit")
     p.add_argument("--table-out", default=None, help="with --compare: also write the table to this file")
@@ -959,11 +982,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             pose_noise=args.pose_noise, pose_noise_mode=args.pose_noise_mode,
                             depth_noise=args.depth_noise, stagnation=args.stagnation,
                             control_mode=args.control_mode, device=args.device,
-                            config=_parse_overrides(args.set), progress=not args.no_progress)
+                            config=_parse_overrides(args.set), progress=not args.no_progress,
+                            skip_failed_episodes=not args.fail_fast)
     summary = evaluate(settings)
     print((Path(settings.out) / "table.md").read_text())
     if summary.get("failed_scenes"):
         print(f"failed scenes: {summary['failed_scenes']}", file=sys.stderr)
+    if summary.get("failed_episodes"):
+        print(f"{len(summary['failed_episodes'])} episodes raised and are missing: {summary['failed_episodes']}",
+              file=sys.stderr)
+        return 1
     return 0
 
 

@@ -206,6 +206,26 @@ def test_a_scene_that_fails_to_load_is_reported_and_skipped(tmp_path, capsys):
     assert summary["num_episodes"] == 1 and "failed to load" in capsys.readouterr().err
 
 
+class FlakyRandom(CountingRandom):
+    """Raises in the first step of its first episode (stands in for an env error mid-episode)."""
+
+    def act(self, obs, env):
+        if self.episodes == 1 and not getattr(self, "raised", False):
+            self.raised = True
+            raise FloatingPointError("simulated failure")
+        return super().act(obs, env)
+
+
+@pytest.mark.render
+def test_an_episode_that_raises_is_reported_left_out_and_retried_on_resume(env, tmp_path, capsys):
+    summary = evaluate(settings_for(tmp_path), policy=FlakyRandom(seed=0), env=env)
+    assert summary["num_episodes"] == 1 and summary["complete"] is False
+    assert list(summary["failed_episodes"]) == ["test-two-room-v2#0"] and "raised" in capsys.readouterr().err
+    summary = evaluate(settings_for(tmp_path, resume=True), env=env)
+    assert summary["num_episodes"] == 2 and summary["complete"] is True and not summary["failed_episodes"]
+    assert sorted(r["episode"] for r in read_episodes(tmp_path / "episodes.csv")) == [0, 1]
+
+
 def test_an_empty_scene_set_is_a_clear_error(tmp_path):
     with pytest.raises(ValueError, match="empty|no scenes"):
         evaluate(settings_for(tmp_path, scenes="procthor-5-room:test", max_scenes=None))

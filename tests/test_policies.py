@@ -144,6 +144,30 @@ def test_first_safe_goal_replays_the_task_planner():
     assert bool(found[0]) and int(index[0]) == 1 and cell[0].tolist() == [20, 5]
 
 
+def test_task_paths_mirror_the_task_planner():
+    from gleam_ms.navigation import plan_moves
+    from gleam_ms.policies.base import planner_inflation_cells, task_paths
+
+    rng = np.random.default_rng(0)
+    state = room_map(50, 40)
+    state[rng.random(state.shape) < 0.01] = OCCUPIED
+    state[rng.random(state.shape) < 0.05] = UNKNOWN
+    env = FakeEnv(state, agent_xy=(2.55, 2.05))
+    plan = task_paths(env)
+    accepted_any = 0
+    for goal in ([40, 30], [10, 35], [45, 5], [30, 22], [5, 5], [48, 38]):
+        goal = torch.tensor([goal])
+        paths, lengths, accepted = plan(goal)
+        ref = plan_moves(env.map_state(), env.agent_cells(), goal, inflate_cells=planner_inflation_cells(env),
+                         max_path_cells=env.cfg.max_path_length_m / env.cfg.map_cell_size_m,
+                         connectivity=env.cfg.path_connectivity)
+        assert bool(accepted[0]) == bool(ref.accepted[0])
+        n = int(ref.lengths[0])
+        assert int(lengths[0]) == n and torch.equal(paths[0, :n], ref.paths[0, :n])
+        accepted_any += int(n > 5)
+    assert accepted_any >= 3  # the comparison covers real paths, not only rejections
+
+
 def corridor_map():
     """Two frontiers along a corridor of known-free cells: near one at x = 1.5 m, far one at x = 9.0 m."""
     state = np.full((120, 30), OCCUPIED, np.uint8)

@@ -156,13 +156,45 @@ def inflation_cells(env: Any, extra_clearance_m: float = 0.0) -> int:
                                                       - 1e-9))
 
 
+def task_paths(env: Any):
+    """A function ``goal (B, 2) -> (paths, lengths, accepted)`` giving the task planner's path to a goal.
+
+    It mirrors :func:`gleam_ms.navigation.plan_moves` (same traversable cells, distance field and path
+    extraction, so the same tie-breaking), but computes the distance field from the agents once, so many
+    candidate goals can be checked cheaply. ``tests/test_policies.py`` checks that both agree.
+    """
+    from gleam_ms.constants import OCCUPIED
+    from gleam_ms.navigation import traversable_cells
+    from gleam_ms.planning import geodesic_distance, shortest_path
+
+    cfg = env.cfg
+    state = env.map_state()
+    start = env.agent_cells()
+    traversable = traversable_cells(state, start, planner_inflation_cells(env))
+    distance = geodesic_distance(traversable, start, connectivity=cfg.path_connectivity)
+    max_cells = cfg.max_path_length_m / cfg.map_cell_size_m
+    b, h, w = state.shape
+    env_ix = torch.arange(b, device=state.device)
+
+    def plan(goal: torch.Tensor):
+        inside = (goal[:, 0] >= 0) & (goal[:, 0] < h) & (goal[:, 1] >= 0) & (goal[:, 1] < w)
+        goal = torch.stack([goal[:, 0].clamp(0, h - 1), goal[:, 1].clamp(0, w - 1)], -1)
+        d = distance[env_ix, goal[:, 0], goal[:, 1]]
+        accepted = inside & (state[env_ix, goal[:, 0], goal[:, 1]] != OCCUPIED) & torch.isfinite(d) & (d <= max_cells)
+        paths, lengths, _ = shortest_path(traversable, start, goal, connectivity=cfg.path_connectivity,
+                                          distance=distance)
+        return paths, torch.where(accepted, lengths, torch.zeros_like(lengths)), accepted
+
+    return plan
+
+
 def first_safe_goal(env: Any, candidates: torch.Tensor, valid: torch.Tensor,
                     safe: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The first candidate goal per env whose path, *as the task will plan it*, stays inside ``safe``.
 
     The task re-plans every goal on the current map with its own tie-breaking, so its path to a goal on a
-    safe route may still hug unseen space. This replays :func:`gleam_ms.navigation.plan_moves` (same map,
-    same inflation, same limits) for each candidate in order.
+    safe route may still hug unseen space. Each candidate's task path is replayed with :func:`task_paths`,
+    in order, until one per env qualifies.
 
     Args:
         candidates: (B, K, 2) long goal cells, most preferred first.
@@ -173,35 +205,30 @@ def first_safe_goal(env: Any, candidates: torch.Tensor, valid: torch.Tensor,
         (B, 2) long chosen cell (the agent's cell where none qualifies), (B,) bool found and (B,) long index
         of the chosen candidate (-1 where none).
     """
-    from gleam_ms.navigation import plan_moves
-
-    cfg = env.cfg
-    state = env.map_state()
     start = env.agent_cells()
-    b, h, w = state.shape
-    env_ix = torch.arange(b, device=state.device)
-    chosen, found = start.clone(), torch.zeros(b, dtype=torch.bool, device=state.device)
-    index = torch.full((b,), -1, dtype=torch.long, device=state.device)
+    b, h, w = safe.shape
+    device = safe.device
+    env_ix = torch.arange(b, device=device)
+    chosen, found = start.clone(), torch.zeros(b, dtype=torch.bool, device=device)
+    index = torch.full((b,), -1, dtype=torch.long, device=device)
+    plan = None
     for k in range(candidates.shape[1]):
         todo = valid[:, k] & ~found
         if not bool(todo.any()):
             continue
-        goal = candidates[:, k].clone()
-        goal = torch.where(todo[:, None], goal, start)
-        plan = plan_moves(state, start, goal, inflate_cells=planner_inflation_cells(env),
-                          max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m,
-                          connectivity=cfg.path_connectivity, active=todo)
-        steps = plan.paths.shape[1]
+        plan = plan or task_paths(env)
+        goal = torch.where(todo[:, None], candidates[:, k], start)
+        paths, lengths, accepted = plan(goal)
+        steps = paths.shape[1]
         if steps:
-            on_path = torch.arange(steps, device=state.device)[None] < plan.lengths[:, None]
-            rows = plan.paths[..., 0].clamp(0, h - 1)
-            cols = plan.paths[..., 1].clamp(0, w - 1)
-            ok = safe[env_ix[:, None].expand(b, steps), rows, cols] | ~on_path
+            on_path = torch.arange(steps, device=device)[None] < lengths[:, None]
+            ok = safe[env_ix[:, None].expand(b, steps), paths[..., 0].clamp(0, h - 1), paths[..., 1].clamp(0, w - 1)]
+            ok = ok | ~on_path
             ok[:, 0] = True  # the start cell
             path_safe = ok.all(1)
         else:
-            path_safe = torch.ones(b, dtype=torch.bool, device=state.device)
-        good = todo & plan.accepted & path_safe
+            path_safe = torch.ones(b, dtype=torch.bool, device=device)
+        good = todo & accepted & path_safe
         chosen = torch.where(good[:, None], goal, chosen)
         index = torch.where(good, torch.full_like(index, k), index)
         found |= good

@@ -21,8 +21,10 @@ Everything is computed on the agent's *own* global map, batched over envs:
 4. **Waypoint.** The policy flies along the geodesic path to the farthest cell still within the action
    range (``|forward|, |left| <= translation_range_m`` in the agent frame) and the 20 m path limit. The task
    re-plans that goal with its own rules, so the candidates (that cell, then nearer cells of the same path
-   down to its first step) are replayed through :func:`gleam_ms.navigation.plan_moves` and the first whose
-   task path stays on safe cells is flown to.
+   down to its first step) are replayed through the task's planner
+   (:func:`gleam_ms.policies.base.task_paths`) and the first whose task path stays on safe cells is flown to.
+   The policy keeps its target frontier while it stays a candidate no more than 25 % + 1 m farther than
+   the nearest one (commitment, so that it does not swing between two frontiers).
 5. **Blacklist.** When the task rejects a goal, or no candidate is safe, a disc of ``blacklist_radius_m``
    (plus the approach radius) around the frontier cell aimed at is blacklisted for the episode.
 
@@ -65,8 +67,11 @@ class FrontierPolicy(ExplorationPolicy):
         self.extra_clearance_m = float(extra_clearance_m)
         self.frontier_variant = frontier_variant
         self._approach_radius = 3
-        self.candidate_fractions = (1.0, 0.75, 0.5, 0.3, 0.15, 0.0)
-        """Waypoints tried along the path (fractions of the in-range part; 0 = its first step)."""
+        self.max_candidates = 17
+        """Waypoints tried along the path, evenly from the farthest in-range cell back to the first step."""
+        self.commitment_ratio = 1.25
+        self.commitment_slack_m = 1.0
+        """The previous frontier is kept while its cost <= ratio * nearest cost + slack."""
         self.blacklist: Optional[torch.Tensor] = None
         """(B, H, W) bool frontier cells never to aim at again in this episode."""
         self.target_cell: Optional[torch.Tensor] = None
@@ -132,8 +137,17 @@ class FrontierPolicy(ExplorationPolicy):
         cost = torch.where(candidate, reach + tie_break, torch.full_like(reach, math.inf)).view(b, -1)
         best = cost.argmin(1)
         env_ix = torch.arange(b, device=device)
-        has_goal = torch.isfinite(cost[env_ix, best])
+        best_cost = cost[env_ix, best]
+        has_goal = torch.isfinite(best_cost)
         target = torch.stack([best // w, best % w], -1)
+        # Commitment: keep flying to the previous frontier while it is still a candidate and not much
+        # farther than the nearest one (without it the agent swings between two equally near frontiers).
+        previous = self.target_cell
+        had = previous[:, 0] >= 0
+        previous_cost = cost.view(b, h, w)[env_ix, previous[:, 0].clamp(0, h - 1), previous[:, 1].clamp(0, w - 1)]
+        keep = had & torch.isfinite(previous_cost) & \
+            (previous_cost <= best_cost * self.commitment_ratio + self.commitment_slack_m / cell_m)
+        target = torch.where(keep[:, None], previous, target)
 
         goal_cell = self._nearest_reachable_around(target, distance, radius)
         goal_cell = torch.where(has_goal[:, None], goal_cell, start)
@@ -206,9 +220,12 @@ class FrontierPolicy(ExplorationPolicy):
         leaves = ~within
         first_out = torch.where(leaves.any(1), leaves.float().argmax(1), torch.full_like(lengths, steps))
         last_in = (first_out - 1).clamp(min=0)
-        fractions = torch.tensor(self.candidate_fractions, device=paths.device)
-        index = torch.round(last_in[:, None].float() * fractions[None]).long().clamp(min=1)
-        index = torch.minimum(index, last_in[:, None].clamp(min=1))
+        # From the farthest in-range cell back to the first step, at most `max_candidates` of them.
+        n = self.max_candidates - 1
+        stride = torch.div(last_in + n - 1, n, rounding_mode="floor").clamp(min=1)
+        k = torch.arange(n, device=paths.device)
+        index = (last_in[:, None] - k[None] * stride[:, None]).clamp(min=1)
+        index = torch.cat([index, torch.ones_like(index[:, :1])], 1)
         cells = paths[env_ix[:, None], index]
         ok = (last_in[:, None] >= 1) & (index < lengths[:, None])
         return cells, ok

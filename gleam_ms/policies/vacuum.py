@@ -16,7 +16,7 @@ Per step and env:
    ``min_forward_m`` (equivalently: draw random 9-degree multiples until one is safe), and fly that run in
    the same keyframe. If no heading is safe, turn in place by a random multiple.
 3. The task plans its own grid path to the goal, which may leave the straight line; the run is shortened
-   (to 70, 45, 25 % or one cell) until that path, replayed with :func:`gleam_ms.navigation.plan_moves`,
+   (to 70, 45, 25 % or one cell) until that path, replayed with :func:`gleam_ms.policies.base.task_paths`,
    stays on safe cells. If none does, the agent only turns and picks a new direction next step.
 
 With ``goal_cell`` actions (which keep the heading) "straight ahead" is the direction of the last accepted
