@@ -85,6 +85,9 @@ class Args:
     pooling: str = field(default="mean", metadata={"help": "LocoTransformer pooling over all tokens: 'mean' or "
                                                            "'attention'"})
     features_dim: int = field(default=256, metadata={"help": "encoder output size"})
+    log_std_init: float = field(default=0.0, metadata={"help": "initial log std of the Gaussian action head (SB3: 0, "
+                                                              "i.e. std 1 on the [-1, 1] action box; -0.7 starts "
+                                                              "near the Random baseline's std 0.5)"})
     # --- PPO (paper / reference values) -----------------------------------------------------
     learning_rate: float = field(default=1e-4, metadata={"help": "Adam learning rate (constant)"})
     n_steps: int = field(default=512, metadata={"help": "steps per env per rollout"})
@@ -110,7 +113,7 @@ QUICK = dict(num_envs=2, camera_size=64, n_steps=64, batch_size=64, n_epochs=2, 
 def parse_args(argv: Optional[list[str]] = None) -> Args:
     """argparse built from the dataclass; --flag / --no-flag for booleans; unknown flags are errors."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                     formatter_class=argparse.HelpFormatter)
     for f in dataclasses.fields(Args):
         flag = "--" + f.name.replace("_", "-")
         help_text = f.metadata.get("help", "")
@@ -197,7 +200,6 @@ def main(argv: Optional[list[str]] = None) -> int:
 
     from gleam_ms.rl import callbacks as cb
     from gleam_ms.rl.checkpoints import CheckpointError, load_checkpoint, save_checkpoint
-    from gleam_ms.rl.encoders import make_policy_kwargs
     from gleam_ms.rl.vec_env import make_vec_env
 
     torch.set_num_threads(args.torch_threads)
@@ -234,8 +236,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         else:
             model = PPO("MultiInputPolicy", vec_env, seed=args.seed, device=args.policy_device, verbose=args.verbose,
                         tensorboard_log=str(out / "tb"),
-                        policy_kwargs=make_policy_kwargs(args.encoder, args.map_input, args.features_dim,
-                                                         extractor_kwargs=_extractor_kwargs(args)),
+                        policy_kwargs=_policy_kwargs(args),
                         **ppo_kwargs)
             if args.init_from:
                 source, _ = load_checkpoint(args.init_from, env=vec_env, device=args.policy_device, restore_rng=False)
@@ -285,6 +286,13 @@ def main(argv: Optional[list[str]] = None) -> int:
     except (EOFError, ConnectionError, BrokenPipeError):
         pass
     return 0
+
+
+def _policy_kwargs(args: Args) -> dict:
+    from gleam_ms.rl.encoders import make_policy_kwargs
+
+    kwargs = make_policy_kwargs(args.encoder, args.map_input, args.features_dim, extractor_kwargs=_extractor_kwargs(args))
+    return dict(kwargs, log_std_init=args.log_std_init)
 
 
 def _extractor_kwargs(args: Args) -> dict:

@@ -37,7 +37,8 @@ def depth_to_points(
         far_m: optional maximum range in metres; pixels deeper than this are marked invalid.
 
     Returns:
-        points: (B, C*H*W, 3) float32 world xyz in metres, ordered camera, row v, column u.
+        points: (B, C*H*W, 3) float32 world xyz in metres, ordered camera, row v, column u. A view of
+            planar storage (the xyz axis has the largest stride); call ``.contiguous()`` for xyz-packed.
             Invalid pixels hold the camera centre (harmless but meaningless).
         valid: (B, C*H*W) bool, ``0 < depth <= far_m``.
     """
@@ -69,16 +70,19 @@ def depth_to_points(
     a_u = (u.view(1, 1, 1, width) - cx) / fx  # (B, C, 1, W)
     b_v = -(v.view(1, 1, height, 1) - cy) / fy  # (B, C, H, 1)
     rotation, translation = pose[..., :3, :3], pose[..., :3, 3]
-    world = torch.empty(batch, cameras, height, width, 3, device=device)
+    # Planar storage (x plane, y plane, z plane): each write is contiguous, and consumers that take
+    # ``points.unbind(-1)`` get contiguous planes (strided ones cost ~3x per op on CPU).
+    world = torch.empty(3, batch, cameras, height, width, device=device)
     for axis in range(3):
         r = rotation[:, :, axis, :, None, None]  # (B, C, 3, 1, 1): row `axis` of R
         direction = a_u * r[:, :, 0] + (b_v * r[:, :, 1] - r[:, :, 2])
-        torch.addcmul(translation[:, :, axis, None, None], depth, direction, out=world[..., axis])
+        torch.addcmul(translation[:, :, axis, None, None], depth, direction, out=world[axis])
 
     valid = depth > 0
     if far_m is not None:
         valid &= depth <= far_m
-    return world.view(batch, cameras * height * width, 3), valid.view(batch, cameras * height * width)
+    n = cameras * height * width
+    return world.view(3, batch, n).permute(1, 2, 0), valid.view(batch, n)
 
 
 def add_depth_noise(

@@ -32,7 +32,6 @@ import math
 import os
 import platform
 import sys
-import tempfile
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -41,6 +40,9 @@ from typing import Any, Iterable, Optional, Sequence
 
 import numpy as np
 import torch
+
+from gleam_ms.atomic import atomic_path
+from gleam_ms.metrics import auc as metrics_auc
 
 __all__ = [
     "EPISODE_FIELDS",
@@ -169,20 +171,14 @@ def area_under_curve(curve: Sequence[float], budget: int) -> float:
     ``curve[1 .. budget]``; a curve shorter than that (an episode that ended early) is extended with its last
     value. This is the reference's ``(1/50) sum_k (50 - k) delta_k`` up to the index shift of its start
     keyframe (ours is an extra, free observation: the budget counts steps). Uses ``gleam_ms.metrics.auc``
-    when it exists so the benchmark and the training monitor agree.
+    so the benchmark and the training monitor agree.
     """
     values = np.asarray(curve, np.float64)
     if values.size == 0:
         raise ValueError("empty coverage curve")
     held = np.full(budget + 1, values[-1])
     held[: min(len(values), budget + 1)] = values[: budget + 1]
-    try:
-        from gleam_ms.metrics import auc as metrics_auc  # the project's definition, when present
-    except ImportError:  # pragma: no cover - metrics module not there yet
-        metrics_auc = None
-    if metrics_auc is not None:
-        return float(metrics_auc(torch.as_tensor(held[1:], dtype=torch.float64)[None], budget=budget)[0])
-    return float(held[1:].mean())
+    return float(metrics_auc(torch.as_tensor(held[1:], dtype=torch.float64)[None], budget=budget)[0])
 
 
 def _chamfer(reference: torch.Tensor, observed: torch.Tensor, kd_tree_above_pairs: int = 50_000_000) -> float:
@@ -294,30 +290,13 @@ def episode_seed(seed: int, scene: str, episode: int) -> int:
 
 
 def _write_json_atomic(path: str | os.PathLike, data: Any) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2, sort_keys=False, default=_json_default)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=_json_default) + "\n")
 
 
 def _write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
 
 
 def _json_default(value: Any) -> Any:
@@ -406,13 +385,11 @@ class _AppendCsv:
 
 def _rewrite_clean(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
     """Rewrite a CSV without its broken rows (atomic), so appends start on a clean line."""
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(header)
         for row in rows:
             writer.writerow(row)
-    os.replace(tmp, path)
 
 
 def _format_number(value: Any) -> Any:

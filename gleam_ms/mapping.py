@@ -106,9 +106,10 @@ def _bresenham_padded(
     minor = torch.div(k * (2 * minor_length)[:, None] + length[:, None], (2 * length.clamp_min(1))[:, None],
                       rounding_mode="floor")
     row_sign, col_sign = sign[:, 0:1], sign[:, 1:2]
-    major_is_row = row_major[:, None]
-    row = start[:, 0:1] + row_sign * torch.where(major_is_row, k, minor)
-    col = start[:, 1:2] + col_sign * torch.where(major_is_row, minor, k)
+    major_is_row = row_major[:, None].to(torch.int32)
+    along_row = minor + major_is_row * (k - minor)  # k where the major axis is the row, else minor
+    row = start[:, 0:1] + row_sign * along_row
+    col = start[:, 1:2] + col_sign * (k + minor - along_row)
     return row, col, step, length
 
 
@@ -244,14 +245,19 @@ class OccupancyGrid:
         padded = self._padded
         active = valid.to(self.device) & active_env[:, None]
         # One coordinate plane at a time: ops on (B, N) with scalar bounds take the fast paths.
-        x, y, z = points.unbind(-1)
+        # torch.where / masked_fill on CPU are ~15x slower per element than plain arithmetic, so the
+        # per-point selections below are written as products with 0/1 float masks (exact: the keys are
+        # integers far below 2^24 and every product is by 0 or 1).
+        x, y, z = points.unbind(-1)  # contiguous planes for depth_to_points' planar layout
         dz = (z - height[:, None]).abs()
         in_band = dz <= band_m
+        out_of_band = (~in_band).to(torch.float32)
         if carve_free_from_out_of_band:
             # A ray to a floor or ceiling point proves free space only while it is near flight height;
             # past that it flies over (or under) a low (or hanging) obstacle. Pull its endpoint back
-            # to where it leaves the carving band (the sensor sits at the band's centre).
-            shrink = torch.where(in_band, 1.0, (carve_band_m / dz.clamp_min(1e-6)).clamp_max(1.0))
+            # to where it leaves the carving band (the sensor sits at the band's centre). In-band points
+            # get dz 0 here, hence a factor of 1.
+            shrink = (carve_band_m / (dz * out_of_band).clamp_min(1e-6)).clamp_max(1.0)
             sensor = sensor_xy.to(self.device, torch.float32)
             x = torch.addcmul(sensor[:, 0:1], x - sensor[:, 0:1], shrink)
             y = torch.addcmul(sensor[:, 1:2], y - sensor[:, 1:2], shrink)
@@ -264,7 +270,7 @@ class OccupancyGrid:
         # Endpoints are deduplicated on dense per-cell masks (cheaper than sorting 4x256^2 keys): hits
         # in the first copy of the padded grid, out-of-band endpoints (when carving) in a second one.
         if carve_free_from_out_of_band:
-            both = _mark_where(torch.where(in_band, key, key + padded.size), active, 2 * padded.size)
+            both = _mark_where(torch.add(key, out_of_band, alpha=padded.size), active, 2 * padded.size)
             hit, stop_at = both[: padded.size], both[padded.size :]
         else:
             hit = _mark_where(key, active & in_band, padded.size)
@@ -303,7 +309,7 @@ class OccupancyGrid:
         miss_keys = padded.env_base[ray_env].to(torch.int32)[:, None] + row * (W + 2) + col
         miss = _mark_where(miss_keys, passed, padded.size) & ~hit
 
-        update = torch.where(hit, self.log_odds_hit, torch.where(miss, self.log_odds_miss, 0.0))
+        update = hit.to(torch.float32) * self.log_odds_hit + miss.to(torch.float32) * self.log_odds_miss
         self.log_odds += padded.interior(update)
         self.log_odds.clamp_(*self.clamp)
         return padded.interior(hit).contiguous()
@@ -397,7 +403,10 @@ def _mark_where(keys: torch.Tensor, select: torch.Tensor, size: int) -> torch.Te
     ``keys`` may be integral floats.
     """
     mask = torch.zeros(size + 1, dtype=torch.bool, device=keys.device)
-    mask[torch.where(select, keys, size).to(torch.int32 if size < 2**31 - 1 else torch.long)] = True
+    # size + select * (keys - size), not torch.where (see integrate); exact for integral keys.
+    index = torch.addcmul(torch.tensor(size, dtype=keys.dtype, device=keys.device), select.to(keys.dtype),
+                          keys - size)
+    mask.index_fill_(0, index.reshape(-1).long(), True)
     return mask[:size]
 
 

@@ -26,10 +26,10 @@ diagonal and, where they wrap past the right border, jump to a non-neighbour; th
 marked as a blocked move.
 
 **Which method.** The sweeps are a few dozen full-grid passes of memory-bound work (each a handful of
-kernels, batched over envs), which suits a GPU. On a CPU, SciPy's compiled Dijkstra does far less work
-for one map and is about 1.5-2.5x faster than the sweeps, so ``method="auto"`` runs SciPy for CPU tensors
-(one compiled call per env) and the sweeps elsewhere; both are exact and ``benchmarks/bench_ops.py``
-times both.
+kernels, batched over envs), which suits a GPU. On a CPU, SciPy's compiled Dijkstra on a graph of the
+traversable cells only does far less work for one map and is about 2x faster than the sweeps, so
+``method="auto"`` runs it for CPU tensors (one compiled call per env) and the sweeps elsewhere; both are
+exact and ``benchmarks/bench_ops.py`` times both against a textbook SciPy baseline.
 """
 
 from __future__ import annotations
@@ -234,28 +234,34 @@ def _geodesic_sweeps(traversable: torch.Tensor, start: torch.Tensor, connectivit
 def _geodesic_dijkstra(traversable: torch.Tensor, start: torch.Tensor, connectivity: int) -> torch.Tensor:
     """(B, H, W) float64 distances by SciPy's compiled Dijkstra, one call per env.
 
-    (One call on a block-diagonal graph of the whole batch was measured twice as slow at B = 16: the
-    large graph misses the caches.)
+    The graph holds only the traversable cells (numbered in raster order), not every cell of the grid:
+    on an indoor map that is 20-30 % fewer nodes, and the sparse matrix is built without an H*W x H*W
+    index space. That makes it about twice as fast as the textbook build (``benchmarks/bench_ops.py``,
+    column "scipy"). (One call on a block-diagonal graph of the whole batch was measured twice as slow
+    at B = 16: the large graph misses the caches.)
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
 
     B, H, W = traversable.shape
-    moves = {offset: ok.cpu().numpy() for offset, ok in _move_masks(traversable, connectivity).items()}
+    moves = {offset: ok.cpu().numpy().reshape(B, -1) for offset, ok in _move_masks(traversable, connectivity).items()}
+    cells = traversable.cpu().numpy().reshape(B, -1)
     start_np = start.cpu().numpy()
-    start_ok = traversable.cpu().numpy()[np.arange(B), start_np[:, 0], start_np[:, 1]]
-    cell = np.arange(H * W).reshape(H, W)
+    flat_start = start_np[:, 0] * W + start_np[:, 1]
     distance = np.full((B, H * W), np.inf)
-    for b in np.flatnonzero(start_ok):  # each iteration is one compiled SciPy call
+    label = np.empty(H * W, np.int64)
+    for b in np.flatnonzero(cells[np.arange(B), flat_start]):  # each iteration is one compiled SciPy call
+        nodes = np.flatnonzero(cells[b])
+        label[nodes] = np.arange(nodes.size)
         sources, targets, weights = [], [], []
         for (di, dj), allowed in moves.items():
-            source = cell[allowed[b]]
-            sources.append(source)
-            targets.append(source + di * W + dj)
-            weights.append(np.full(source.shape, math.sqrt(2.0) if di and dj else 1.0))
-        edges = (np.concatenate(sources), np.concatenate(targets))
-        graph = coo_matrix((np.concatenate(weights), edges), shape=(H * W, H * W)).tocsr()
-        distance[b] = dijkstra(graph, directed=False, indices=int(cell[start_np[b, 0], start_np[b, 1]]))
+            source = np.flatnonzero(allowed[b])
+            sources.append(label[source])
+            targets.append(label[source + (di * W + dj)])
+            weights.append(np.full(source.size, math.sqrt(2.0) if di and dj else 1.0))
+        graph = coo_matrix((np.concatenate(weights), (np.concatenate(sources), np.concatenate(targets))),
+                           shape=(nodes.size, nodes.size)).tocsr()
+        distance[b, nodes] = dijkstra(graph, directed=False, indices=int(label[flat_start[b]]))
     return torch.from_numpy(distance).view(B, H, W).to(traversable.device)
 
 

@@ -20,7 +20,6 @@ reset on resume, so episodes in progress at the checkpoint are dropped.
 from __future__ import annotations
 
 import json
-import os
 import random
 import time
 from pathlib import Path
@@ -28,6 +27,8 @@ from typing import Any, Optional, Union
 
 import numpy as np
 import torch
+
+from gleam_ms.atomic import atomic_path
 
 __all__ = ["save_checkpoint", "resolve_checkpoint", "load_checkpoint", "restore_rng_state", "rng_state",
            "CheckpointError", "export_policy"]
@@ -51,9 +52,8 @@ def restore_rng_state(state: dict[str, Any]) -> None:
 
 
 def _atomic_write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, indent=2, default=str))
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, default=str))
 
 
 def save_checkpoint(model, directory: Union[str, Path], args: Optional[dict] = None, name: Optional[str] = None,
@@ -63,13 +63,11 @@ def save_checkpoint(model, directory: Union[str, Path], args: Optional[dict] = N
     directory.mkdir(parents=True, exist_ok=True)
     name = name or f"step_{model.num_timesteps:010d}"
     zip_path = directory / f"{name}.zip"
-    tmp_zip = directory / f".{name}.tmp{os.getpid()}.zip"  # SB3 appends .zip unless the name ends with it
-    model.save(tmp_zip)
-    os.replace(tmp_zip, zip_path)
+    with atomic_path(zip_path) as tmp:  # the temporary name ends with .zip, so SB3 does not append one
+        model.save(tmp)
     rng_path = directory / f"{name}.rng.pt"
-    tmp_rng = directory / f".{name}.rng.tmp{os.getpid()}"
-    torch.save(rng_state(), tmp_rng)
-    os.replace(tmp_rng, rng_path)
+    with atomic_path(rng_path) as tmp:
+        torch.save(rng_state(), tmp)
     meta = {"num_timesteps": int(model.num_timesteps), "n_updates": int(getattr(model, "_n_updates", 0)),
             "model": zip_path.name, "rng": rng_path.name, "saved_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "args": args or {}, **(extra or {})}
@@ -139,8 +137,6 @@ def export_policy(path: Union[str, Path], out_path: Union[str, Path]) -> Path:
     optimizer = model.policy.optimizer
     model.policy.optimizer = type(optimizer)(model.policy.parameters(), **optimizer.defaults)
     out_path = Path(out_path)
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_path.with_name(f".{out_path.stem}.tmp{os.getpid()}.zip")
-    model.save(tmp)
-    os.replace(tmp, out_path)
+    with atomic_path(out_path) as tmp:
+        model.save(tmp)
     return out_path
