@@ -103,6 +103,8 @@ def timed(functions: dict[str, Callable[[], object]], repeats: int) -> dict[str,
         for name, fn in functions.items():
             start_cpu, start_wall = time.process_time(), time.perf_counter()
             fn()
+            if torch.cuda.is_available():
+                torch.cuda.synchronize()  # CUDA kernels run asynchronously: time their completion
             cpu[name].append(time.process_time() - start_cpu)
             wall[name].append(time.perf_counter() - start_wall)
     return {name: (1000.0 * statistics.median(cpu[name]), 1000.0 * statistics.median(wall[name])) for name in functions}
@@ -178,20 +180,26 @@ def main() -> None:
                         help="torch.set_num_threads (the CPU is shared: 1 is steadier)")
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--batches", default=None,
+                        help="comma-separated batch sizes on the 256 grid (default: 1,4,16 on CPU; 1,16,256 on CUDA, "
+                             "where the target is B = 256 map update + planning <= 10 ms)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, device {args.device}, "
           f"median of {args.repeats} (ms)")
 
+    default_batches = "1,16,256" if args.device.startswith("cuda") else "1,4,16"
+    batches = [int(b) for b in (args.batches or default_batches).split(",")]
     rows = []
-    for batch, grid in ((1, 256), (4, 256), (16, 256), (1, 128), (1, 512)):
+    for batch, grid in [(b, 256) for b in batches] + [(1, 128), (1, 512)]:
         update, ego, _ = map_update_case(batch, grid, args.device)
         times = timed({"update": update, "ego": ego}, args.repeats)
         geodesic_repeats = max(3, args.repeats // (3 if batch * grid > 1024 else 1))
         times.update(timed(geodesic_case(batch, grid, args.device), geodesic_repeats))
         rows.append((batch, grid, times))
 
-    header = ("B", "grid", "map update", "ego+frontier", "geo sweep", "geo auto", "scipy", "scipy/sweep", "scipy/auto")
+    header = ("B", "grid", "map update", "ego+frontier", "geo sweep", "geo auto", "scipy", "scipy/sweep", "scipy/auto",
+              "update+auto")
     for kind, column in (("CPU time", 0), ("wall time", 1)):
         print(f"\n{kind}, ms")
         print(" | ".join(f"{h:>12}" for h in header))
@@ -199,7 +207,7 @@ def main() -> None:
             value = {name: pair[column] for name, pair in t.items()}
             cells = (batch, grid, f"{value['update']:.2f}", f"{value['ego']:.2f}", f"{value['sweep']:.1f}",
                      f"{value['auto']:.1f}", f"{value['scipy']:.1f}", f"{value['scipy'] / value['sweep']:.2f}",
-                     f"{value['scipy'] / value['auto']:.2f}")
+                     f"{value['scipy'] / value['auto']:.2f}", f"{value['update'] + value['auto']:.1f}")
             print(" | ".join(f"{c:>12}" for c in cells))
     print("\nmap update = depth_to_points + integrate of 4 x 256^2 depth per env (box room, carving on); "
           "ego = 128^2 rotated crop incl. frontiers on the global map; geo = exact 8-connected geodesic "

@@ -70,7 +70,9 @@ SUMMARY_METRICS = ("coverage", "coverage_3d", "auc", "chamfer", "chamfer_3d", "k
 """Per-episode numbers averaged in ``summary.json``."""
 
 PROTOCOL_KEYS = ("policy", "scenes", "budget", "seed", "pose_noise", "pose_noise_mode", "depth_noise", "stagnation",
-                 "stagnation_keyframes", "control_mode", "config")
+                 "stagnation_keyframes", "control_mode", "config", "stochastic")
+_PROTOCOL_ADDED_LATER = {"stochastic": False}
+"""Keys that older result folders lack, with the value they were evaluated with."""
 """Settings that define the results; ``resume`` refuses a folder written with different ones (the number of
 scenes and episodes per scene may grow: the extra episodes are simply added)."""
 
@@ -116,6 +118,8 @@ class EvalSettings:
     config: dict = field(default_factory=dict)
     """Extra ExploreConfig overrides (e.g. {"camera_height": 32})."""
     progress: bool = True
+    stochastic: bool = False
+    """Trained (SB3) policies sample their actions instead of acting with the mean (no effect on baselines)."""
     skip_failed_episodes: bool = True
     """An episode whose env step raises is reported (stderr, ``summary.json["failed_episodes"]``) and left
     out instead of ending the run; ``--resume`` retries it. False: the exception propagates."""
@@ -580,7 +584,8 @@ def _check_resume(out: Path, settings: EvalSettings) -> None:
         with open(config_path) as f:
             previous = json.load(f).get("protocol", {})
         now = json.loads(json.dumps(settings.protocol()))
-        diff = {k: (previous.get(k), now.get(k)) for k in now if previous.get(k) != now.get(k)}
+        before = {k: previous.get(k, _PROTOCOL_ADDED_LATER.get(k)) for k in now}
+        diff = {k: (before[k], now[k]) for k in now if before[k] != now[k]}
         if diff:
             raise ValueError(f"{out} was written with other settings {diff} (before, now); resume with the same "
                              "settings or choose another --out")
@@ -652,14 +657,14 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
 
     def write_outputs() -> dict:
         summary = summarize(rows) if rows else {"num_episodes": 0, "num_scenes": 0, "overall": {}, "groups": {}}
-        summary.update(policy=settings.policy, policy_label=_policy_label(settings.policy),
+        summary.update(policy=settings.policy, policy_label=_policy_label(settings.policy, settings.stochastic),
                        settings=settings.describe(), failed_scenes=failed, failed_episodes=failed_episodes,
                        machine=config_record["machine"], scenes_requested=len(sources),
                        complete=not todo_left() and not failed_episodes)
         _write_json_atomic(out / "summary.json", summary)
         if rows:
             _write_text_atomic(out / "table.md", "Settings: " + _settings_line(settings.describe()) + ".\n\n"
-                               + format_table([(_policy_label(settings.policy), summary)]))
+                               + format_table([(_policy_label(settings.policy, settings.stochastic), summary)]))
         return summary
 
     remaining = {"count": len(todo)}
@@ -688,7 +693,8 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
         if queue:
             base = env.unwrapped
             if policy_obj is None:
-                policy_obj = load_policy(settings.policy, base, seed=settings.seed)
+                policy_obj = load_policy(settings.policy, base, seed=settings.seed,
+                                         deterministic=not settings.stochastic)
         current_scenes: Optional[list[int]] = None
         while queue:
             n_envs = base.num_envs
@@ -796,9 +802,11 @@ def _check_env_matches(base: Any, settings: EvalSettings) -> None:
                          "with gleam_ms.evaluate.make_eval_env(settings) or matching config values")
 
 
-def _policy_label(policy: str) -> str:
+def _policy_label(policy: str, stochastic: bool = False) -> str:
     names = {"random": "Random", "vacuum": "Vacuum", "fbe": "FBE"}
-    return names.get(str(policy).lower(), Path(str(policy)).stem)
+    if str(policy).lower() in names:
+        return names[str(policy).lower()]
+    return Path(str(policy)).stem + (" (stochastic)" if stochastic else "")
 
 
 def _find_failing_scenes(gt_config: Any, candidates: Iterable[int], sources: Sequence[Any], failed: dict,
@@ -921,6 +929,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="extra ExploreConfig override (JSON value), repeatable, e.g. --set camera_height=32")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--stochastic", action="store_true",
+                   help="trained policies sample actions from their distribution (default: the mean action)")
     p.add_argument("--fail-fast", action="store_true",
                    help="stop at the first episode that raises (default: report it, leave it out, go on)")
     p.add_argument("--compare", nargs="+", metavar="DIR", default=None,
@@ -960,7 +970,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             depth_noise=args.depth_noise, stagnation=args.stagnation,
                             control_mode=args.control_mode, device=args.device,
                             config=_parse_overrides(args.set), progress=not args.no_progress,
-                            skip_failed_episodes=not args.fail_fast)
+                            skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic)
     summary = evaluate(settings)
     print((Path(settings.out) / "table.md").read_text())
     if summary.get("failed_scenes"):

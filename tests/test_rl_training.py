@@ -172,6 +172,8 @@ def test_train_script_help_lists_every_hyperparameter():
     assert proc.returncode == 0
     for flag in ("--learning-rate", "--n-steps", "--batch-size", "--n-epochs", "--gamma", "--gae-lambda",
                  "--clip-range", "--vf-coef", "--ent-coef", "--curriculum", "--action-space", "--quick",
-                 "--resume", "--scene-update-prob", "--no-random-starts", "--seed", "--out", "--total-timesteps"):
+                 "--resume", "--scene-update-prob", "--no-random-starts", "--seed", "--out", "--total-timesteps",
+                 "--log-std-init"):
         assert flag in proc.stdout, flag
     assert "0.99" in proc.stdout and "GAE" in proc.stdout
+    assert "(default: None)" not in proc.stdout  # each flag shows its real default once
