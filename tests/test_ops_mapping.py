@@ -244,3 +244,18 @@ def test_coordinates_and_bad_input():
                    env_mask=torch.tensor([True, False]))
     with pytest.raises(ValueError):
         OccupancyGrid(1, (10, 10), log_odds_hit=-1.0)
+
+
+def test_point_memory_layout_does_not_change_the_map():
+    # depth_to_points returns a planar view; packed xyz (or any other strides) must give the same map.
+    depth, K, poses = box_room_depth(np.array((1.3, 3.1, 1.45)), 48)
+    points, valid = depth_to_points(torch.tensor(depth, dtype=torch.float32), torch.tensor(K, dtype=torch.float32),
+                                    torch.tensor(poses, dtype=torch.float32))
+    assert not points.is_contiguous()
+    maps = []
+    for layout in (points, points.contiguous(), points.flip(1).contiguous().flip(1)):
+        grid = OccupancyGrid(1, (60, 60), cell_size_m=0.1)
+        grid.integrate(layout, valid, torch.tensor([[1.3, 3.1]]), 1.5)
+        maps.append(grid.log_odds)
+    assert torch.equal(maps[0], maps[1]) and torch.equal(maps[0], maps[2])
+    assert int((maps[0] != 0).sum()) > 1000
