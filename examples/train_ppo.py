@@ -71,6 +71,10 @@ class Args:
                                                                 "a fixed start per scene (ablation)"})
     scene_update_prob: float = field(default=1.0, metadata={"help": "paper's p: probability that a reset loads "
                                                                     "another scene (CPU envs; ablation: 0.05)"})
+    rotate_scenes_every: Optional[int] = field(default=None, metadata={
+        "help": "GPU: rebuild all sub-scenes with newly drawn scenes every N rollouts (the GPU stand-in for p, "
+                "which only works on CPU envs); 0 = never; default: 10 on cuda when the pool has more scenes "
+                "than --num-envs, else 0"})
     env_kwargs: Optional[str] = field(default=None, metadata={"help": "extra gym.make keywords as JSON (any "
                                                                       "ExploreConfig field), e.g. "
                                                                       "'{\"pose_history_length\": 10}'"})
@@ -162,6 +166,8 @@ def validate(args: Args, parser: argparse.ArgumentParser) -> None:
                      f"({args.batch_size})")
     if not 0.0 <= args.scene_update_prob <= 1.0:
         parser.error("--scene-update-prob must be in [0, 1]")
+    if args.rotate_scenes_every is not None and args.rotate_scenes_every < 0:
+        parser.error("--rotate-scenes-every must be >= 0")
     if args.env_kwargs:
         try:
             extra = json.loads(args.env_kwargs)
@@ -256,6 +262,13 @@ def main(argv: Optional[list[str]] = None) -> int:
     callbacks = [interrupt, cb.EpisodeMetricsCallback(out / "episodes.csv"), checkpoints]
     if args.progress_bar:
         callbacks.append(cb.TqdmProgressCallback(args.total_timesteps))
+    rotate = args.rotate_scenes_every
+    if rotate is None:
+        rotate = 10 if args.device == "cuda" and n_scenes > args.num_envs else 0
+    if rotate and args.device == "cuda":
+        callbacks.append(cb.SceneRotationCallback(rotate, seed=args.seed))
+        print(f"[train] rebuilding the {args.num_envs} sub-scenes from the pool of {n_scenes} every {rotate} rollouts",
+              flush=True)
 
     # --- train -----------------------------------------------------------------------------------------
     remaining = args.total_timesteps - model.num_timesteps

@@ -100,3 +100,32 @@ def test_fixed_start_wrapper_repeats_the_start():
         assert np.allclose(first.cpu().numpy(), env.unwrapped.agent_xy.cpu().numpy())
     finally:
         env.close()
+
+
+def test_scene_rotation_rebuilds_sub_scenes_between_rollouts():
+    """GPU training rotates scenes by reconfiguring; the same adapter path runs with num_envs=1 on CPU."""
+    from stable_baselines3 import PPO
+
+    from gleam_ms.rl.callbacks import SceneRotationCallback
+    from gleam_ms.rl.encoders import make_policy_kwargs
+    from gleam_ms.rl.vec_env import ManiSkillSB3VecEnv
+    from gleam_ms.rl.wrappers import EpisodeCoverageAUC, FlattenGleamObservation
+    env = gym.make("GLEAM-Explore-v0", num_envs=1, render_backend="cpu", obs_mode="state_dict",
+                   scenes="procthor-4-room:test:2,default", scene_update_prob=0.0, **ENV_KWARGS)
+    venv = ManiSkillSB3VecEnv(EpisodeCoverageAUC(FlattenGleamObservation(env)))
+    try:
+        venv.seed(0)
+        venv.reset()
+        seen = set()
+        for seed in range(6):
+            obs = venv.reconfigure(seed)
+            assert obs["ego_map"].shape == (1, 128, 128) and (obs["ego_map"] > 0).any()
+            seen.add(int(venv.base_env.scene_idxs[0]))
+        assert len(seen) >= 2  # new scenes were drawn, not the same one rebuilt
+        model = PPO("MultiInputPolicy", venv, n_steps=4, batch_size=4, n_epochs=1, seed=0, device="cpu",
+                    policy_kwargs=make_policy_kwargs("cnn"))
+        rotation = SceneRotationCallback(every_rollouts=1, seed=0)
+        model.learn(12, callback=rotation)
+        assert rotation.rollouts == 3 and rotation.rotations == 2
+    finally:
+        venv.close()

@@ -14,6 +14,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from gleam_ms.rl.checkpoints import save_checkpoint
 
 __all__ = ["EpisodeMetricsCallback", "TqdmProgressCallback", "CheckpointCallback", "GracefulInterrupt",
+           "SceneRotationCallback",
            "plot_learning_curve"]
 
 _CSV_FIELDS = ("timestep", "wall_s", "env", "r", "l", "coverage", "auc", "success", "collision", "trajectory_length")
@@ -140,6 +141,38 @@ class CheckpointCallback(BaseCallback):
         for old in zips[:-self.keep_last]:
             for f in (old, old.with_suffix(".json"), old.with_suffix(".rng.pt")):
                 f.unlink(missing_ok=True)
+
+
+class SceneRotationCallback(BaseCallback):
+    """Every ``every_rollouts`` rollouts, rebuild the batched env's sub-scenes with new scenes (GPU).
+
+    Needs a VecEnv with ``reconfigure(seed)`` (:class:`gleam_ms.rl.vec_env.ManiSkillSB3VecEnv`). Runs at
+    the start of a rollout, right after an update, and hands PPO the fresh observations; the episodes
+    that were running are dropped (their partial returns never enter a rollout).
+    """
+
+    def __init__(self, every_rollouts: int, seed: int = 0):
+        super().__init__()
+        if every_rollouts < 1:
+            raise ValueError(f"every_rollouts must be >= 1, got {every_rollouts}")
+        self.every_rollouts, self.seed = int(every_rollouts), int(seed)
+        self.rollouts = 0
+        self.rotations = 0
+
+    def _on_rollout_start(self) -> None:
+        self.rollouts += 1
+        if self.rollouts == 1 or (self.rollouts - 1) % self.every_rollouts:
+            return
+        env = self.model.get_env()
+        while not hasattr(env, "reconfigure") and hasattr(env, "venv"):  # under SB3 VecEnv wrappers
+            env = env.venv
+        self.rotations += 1
+        self.model._last_obs = env.reconfigure(self.seed + 1_000_003 * self.rotations)
+        self.model._last_episode_starts = np.ones((env.num_envs,), dtype=bool)
+        self.logger.record("time/scene_rotations", self.rotations)
+
+    def _on_step(self) -> bool:
+        return True
 
 
 class GracefulInterrupt(BaseCallback):

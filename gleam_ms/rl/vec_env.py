@@ -128,6 +128,18 @@ class ManiSkillSB3VecEnv(VecEnv):
         self._next_seed = None
         return _to_numpy(obs)
 
+    def reconfigure(self, seed: Optional[int] = None) -> dict:
+        """Rebuild every sub-scene with a freshly drawn scene per env and reset all envs.
+
+        On GPU the task cannot swap one sub-scene's geometry on an episode reset (the paper's scene
+        update with probability p), so training rotates the scene pool by rebuilding all sub-scenes
+        between rollouts (:class:`gleam_ms.rl.callbacks.SceneRotationCallback`). Episodes in progress
+        are cut without a done signal. Returns the new observations (numpy dict).
+        """
+        seeds = None if seed is None else [seed + i for i in range(self.num_envs)]
+        obs, _ = self.venv.reset(seed=seeds, options={"reconfigure": True})
+        return _to_numpy(obs)
+
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = torch.as_tensor(actions, device=self.venv.device)
 
