@@ -1,0 +1,97 @@
+"""The command line of ``python -m gleam_ms.evaluate``: flags -> :class:`EvalSettings`, then a run or ``--compare``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Optional, Sequence
+
+from gleam_ms.evaluation.result_files import _write_text_atomic
+from gleam_ms.evaluation.runner import evaluate
+from gleam_ms.evaluation.settings import EvalSettings
+from gleam_ms.evaluation.tables import compare_table
+
+DESCRIPTION = ("The benchmark evaluation: fixed shared start poses, "
+               "per-episode metrics, result files, the paper's tables.")
+"""The ``--help`` summary (the first line of ``gleam_ms.evaluate``'s docstring)."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m gleam_ms.evaluate", description=DESCRIPTION,
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    d = EvalSettings()
+    p.add_argument("--policy", default=None, help="random, vacuum, fbe, or the path of an SB3 .zip (required)")
+    p.add_argument("--scenes", default=d.scenes, help="scene spec (gleam_ms.scene_builders.catalog)")
+    p.add_argument("--episodes-per-scene", type=int, default=d.episodes_per_scene)
+    p.add_argument("--budget", type=int, default=d.budget, help="keyframes per episode (max_episode_steps)")
+    p.add_argument("--max-scenes", type=int, default=None, help="keep only the first N scenes of the spec")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--out", default=d.out, help="result folder")
+    p.add_argument("--num-envs", type=int, default=d.num_envs, help="parallel envs (CPU: 1)")
+    p.add_argument("--device", choices=("auto", "cpu", "gpu"), default=d.device)
+    p.add_argument("--starts", default=None, help="reuse the start poses of this starts.json")
+    p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/episodes.csv")
+    p.add_argument("--pose-noise", type=float, default=0.0,
+                   help="pose noise standard deviation, metres (the paper's table labels its values sigma^2 yet gives "
+                        "metres: see docs/evaluation.md)")
+    p.add_argument("--pose-noise-mode", choices=("cumulative", "per-step"), default=d.pose_noise_mode)
+    p.add_argument("--depth-noise", type=float, default=0.0, help="depth noise standard deviation, metres")
+    p.add_argument("--stagnation", action="store_true",
+                   help="end episodes after 10 keyframes with < 1 point of coverage gain (off in the reference eval)")
+    p.add_argument("--control-mode", choices=("goal_se2", "goal_cell"), default=d.control_mode)
+    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="extra ExploreConfig override (JSON value), repeatable, e.g. --set camera_height=32")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--stochastic", action="store_true",
+                   help="trained policies sample actions from their distribution (default: the mean action)")
+    p.add_argument("--fail-fast", action="store_true",
+                   help="stop at the first episode that raises (default: report it, leave it out, go on)")
+    p.add_argument("--compare", nargs="+", metavar="DIR", default=None,
+                   help="print the combined table of these result folders and exit")
+    p.add_argument("--table-out", default=None, help="with --compare: also write the table to this file")
+    return p
+
+
+def _parse_overrides(items: Sequence[str]) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise SystemExit(f"--set expects FIELD=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        try:
+            out[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.strip()] = value
+    return out
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.compare:
+        table = compare_table(args.compare)
+        print(table)
+        if args.table_out:
+            Path(args.table_out).parent.mkdir(parents=True, exist_ok=True)
+            _write_text_atomic(args.table_out, table)
+        return 0
+    if args.policy is None:
+        build_parser().error("--policy is required (random, vacuum, fbe or an SB3 .zip), unless --compare is given")
+    settings = EvalSettings(policy=args.policy, scenes=args.scenes, episodes_per_scene=args.episodes_per_scene,
+                            budget=args.budget, max_scenes=args.max_scenes, seed=args.seed, out=args.out,
+                            num_envs=args.num_envs, starts=args.starts, resume=args.resume,
+                            pose_noise=args.pose_noise, pose_noise_mode=args.pose_noise_mode,
+                            depth_noise=args.depth_noise, stagnation=args.stagnation,
+                            control_mode=args.control_mode, device=args.device,
+                            config=_parse_overrides(args.set), progress=not args.no_progress,
+                            skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic)
+    summary = evaluate(settings)
+    print((Path(settings.out) / "table.md").read_text())
+    if summary.get("failed_scenes"):
+        print(f"failed scenes: {summary['failed_scenes']}", file=sys.stderr)
+    if summary.get("failed_episodes"):
+        print(f"{len(summary['failed_episodes'])} episodes raised and are missing: {summary['failed_episodes']}",
+              file=sys.stderr)
+        return 1
+    return 0

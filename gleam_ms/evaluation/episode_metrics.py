@@ -1,0 +1,88 @@
+"""The numbers of one episode: AUC of its coverage curve, 2D / 3D Chamfer distances, end reason."""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from gleam_ms.metrics import auc as metrics_auc
+
+
+def area_under_curve(curve: Sequence[float], budget: int) -> float:
+    """AUC: mean coverage over the ``budget`` keyframes after the start, the curve held after it ends.
+
+    ``curve[k]`` is the coverage after k steps (``curve[0]`` after the start keyframe). The mean runs over
+    ``curve[1 .. budget]``; a curve shorter than that (an episode that ended early) is extended with its last
+    value. This is the reference's ``(1/50) sum_k (50 - k) delta_k`` up to the index shift of its start
+    keyframe (ours is an extra, free observation: the budget counts steps). Uses ``gleam_ms.metrics.auc``
+    so the benchmark and the training monitor agree.
+    """
+    values = np.asarray(curve, np.float64)
+    if values.size == 0:
+        raise ValueError("empty coverage curve")
+    held = np.full(budget + 1, values[-1])
+    held[: min(len(values), budget + 1)] = values[: budget + 1]
+    return float(metrics_auc(torch.as_tensor(held[1:], dtype=torch.float64)[None], budget=budget)[0])
+
+
+def _chamfer(reference: torch.Tensor, observed: torch.Tensor, kd_tree_above_pairs: int = 50_000_000) -> float:
+    """Mono-directional Chamfer distance reference -> observed (mean nearest-neighbour distance, metres).
+
+    :func:`gleam_ms.metrics.chamfer_distance` (brute force, chunked) for small sets; for large ones (3D:
+    100k GT points x tens of thousands of voxels) the same exact quantity from a KD-tree, which is
+    seconds faster per episode on a CPU. NaN when nothing was observed (the reference code crashes there).
+    """
+    if reference.shape[0] == 0 or observed.shape[0] == 0:
+        return float("nan")
+    if reference.shape[0] * observed.shape[0] <= kd_tree_above_pairs:
+        from gleam_ms.metrics import chamfer_distance
+
+        return float(chamfer_distance(reference.float(), observed.float().to(reference.device)))
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(observed.detach().cpu().double().numpy())
+    distances, _ = tree.query(reference.detach().cpu().double().numpy(), k=1)
+    return float(distances.mean())
+
+
+def episode_chamfer(env: Any, b: int) -> tuple[float, float]:
+    """(2D, 3D) Chamfer distances of env ``b``'s current maps (metres).
+
+    2D: GT layout cell centres -> centres of the cells the agent's map holds as occupied.
+    3D: GT surface points -> centres of the voxels the agent has observed.
+    """
+    from gleam_ms.constants import OCCUPIED
+
+    cell = env.cfg.map_cell_size_m
+    origin = env.gt.origin_xy[b]
+    layout = torch.nonzero(env.gt.layout[b]).float()
+    occupied = torch.nonzero(env.map_state()[b] == OCCUPIED).float()
+    cd_2d = _chamfer(origin + (layout + 0.5) * cell, origin + (occupied + 0.5) * cell)
+    coverage3d = env.surface_coverage
+    try:
+        gt_points = coverage3d.surface_points(b)
+        seen = coverage3d.observed_voxel_centres(b)
+    except AttributeError:  # pragma: no cover - depends on the metrics module's API
+        return cd_2d, float("nan")
+    cd_3d = _chamfer(gt_points, seen)
+    return cd_2d, cd_3d
+
+
+def _final_metrics(env: Any, info: dict, i: int, curve: list[float], collisions: int, rejected: int,
+                   ended: bool) -> dict:
+    cd_2d, cd_3d = episode_chamfer(env, i)
+    success = bool(info["success"][i])
+    if bool(info["collision"][i]) and bool(info["fail"][i]):
+        reason = "collision"
+    elif bool(info.get("stagnated", torch.zeros(env.num_envs, dtype=torch.bool))[i]):
+        reason = "stagnation"
+    elif success:
+        reason = "success"
+    else:
+        reason = "budget"
+    return dict(coverage=float(info["coverage"][i]), coverage_3d=float(info["coverage_3d"][i]), chamfer=cd_2d,
+                chamfer_3d=cd_3d, keyframes=int(info["keyframes"][i]),
+                trajectory_length=float(info["trajectory_length"][i]), collisions=int(collisions),
+                rejected_goals=int(rejected), success=success, end_reason=reason, curve=np.asarray(curve))

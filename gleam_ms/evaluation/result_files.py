@@ -1,0 +1,133 @@
+"""Files of a result folder: ``episodes.csv`` / ``curves.csv`` (append, read, repair after a crash), atomic
+JSON and text writes."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any, Iterable, Optional, Sequence
+
+import numpy as np
+
+from gleam_ms.atomic import atomic_path
+
+EPISODE_FIELDS = (
+    "policy", "scene", "group", "scene_index", "episode", "episode_seed", "start_x", "start_y", "start_yaw",
+    "coverage", "coverage_3d", "auc", "chamfer", "chamfer_3d", "keyframes", "trajectory_length", "collisions",
+    "rejected_goals", "success", "end_reason", "wall_time_s",
+)
+"""Columns of ``episodes.csv``, in order (documented in docs/evaluation.md; append new ones at the end)."""
+
+
+def _write_json_atomic(path: str | os.PathLike, data: Any) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=False, default=_json_default) + "\n")
+
+
+def _write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.floating,)):
+        return float(value)
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _parse_row(row: dict) -> Optional[dict]:
+    """A CSV row with numeric fields converted, or None when it is incomplete (a crash mid-write)."""
+    if row is None or any(row.get(k) in (None, "") and k not in ("end_reason",) for k in EPISODE_FIELDS):
+        return None
+    out: dict[str, Any] = dict(row)
+    try:
+        for key in ("scene_index", "episode", "episode_seed", "keyframes", "collisions", "rejected_goals"):
+            out[key] = int(float(row[key]))
+        for key in ("start_x", "start_y", "start_yaw", "coverage", "coverage_3d", "auc", "chamfer", "chamfer_3d",
+                    "trajectory_length", "wall_time_s"):
+            out[key] = float(row[key])
+        out["success"] = str(row["success"]).strip().lower() in ("1", "true")
+    except (TypeError, ValueError):
+        return None
+    return out
+
+
+def read_episodes(path: str | os.PathLike) -> list[dict]:
+    """Rows of an ``episodes.csv`` (numbers parsed); incomplete rows (an interrupted write) are dropped."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        rows = [_parse_row(r) for r in reader]
+    return [r for r in rows if r is not None]
+
+
+def read_curves(path: str | os.PathLike) -> dict[tuple[str, int], np.ndarray]:
+    """``curves.csv`` as {(scene, episode): coverage after each keyframe}; incomplete rows dropped."""
+    path = Path(path)
+    out: dict[tuple[str, int], np.ndarray] = {}
+    if not path.exists():
+        return out
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader, None)
+        if header is None:
+            return out
+        width = len(header)
+        for row in reader:
+            if len(row) != width:
+                continue
+            try:
+                out[(row[1], int(row[2]))] = np.asarray([float(v) for v in row[3:]], np.float64)
+            except ValueError:
+                continue
+    return out
+
+
+class _AppendCsv:
+    """A CSV file that gets one row at a time, flushed and synced, header written once."""
+
+    def __init__(self, path: Path, header: Sequence[str]) -> None:
+        self.path, self.header = path, list(header)
+        new = not path.exists() or path.stat().st_size == 0
+        self.file = open(path, "a", newline="")
+        self.writer = csv.writer(self.file)
+        if new:
+            self.writer.writerow(self.header)
+            self._sync()
+
+    def write(self, values: Sequence[Any]) -> None:
+        self.writer.writerow(values)
+        self._sync()
+
+    def _sync(self) -> None:
+        self.file.flush()
+        os.fsync(self.file.fileno())
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _rewrite_clean(path: Path, header: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    """Rewrite a CSV without its broken rows (atomic), so appends start on a clean line."""
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        for row in rows:
+            writer.writerow(row)
+
+
+def _format_number(value: Any) -> Any:
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, float):
+        return f"{value:.6g}" if math.isfinite(value) else "nan"
+    return value

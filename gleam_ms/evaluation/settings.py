@@ -1,0 +1,95 @@
+"""Settings of one evaluation run, their validation, and the protocol keys ``--resume`` compares."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Optional
+
+import torch
+
+PROTOCOL_KEYS = ("policy", "scenes", "budget", "seed", "pose_noise", "pose_noise_mode", "depth_noise", "stagnation",
+                 "stagnation_keyframes", "control_mode", "config", "stochastic")
+"""Settings that define the results; ``resume`` refuses a folder written with different ones (the number of
+scenes and episodes per scene may grow: the extra episodes are simply added)."""
+_PROTOCOL_ADDED_LATER = {"stochastic": False}
+"""Keys that older result folders lack, with the value they were evaluated with."""
+
+
+@dataclass
+class EvalSettings:
+    """Everything one evaluation run needs (the command line maps onto these fields one to one)."""
+
+    policy: str = "fbe"
+    """"random", "vacuum", "fbe" or the path of an SB3 ``.zip``."""
+    scenes: str = "procthor:test"
+    """Scene spec (see ``gleam_ms.scene_builders.catalog``)."""
+    episodes_per_scene: int = 10
+    budget: int = 50
+    """Keyframe budget per episode (``max_episode_steps``)."""
+    max_scenes: Optional[int] = None
+    """Keep only the first N scenes of the spec."""
+    seed: int = 0
+    """Seed of the start poses, the policies' draws and the sensor noise."""
+    out: str = "results/eval"
+    num_envs: int = 1
+    """Parallel envs; the CPU backend supports only 1."""
+    starts: Optional[str] = None
+    """A ``starts.json`` to reuse (e.g. another method's), instead of drawing from ``seed``."""
+    resume: bool = False
+    pose_noise: float = 0.0
+    """Standard deviation (m) of the Gaussian pose noise (ExploreConfig.pose_noise_std_m)."""
+    pose_noise_mode: str = "cumulative"
+    depth_noise: float = 0.0
+    """Standard deviation (m) of the Gaussian depth noise (ExploreConfig.depth_noise_std_m)."""
+    stagnation: bool = False
+    stagnation_keyframes: int = 10
+    control_mode: str = "goal_se2"
+    device: str = "auto"
+    """"cpu", "gpu" or "auto" (gpu when CUDA is available)."""
+    config: dict = field(default_factory=dict)
+    """Extra ExploreConfig overrides (e.g. {"camera_height": 32})."""
+    progress: bool = True
+    stochastic: bool = False
+    """Trained (SB3) policies sample their actions instead of acting with the mean (no effect on baselines)."""
+    skip_failed_episodes: bool = True
+    """An episode whose env step raises is reported (stderr, ``summary.json["failed_episodes"]``) and left
+    out instead of ending the run; ``--resume`` retries it. False: the exception propagates."""
+
+    def validate(self) -> None:
+        if self.episodes_per_scene < 1:
+            raise ValueError(f"episodes_per_scene must be >= 1, got {self.episodes_per_scene}")
+        if self.budget < 1:
+            raise ValueError(f"budget must be >= 1, got {self.budget}")
+        if self.max_scenes is not None and self.max_scenes < 1:
+            raise ValueError(f"max_scenes must be >= 1, got {self.max_scenes}")
+        if self.num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
+        if self.pose_noise < 0 or self.depth_noise < 0:
+            raise ValueError("noise standard deviations must be >= 0")
+        if self.pose_noise_mode not in ("cumulative", "per-step"):
+            raise ValueError(f"pose_noise_mode must be 'cumulative' or 'per-step', got {self.pose_noise_mode!r}")
+        if self.device not in ("auto", "cpu", "gpu"):
+            raise ValueError(f"device must be 'auto', 'cpu' or 'gpu', got {self.device!r}")
+
+    def resolved_device(self) -> str:
+        if self.device == "auto":
+            return "gpu" if torch.cuda.is_available() else "cpu"
+        return self.device
+
+    def protocol(self) -> dict:
+        d = dataclasses.asdict(self)
+        return {k: d[k] for k in PROTOCOL_KEYS}
+
+    def describe(self) -> dict:
+        """The protocol plus the size of the evaluated set (for result files)."""
+        return dict(self.protocol(), episodes_per_scene=self.episodes_per_scene, max_scenes=self.max_scenes)
+
+    def env_config(self) -> dict:
+        """ExploreConfig overrides for this evaluation."""
+        cfg = dict(self.config)
+        cfg.update(pose_noise_std_m=float(self.pose_noise), pose_noise_mode=self.pose_noise_mode,
+                   depth_noise_std_m=float(self.depth_noise),
+                   stagnation_keyframes=int(self.stagnation_keyframes) if self.stagnation else None,
+                   scene_update_prob=0.0)  # the evaluator picks the scenes itself
+        return cfg

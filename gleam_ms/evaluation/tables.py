@@ -1,0 +1,97 @@
+"""Markdown tables in the paper's layout: one run's ``table.md`` and the ``--compare`` table of result folders."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Optional, Sequence
+
+
+def _policy_label(policy: str, stochastic: bool = False) -> str:
+    names = {"random": "Random", "vacuum": "Vacuum", "fbe": "FBE"}
+    if str(policy).lower() in names:
+        return names[str(policy).lower()]
+    return Path(str(policy)).stem + (" (stochastic)" if stochastic else "")
+
+
+def _pct(stat: dict) -> str:
+    return "-" if not math.isfinite(stat["mean"]) else f"{100 * stat['mean']:.2f}%"
+
+
+def _metres(stat: dict) -> str:
+    return "-" if not math.isfinite(stat["mean"]) else f"{stat['mean']:.2f}m"
+
+
+def _plain(stat: dict, digits: int = 2) -> str:
+    return "-" if not math.isfinite(stat["mean"]) else f"{stat['mean']:.{digits}f}"
+
+
+def format_table(summaries: Sequence[tuple[str, dict]]) -> str:
+    """Markdown tables laid out like the paper's main table (and its keyframes table) for named summaries.
+
+    Columns: Overall, then each scene group (in the order the scene spec lists them), each with Cov. / AUC / CD (2D Chamfer, metres). A
+    second table adds 3D coverage, 3D Chamfer, keyframes, trajectory length, collisions and wall time.
+    """
+    groups = list(dict.fromkeys(g for _, s in summaries for g in s.get("groups", {})))  # order of first appearance
+    blocks = [("Overall", None)] + [(g, g) for g in groups]
+    head = ["Exploration policy"]
+    for label, _ in blocks:
+        head += [f"{label} Cov. ↑", f"{label} AUC ↑", f"{label} CD ↓"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, s in summaries:
+        cells = [name]
+        for _, g in blocks:
+            part = s["overall"] if g is None else s.get("groups", {}).get(g)
+            if part is None:
+                cells += ["-", "-", "-"]
+            else:
+                cells += [_pct(part["coverage"]), _pct(part["auc"]), _metres(part["chamfer"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    head2 = ["Exploration policy", "Episodes", "Cov. ↑", "Cov. 3D ↑", "CD 3D ↓", "#Keyframes", "Traj. length",
+             "Collisions / ep.", "Success", "Wall time / ep."]
+    lines += ["| " + " | ".join(head2) + " |", "|" + "---|" * len(head2)]
+    for name, s in summaries:
+        o = s["overall"]
+        lines.append("| " + " | ".join([
+            name, str(s.get("num_episodes", "-")), _pct(o["coverage"]), _pct(o["coverage_3d"]),
+            _metres(o["chamfer_3d"]),
+            _plain(o["keyframes"]), _metres(o["trajectory_length"]), _plain(o["collisions"]), _pct(o["success"]),
+            f"{_plain(o['wall_time_s'], 1)} s"]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _settings_line(settings: dict) -> str:
+    noise = []
+    if settings.get("pose_noise"):
+        noise.append(f"pose noise std {settings['pose_noise']} m ({settings.get('pose_noise_mode')})")
+    if settings.get("depth_noise"):
+        noise.append(f"depth noise std {settings['depth_noise']} m")
+    return (f"scenes `{settings.get('scenes')}`"
+            + (f" (first {settings['max_scenes']})" if settings.get("max_scenes") else "")
+            + f", {settings.get('episodes_per_scene')} episodes/scene, budget {settings.get('budget')} keyframes, "
+            f"seed {settings.get('seed')}, stagnation {'on' if settings.get('stagnation') else 'off'}"
+            + (", " + ", ".join(noise) if noise else ", no sensor noise"))
+
+
+def compare_table(dirs: Sequence[str | os.PathLike], names: Optional[Sequence[str]] = None) -> str:
+    """The combined table of several result folders (each with a ``summary.json``)."""
+    summaries = []
+    for i, d in enumerate(dirs):
+        path = Path(d) / "summary.json"
+        if not path.exists():
+            raise FileNotFoundError(f"{path} does not exist: run gleam_ms.evaluate with --out {d} first")
+        with open(path) as f:
+            s = json.load(f)
+        label = names[i] if names else s.get("policy_label") or s.get("settings", {}).get("policy") or Path(d).name
+        summaries.append((label, s))
+    settings = {json.dumps({k: v for k, v in s.get("settings", {}).items() if k not in ("policy", "config")},
+                           sort_keys=True) for _, s in summaries}
+    header = ""
+    if len(settings) == 1:
+        header = "Settings: " + _settings_line(summaries[0][1].get("settings", {})) + ".\n\n"
+    else:
+        header = "Note: the folders were evaluated with different settings.\n\n"
+    return header + format_table(summaries)
