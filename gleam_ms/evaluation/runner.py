@@ -139,7 +139,7 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
     if settings.progress:
         from tqdm.auto import tqdm
 
-        progress = tqdm(total=len(todo), desc=f"eval {_policy_label(settings.policy)}", unit="ep", dynamic_ncols=True)
+        progress = tqdm(total=len(todo), desc=f"eval {_policy_label(settings.policy, settings.stochastic)}", unit="ep", dynamic_ncols=True)
 
     policy_obj = policy
     pool = list(sources)
