@@ -20,7 +20,7 @@ bench: setup
 	$(PY) benchmarks/bench_render.py
 
 device-check: setup
-	$(PY) scripts/device_check.py
+	PY=$(PY) bash scripts/device_check.sh
 
 clean:
 	rm -rf $(VENV) build *.egg-info
