@@ -412,6 +412,12 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             self.pose_noise.step(dirty)
             cam2world = self.pose_noise.apply_to_cam2world(cam2world, self.agent_xy)
             sensor_xy, _ = self.pose_noise.apply_to_pose(self.agent_xy, self.agent_yaw)
+            # A drifted belief can leave the map near its border; rays then start from the nearest
+            # border cell (points beyond the grid are handled by the mapper).
+            cell = self.cfg.map_cell_size_m
+            low = self.map.origin_xy + 0.5 * cell
+            high = self.map.origin_xy + (torch.tensor(self.map.shape, device=self.device) - 0.5) * cell
+            sensor_xy = torch.minimum(torch.maximum(sensor_xy, low), high)
         points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=self.cfg.camera_far_m)
         self.map.integrate(points, valid, sensor_xy, self.cfg.flight_height_m, band_m=self.cfg.map_height_band_m,
                            env_mask=dirty)

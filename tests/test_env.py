@@ -252,3 +252,23 @@ def test_end_of_episode_bonus_at_the_budget():
         assert float(r1) < 0.5
     finally:
         env.close()
+
+
+def test_pose_noise_that_drifts_off_the_map_does_not_stop_the_episode():
+    # A believed pose far outside the grid (std 40 m per keyframe) must not crash the mapper: rays then
+    # start from the nearest border cell.
+    env = make_env(camera_width=32, camera_height=32, pose_noise_std_m=40.0, pose_noise_mode="per-step")
+    try:
+        env.reset(seed=0)
+        base = env.unwrapped
+        extent = torch.tensor(base.map.shape, dtype=torch.float32) * base.cfg.map_cell_size_m
+        left_the_map = False
+        for _ in range(3):
+            _, _, terminated, truncated, info = env.step(torch.zeros(1, 3))
+            assert torch.isfinite(info["coverage"]).all() and torch.isfinite(base.map.log_odds).all()
+            believed, _ = base.pose_noise.apply_to_pose(base.agent_xy, base.agent_yaw)
+            offset = believed - base.map.origin_xy
+            left_the_map |= bool(((offset < 0) | (offset > extent)).any())
+        assert left_the_map  # the case this test is about did happen
+    finally:
+        env.close()
