@@ -27,7 +27,7 @@ marked as a blocked move.
 
 **Which method.** The sweeps are a few dozen full-grid passes of memory-bound work (each a handful of
 kernels, batched over envs), which suits a GPU. On a CPU, SciPy's compiled Dijkstra on a graph of the
-traversable cells only does far less work for one map and is about 2x faster than the sweeps, so
+traversable cells does far less work for one map and is 1.4-2.5x faster than the sweeps, so
 ``method="auto"`` runs it for CPU tensors (one compiled call per env) and the sweeps elsewhere; both are
 exact and ``benchmarks/bench_ops.py`` times both against a textbook SciPy baseline.
 """
@@ -234,11 +234,11 @@ def _geodesic_sweeps(traversable: torch.Tensor, start: torch.Tensor, connectivit
 def _geodesic_dijkstra(traversable: torch.Tensor, start: torch.Tensor, connectivity: int) -> torch.Tensor:
     """(B, H, W) float64 distances by SciPy's compiled Dijkstra, one call per env.
 
-    The graph holds only the traversable cells (numbered in raster order), not every cell of the grid:
-    on an indoor map that is 20-30 % fewer nodes, and the sparse matrix is built without an H*W x H*W
-    index space. That makes it about twice as fast as the textbook build (``benchmarks/bench_ops.py``,
-    column "scipy"). (One call on a block-diagonal graph of the whole batch was measured twice as slow
-    at B = 16: the large graph misses the caches.)
+    The graph holds only the traversable cells (numbered in raster order), not every cell of the grid
+    (20-30 % fewer nodes on an indoor map). SciPy's solve dominates either way: this is about as fast
+    as the textbook build over all cells (``benchmarks/bench_ops.py``, column "scipy"). (One call on a
+    block-diagonal graph of the whole batch was measured twice as slow at B = 16: the large graph misses
+    the caches.)
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
