@@ -36,6 +36,13 @@ def _chair_parts(s=0.45, seat=0.46, back=0.9):
     return [(-s / 2, s / 2, 0.0, s, 0.0, seat), (-s / 2, s / 2, 0.0, 0.06, seat, back)]
 
 
+def _box_piece(kind: str, rng: np.random.Generator, width: tuple[float, float], depth: tuple[float, float],
+               height: tuple[float, float], tall: bool) -> _Piece:
+    """A piece that is one box, its width, depth and height drawn uniformly in that order."""
+    w, d, h = _u(rng, *width), _u(rng, *depth), _u(rng, *height)
+    return _Piece(kind, w, d, [(-w / 2, w / 2, 0, d, 0, h)], tall)
+
+
 def _make_piece(kind: str, rng: np.random.Generator) -> _Piece:
     if kind == "bed":
         w = _u(rng, 1.4, 1.8) if rng.random() < 0.7 else _u(rng, 0.9, 1.1)
@@ -43,14 +50,11 @@ def _make_piece(kind: str, rng: np.random.Generator) -> _Piece:
         return _Piece(kind, w, d, [(-w / 2, w / 2, 0.08, d, 0.0, _u(rng, 0.45, 0.6)),
                                    (-w / 2, w / 2, 0.0, 0.08, 0.0, _u(rng, 0.9, 1.2))], False)
     if kind == "wardrobe":
-        w, d, h = _u(rng, 1.0, 2.0), _u(rng, 0.55, 0.62), _u(rng, 1.9, 2.2)
-        return _Piece(kind, w, d, [(-w / 2, w / 2, 0, d, 0, h)], True)
+        return _box_piece(kind, rng, (1.0, 2.0), (0.55, 0.62), (1.9, 2.2), True)
     if kind == "nightstand":
-        w, d, h = _u(rng, 0.4, 0.55), _u(rng, 0.35, 0.45), _u(rng, 0.45, 0.6)
-        return _Piece(kind, w, d, [(-w / 2, w / 2, 0, d, 0, h)], False)
+        return _box_piece(kind, rng, (0.4, 0.55), (0.35, 0.45), (0.45, 0.6), False)
     if kind == "dresser":
-        w, d, h = _u(rng, 0.8, 1.4), _u(rng, 0.4, 0.5), _u(rng, 0.75, 1.0)
-        return _Piece(kind, w, d, [(-w / 2, w / 2, 0, d, 0, h)], False)
+        return _box_piece(kind, rng, (0.8, 1.4), (0.4, 0.5), (0.75, 1.0), False)
     if kind == "desk":
         w, d, h = _u(rng, 1.0, 1.4), _u(rng, 0.55, 0.7), _u(rng, 0.72, 0.76)
         parts = _table_parts(w, d, h)
@@ -95,11 +99,9 @@ def _make_piece(kind: str, rng: np.random.Generator) -> _Piece:
             tall = True
         return _Piece(kind, w, d, parts, tall)
     if kind == "fridge":
-        w, d, h = _u(rng, 0.65, 0.9), _u(rng, 0.65, 0.75), _u(rng, 1.7, 1.95)
-        return _Piece(kind, w, d, [(-w / 2, w / 2, 0, d, 0, h)], True)
+        return _box_piece(kind, rng, (0.65, 0.9), (0.65, 0.75), (1.7, 1.95), True)
     if kind == "pantry":
-        w, d, h = _u(rng, 0.5, 0.8), _u(rng, 0.55, 0.62), _u(rng, 2.0, 2.2)
-        return _Piece(kind, w, d, [(-w / 2, w / 2, 0, d, 0, h)], True)
+        return _box_piece(kind, rng, (0.5, 0.8), (0.55, 0.62), (2.0, 2.2), True)
     if kind == "toilet":
         return _Piece(kind, 0.42, 0.7, [(-0.2, 0.2, 0.0, 0.2, 0.0, 0.8), (-0.19, 0.19, 0.2, 0.7, 0.0, 0.42)], False)
     if kind == "vanity":
@@ -116,8 +118,7 @@ def _make_piece(kind: str, rng: np.random.Generator) -> _Piece:
         s = _u(rng, 0.8, 1.0)
         return _Piece(kind, s, s, [(-s / 2, s / 2, 0, s, 0, 2.0)], True)
     if kind == "cabinet":
-        w, d, h = _u(rng, 0.4, 0.6), _u(rng, 0.3, 0.4), _u(rng, 1.6, 1.9)
-        return _Piece(kind, w, d, [(-w / 2, w / 2, 0, d, 0, h)], True)
+        return _box_piece(kind, rng, (0.4, 0.6), (0.3, 0.4), (1.6, 1.9), True)
     if kind == "side_table":
         w, d, h = _u(rng, 0.4, 0.6), _u(rng, 0.4, 0.6), _u(rng, 0.45, 0.75)
         return _Piece(kind, w, d, _table_parts(w, d, h, leg=0.04, top=0.03), False)
