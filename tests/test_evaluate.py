@@ -255,3 +255,16 @@ def test_comparison_plot_of_result_folders(tmp_path):
     assert label == "FBE" and curves.shape == (3, 4)
     out = plot_coverage_curves([tmp_path / "random", tmp_path / "fbe"], tmp_path / "img" / "curves.png")
     assert out.exists() and out.stat().st_size > 10_000
+
+
+@pytest.mark.render
+def test_stochastic_is_part_of_the_protocol_and_old_folders_still_resume(env, tmp_path):
+    evaluate(settings_for(tmp_path, episodes_per_scene=1), env=env)
+    config = json.loads((tmp_path / "config.json").read_text())
+    assert config["protocol"]["stochastic"] is False
+    del config["protocol"]["stochastic"]  # a folder written before the flag existed
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    summary = evaluate(settings_for(tmp_path, episodes_per_scene=2, resume=True), env=env)
+    assert summary["num_episodes"] == 2
+    with pytest.raises(ValueError, match="other settings"):
+        evaluate(settings_for(tmp_path, episodes_per_scene=3, resume=True, stochastic=True), env=env)

@@ -178,3 +178,17 @@ def test_train_script_help_lists_every_hyperparameter():
     assert "0.99" in proc.stdout and "GAE" in proc.stdout
     text = " ".join(proc.stdout.split())
     assert "(default: 1) (default: None)" not in text  # --seed shows its real default, once
+
+
+def test_log_std_init_reaches_the_policy():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_ppo", REPO / "examples" / "train_ppo.py")
+    script = importlib.util.module_from_spec(spec)
+    sys.modules["train_ppo"] = script  # dataclasses look their module up while the class is built
+    try:
+        spec.loader.exec_module(script)
+    finally:
+        del sys.modules["train_ppo"]
+    assert script._policy_kwargs(script.parse_args([]))["log_std_init"] == 0.0  # SB3's default
+    assert script._policy_kwargs(script.parse_args(["--log-std-init", "-0.7"]))["log_std_init"] == -0.7
