@@ -65,7 +65,9 @@ class Args:
     action_space: str = field(default="long", metadata={"help": "'long': goal_se2 with translation_range_m 6.4 "
                                                                 "(the paper's long-term goals); 'short': the same "
                                                                 "action scaled to --short-range-m (short-term goal "
-                                                                "ablation)"})
+                                                                "ablation); 'cell': goal_cell (any cell of the "
+                                                                "12.8 m ego map) with a spatial action head, one "
+                                                                "logit per cell (locotransformer only)"})
     short_range_m: float = field(default=0.5, metadata={"help": "translation range of --action-space short (m)"})
     random_starts: bool = field(default=True, metadata={"help": "random initial poses (paper); --no-random-starts: "
                                                                 "a fixed start per scene (ablation)"})
@@ -148,13 +150,15 @@ def _checkpoint_args(path: str, parser: argparse.ArgumentParser) -> dict:
 
 
 def validate(args: Args, parser: argparse.ArgumentParser) -> None:
-    choices = dict(device=("cpu", "cuda"), action_space=("long", "short"), encoder=("locotransformer", "unet", "cnn"),
+    choices = dict(device=("cpu", "cuda"), action_space=("long", "short", "cell"), encoder=("locotransformer", "unet", "cnn"),
                    map_input=("semantic", "probabilistic", "binary"), pooling=("mean", "attention"))
     for name, allowed in choices.items():
         if getattr(args, name) not in allowed:
             parser.error(f"--{name.replace('_', '-')} must be one of {allowed}, got {getattr(args, name)!r}")
     if args.curriculum not in (None, "stage1", "stage2"):
         parser.error(f"--curriculum must be 'stage1' or 'stage2', got {args.curriculum!r}")
+    if args.action_space == "cell" and args.encoder != "locotransformer":
+        parser.error("--action-space cell builds its spatial head on the LocoTransformer; use --encoder locotransformer")
     if args.resume and args.init_from:
         parser.error("--resume and --init-from exclude each other (resume continues a run; init-from starts one)")
     for name in ("resume", "init_from"):
@@ -188,7 +192,8 @@ def env_kwargs(args: Args) -> dict:
     """gym.make keywords (ExploreConfig fields + ManiSkill options) for these arguments."""
     kwargs = dict(max_episode_steps=args.max_episode_steps, camera_width=args.camera_size,
                   camera_height=args.camera_size, scene_update_prob=args.scene_update_prob,
-                  terminate_on_collision=args.terminate_on_collision, control_mode="goal_se2")
+                  terminate_on_collision=args.terminate_on_collision,
+                  control_mode="goal_cell" if args.action_space == "cell" else "goal_se2")
     if args.stagnation_keyframes:
         kwargs["stagnation_keyframes"] = args.stagnation_keyframes
     if args.action_space == "short":
@@ -240,7 +245,7 @@ def main(argv: Optional[list[str]] = None) -> int:
             vec_env.seed(args.seed + model.num_timesteps)
             print(f"[train] resumed {args.resume} at step {model.num_timesteps}", flush=True)
         else:
-            model = PPO("MultiInputPolicy", vec_env, seed=args.seed, device=args.policy_device, verbose=args.verbose,
+            model = PPO(_policy_class(args), vec_env, seed=args.seed, device=args.policy_device, verbose=args.verbose,
                         tensorboard_log=str(out / "tb"),
                         policy_kwargs=_policy_kwargs(args),
                         **ppo_kwargs)
@@ -254,7 +259,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     n_params = sum(p.numel() for p in model.policy.parameters())
-    print(f"[train] policy: {args.encoder}/{args.map_input}, {n_params / 1e6:.3f} M parameters", flush=True)
+    print(f"[train] policy: {args.encoder}/{args.map_input}{' + spatial cell head' if args.action_space == 'cell' else ''}, {n_params / 1e6:.3f} M parameters", flush=True)
 
     # --- callbacks ---------------------------------------------------------------------------------
     interrupt = cb.GracefulInterrupt()
@@ -301,9 +306,19 @@ def main(argv: Optional[list[str]] = None) -> int:
     return 0
 
 
+def _policy_class(args: Args):
+    if args.action_space == "cell":
+        from gleam_ms.rl.spatial_policy import SpatialGoalPolicy
+        return SpatialGoalPolicy
+    return "MultiInputPolicy"
+
+
 def _policy_kwargs(args: Args) -> dict:
     from gleam_ms.rl.encoders import make_policy_kwargs
 
+    if args.action_space == "cell":  # categorical over cells: no Gaussian, so no log_std_init
+        from gleam_ms.rl.spatial_policy import spatial_policy_kwargs
+        return spatial_policy_kwargs(args.map_input, args.features_dim, extractor_kwargs=_extractor_kwargs(args))
     kwargs = make_policy_kwargs(args.encoder, args.map_input, args.features_dim, extractor_kwargs=_extractor_kwargs(args))
     return dict(kwargs, log_std_init=args.log_std_init)
 

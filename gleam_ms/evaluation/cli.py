@@ -40,7 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth-noise", type=float, default=0.0, help="depth noise standard deviation, metres")
     p.add_argument("--stagnation", action="store_true",
                    help="end episodes after 10 keyframes with < 1 point of coverage gain (off in the reference eval)")
-    p.add_argument("--control-mode", choices=("goal_se2", "goal_cell"), default=d.control_mode)
+    p.add_argument("--control-mode", choices=("goal_se2", "goal_cell"), default=None,
+                   help=f"the task's action space (default: the one an SB3 .zip was trained for, else "
+                        f"{d.control_mode})")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="extra ExploreConfig override (JSON value), repeatable, e.g. --set camera_height=32")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -67,6 +69,23 @@ def _parse_overrides(items: Sequence[str]) -> dict:
     return out
 
 
+def control_mode_for(policy: str, default: str = EvalSettings.control_mode) -> str:
+    """The control mode an SB3 checkpoint acts in (Discrete -> goal_cell, Box -> goal_se2); ``default``
+    for the built-in baselines (they act in either) and for paths that are not readable SB3 zips (the
+    runner reports those with its own clear error)."""
+    if not policy.endswith(".zip") or not Path(policy).is_file():
+        return default
+    import gymnasium as gym
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    try:
+        data, _, _ = load_from_zip_file(policy, device="cpu", load_data=True)
+    except Exception:  # noqa: BLE001 - reported by the runner when it loads the policy
+        return default
+    space = (data or {}).get("action_space")
+    return "goal_cell" if isinstance(space, gym.spaces.Discrete) else default
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     if args.compare:
@@ -83,7 +102,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             num_envs=args.num_envs, starts=args.starts, resume=args.resume,
                             pose_noise=args.pose_noise, pose_noise_mode=args.pose_noise_mode,
                             depth_noise=args.depth_noise, stagnation=args.stagnation,
-                            control_mode=args.control_mode, device=args.device,
+                            control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
                             config=_parse_overrides(args.set), progress=not args.no_progress,
                             skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic)
     summary = evaluate(settings)
