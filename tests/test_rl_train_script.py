@@ -75,3 +75,23 @@ def test_resume_with_a_different_observation_space_is_a_clear_error(tmp_path):
                            "--env-kwargs", '{"pose_history_length": 10}'],
                           capture_output=True, text=True, timeout=240, cwd=REPO)
     assert proc.returncode == 2 and "does not fit this environment" in proc.stderr, proc.stderr[-3000:]
+
+
+def test_cell_action_space_trains_and_drives(tmp_path):
+    """--action-space cell: goal_cell env + spatial head, through the script; the model drives the env."""
+    _train(tmp_path / "c", "--total-timesteps", "8", "--action-space", "cell")
+    from stable_baselines3 import PPO
+    from gleam_ms.rl.spatial_policy import SpatialGoalPolicy
+    from gleam_ms.rl.wrappers import flatten_observation
+    model = PPO.load(tmp_path / "c" / "final.zip", device="cpu")
+    assert isinstance(model.policy, SpatialGoalPolicy) and model.action_space.n == 128 * 128
+    env = gym.make("GLEAM-Explore-v0", render_backend="cpu", scenes="default", camera_width=64, camera_height=64,
+                   control_mode="goal_cell")
+    try:
+        obs, _ = env.reset(seed=0)
+        flat = {k: v.cpu().numpy() for k, v in flatten_observation(obs).items()}
+        action, _ = model.predict(flat, deterministic=True)
+        assert action.shape == (1,) and 0 <= int(action[0]) < 128 * 128
+        env.step(action)
+    finally:
+        env.close()

@@ -158,6 +158,7 @@ def test_checkpoint_errors_are_clear(tmp_path):
     (["--resume", "/nonexistent/ckpt.zip"], "does not exist"),
     (["--encoder", "resnet"], "--encoder must be one of"),
     (["--action-space", "medium"], "--action-space must be one of"),
+    (["--action-space", "cell", "--encoder", "cnn"], "spatial head on the LocoTransformer"),
     (["--num-envs", "3", "--n-steps", "10", "--batch-size", "128"], "multiple of --batch-size"),
 ])
 def test_train_script_rejects_bad_input(argv, message):
