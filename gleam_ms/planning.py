@@ -26,14 +26,16 @@ diagonal and, where they wrap past the right border, jump to a non-neighbour; th
 marked as a blocked move.
 
 **Which method.** The sweeps are a few dozen full-grid passes of memory-bound work (each a handful of
-kernels, batched over envs), which suits a GPU. On a CPU, SciPy's compiled Dijkstra on a graph of the
-traversable cells does far less work for one map and is 1.4-2.5x faster than the sweeps, so
-``method="auto"`` runs it for CPU tensors (one compiled call per env) and the sweeps elsewhere; both are
-exact and ``benchmarks/bench_ops.py`` times both against a textbook SciPy baseline.
+kernels, batched over envs), which suits a GPU. On a CPU, SciPy's compiled Dijkstra does far less work
+for one map, so ``method="auto"`` runs it for CPU tensors (one compiled call per env) and the sweeps
+elsewhere; both are exact. Its graph is laid out directly in CSR form from the move masks (no COO
+build, no sort), so SciPy's solve is most of its cost: on a 256x256 house it measured 1.3-1.5x faster
+than a textbook COO build + ``csgraph.dijkstra`` (``benchmarks/bench_ops.py``, A/B in one process).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -231,37 +233,70 @@ def _geodesic_sweeps(traversable: torch.Tensor, start: torch.Tensor, connectivit
     return _on_bounding_box(_geodesic_sweeps_box, traversable, start, connectivity)
 
 
+@functools.lru_cache(maxsize=8)
+def _forward_edge_table(H: int, W: int, connectivity: int) -> tuple[np.ndarray, np.ndarray]:
+    """Target cell (int32) and cost of every cell's forward moves, (H*W*k,) each, k = 2 or 4.
+
+    Moves are ordered by flat offset (+1, +W for 4-connectivity; +1, +W-1, +W, +W+1 for 8), so each
+    cell's targets come out sorted. Targets of moves that leave the grid are garbage; the move masks
+    drop them. Cached: the bounding box of an episode's map rarely changes between calls.
+    """
+    offsets = [1, W] if connectivity == 4 else [1, W - 1, W, W + 1]
+    costs = [1.0, 1.0] if connectivity == 4 else [1.0, math.sqrt(2.0), 1.0, math.sqrt(2.0)]
+    targets = (np.arange(H * W, dtype=np.int32)[:, None] + np.array(offsets, np.int32)).ravel()
+    return targets, np.tile(np.array(costs), H * W)
+
+
+def _grid_graph(traversable: np.ndarray, connectivity: int):
+    """Upper-triangular CSR graph (scipy.sparse) of one (H, W) bool map, one node per cell in raster order.
+
+    Built straight in CSR layout with no COO step and no sort: the allowed forward moves are an
+    (H, W, k) bool array whose raster order is already the CSR order (row = source cell, columns
+    sorted), so the edge arrays are two boolean selections of a cached table, and the row pointers
+    a cumulative sum of per-cell move counts (the k bools of a cell read as one integer and summed by
+    a multiply-shift). Blocked cells are isolated nodes; Dijkstra never reaches them.
+    """
+    from scipy.sparse import csr_matrix
+
+    t = traversable
+    H, W = t.shape
+    k = 2 if connectivity == 4 else 4
+    allowed = np.zeros((H, W, k), bool)
+    allowed[:, :-1, 0] = t[:, :-1] & t[:, 1:]  # +1
+    down = allowed[:, :, 1] if k == 2 else allowed[:, :, 2]  # +W
+    down[:-1] = t[:-1] & t[1:]
+    if k == 4:
+        allowed[:-1, :-1, 3] = down[:-1, :-1] & down[:-1, 1:]  # +W+1: all four cells of the 2x2 block
+        allowed[:-1, 1:, 1] = allowed[:-1, :-1, 3]  # +W-1: the block to the left
+    # Sum the k 0/1 bytes of each cell at once: (bytes as one integer) * 0x0101... has their sum in
+    # its top byte.
+    word, multiplier, shift = (np.uint16, 0x0101, 8) if k == 2 else (np.uint32, 0x01010101, 24)
+    counts = (allowed.view(word).ravel() * word(multiplier)) >> word(shift)
+    indptr = np.empty(H * W + 1, np.int32)
+    indptr[0] = 0
+    np.cumsum(counts, out=indptr[1:])
+    targets, costs = _forward_edge_table(H, W, connectivity)
+    keep = allowed.ravel()
+    return csr_matrix((costs[keep], targets[keep], indptr), shape=(H * W, H * W))
+
+
 def _geodesic_dijkstra(traversable: torch.Tensor, start: torch.Tensor, connectivity: int) -> torch.Tensor:
     """(B, H, W) float64 distances by SciPy's compiled Dijkstra, one call per env.
 
-    The graph holds only the traversable cells (numbered in raster order), not every cell of the grid
-    (20-30 % fewer nodes on an indoor map). SciPy's solve dominates either way: this is about as fast
-    as the textbook build over all cells (``benchmarks/bench_ops.py``, column "scipy"). (One call on a
-    block-diagonal graph of the whole batch was measured twice as slow at B = 16: the large graph misses
-    the caches.)
+    The graph is built directly in CSR form (:func:`_grid_graph`), which costs about a sixth of a
+    textbook COO build; SciPy's solve is then most of the time. (One call on a block-diagonal graph of
+    the whole batch was measured twice as slow at B = 16: the large graph misses the caches.)
     """
-    from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
 
     B, H, W = traversable.shape
-    moves = {offset: ok.cpu().numpy().reshape(B, -1) for offset, ok in _move_masks(traversable, connectivity).items()}
-    cells = traversable.cpu().numpy().reshape(B, -1)
+    cells = traversable.cpu().numpy()
     start_np = start.cpu().numpy()
-    flat_start = start_np[:, 0] * W + start_np[:, 1]
     distance = np.full((B, H * W), np.inf)
-    label = np.empty(H * W, np.int64)
-    for b in np.flatnonzero(cells[np.arange(B), flat_start]):  # each iteration is one compiled SciPy call
-        nodes = np.flatnonzero(cells[b])
-        label[nodes] = np.arange(nodes.size)
-        sources, targets, weights = [], [], []
-        for (di, dj), allowed in moves.items():
-            source = np.flatnonzero(allowed[b])
-            sources.append(label[source])
-            targets.append(label[source + (di * W + dj)])
-            weights.append(np.full(source.size, math.sqrt(2.0) if di and dj else 1.0))
-        graph = coo_matrix((np.concatenate(weights), (np.concatenate(sources), np.concatenate(targets))),
-                           shape=(nodes.size, nodes.size)).tocsr()
-        distance[b, nodes] = dijkstra(graph, directed=False, indices=int(label[flat_start[b]]))
+    for b in np.flatnonzero(cells[np.arange(B), start_np[:, 0], start_np[:, 1]]):  # one compiled call per env
+        graph = _grid_graph(cells[b], connectivity)
+        distance[b] = dijkstra(graph, directed=False, indices=int(start_np[b, 0] * W + start_np[b, 1]),
+                               min_only=True)
     return torch.from_numpy(distance).view(B, H, W).to(traversable.device)
 
 
