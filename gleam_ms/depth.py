@@ -16,31 +16,24 @@ from typing import Optional, Union
 
 import torch
 
-__all__ = ["depth_to_points", "add_depth_noise", "PoseNoise"]
+__all__ = ["depth_to_points", "pixel_ray_terms", "add_depth_noise", "PoseNoise"]
 
 # OpenCV camera axes (x right, y down, z forward) to OpenGL camera axes (x right, y up, z backward).
 _CV_TO_GL_SIGN = (1.0, -1.0, -1.0)
 
 
-def depth_to_points(
-    depth_m: torch.Tensor,
-    intrinsic: torch.Tensor,
-    cam2world_gl: torch.Tensor,
-    far_m: Optional[float] = None,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Back-project every pixel of ``C`` depth cameras per env into the world frame.
+def pixel_ray_terms(
+    depth_m: torch.Tensor, intrinsic: torch.Tensor, cam2world_gl: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Check the inputs of :func:`depth_to_points` and return the factors of its pixel rays.
 
-    Args:
-        depth_m: (B, C, H, W) float depth in metres; 0 (or negative) = no return.
-        intrinsic: (B, C, 3, 3) or (C, 3, 3) OpenCV camera matrices K.
-        cam2world_gl: (B, C, 4, 4) OpenGL camera-to-world poses.
-        far_m: optional maximum range in metres; pixels deeper than this are marked invalid.
+    The OpenGL camera-frame point of pixel (u, v) is depth * (a_u, b_v, -1) with a_u = (u - cx) / fx and
+    b_v = -(v - cy) / fy, so world = t + depth * (a_u R[:, 0] + b_v R[:, 1] - R[:, 2]): ray directions
+    are sums of a per-column and a per-row term.
 
     Returns:
-        points: (B, C*H*W, 3) float32 world xyz in metres, ordered camera, row v, column u. A view of
-            planar storage (the xyz axis has the largest stride); call ``.contiguous()`` for xyz-packed.
-            Invalid pixels hold the camera centre (harmless but meaningless).
-        valid: (B, C*H*W) bool, ``0 < depth <= far_m``.
+        a_u: (B, C, 1, W) float32; b_v: (B, C, H, 1) float32; rotation R: (B, C, 3, 3) and translation
+        t: (B, C, 3) float32 of the camera-to-world poses, all on ``depth_m``'s device.
     """
     if depth_m.dim() != 4:
         raise ValueError(f"depth_m must be (B, C, H, W), got shape {tuple(depth_m.shape)}")
@@ -53,23 +46,48 @@ def depth_to_points(
         raise ValueError(f"intrinsic must be (B, C, 3, 3) or (C, 3, 3), got {tuple(intrinsic.shape)}")
     if cam2world_gl.shape != (batch, cameras, 4, 4):
         raise ValueError(f"cam2world_gl must be (B, C, 4, 4), got {tuple(cam2world_gl.shape)}")
-
     device = depth_m.device
-    depth = depth_m.to(torch.float32)
     K = intrinsic.to(device=device, dtype=torch.float32)
     pose = cam2world_gl.to(device=device, dtype=torch.float32)
     fx, fy = K[..., 0, 0, None, None], K[..., 1, 1, None, None]  # (B, C, 1, 1)
     cx, cy = K[..., 0, 2, None, None], K[..., 1, 2, None, None]
     u = torch.arange(width, device=device, dtype=torch.float32) + 0.5
     v = torch.arange(height, device=device, dtype=torch.float32) + 0.5
+    a_u = (u.view(1, 1, 1, width) - cx) / fx
+    b_v = -(v.view(1, 1, height, 1) - cy) / fy
+    return a_u, b_v, pose[..., :3, :3], pose[..., :3, 3]
 
-    # The OpenGL camera-frame point is depth * (a_u, b_v, -1) with a_u = (u - cx) / fx and
-    # b_v = -(v - cy) / fy, so world = t + depth * (a_u R[:, 0] + b_v R[:, 1] - R[:, 2]). Ray directions
-    # are sums of a per-column and a per-row term; one world coordinate at a time keeps every op a
-    # plain (B, C, H, W) one (about 3x faster than broadcasting over a trailing xyz axis).
-    a_u = (u.view(1, 1, 1, width) - cx) / fx  # (B, C, 1, W)
-    b_v = -(v.view(1, 1, height, 1) - cy) / fy  # (B, C, H, 1)
-    rotation, translation = pose[..., :3, :3], pose[..., :3, 3]
+
+def depth_to_points(
+    depth_m: torch.Tensor,
+    intrinsic: torch.Tensor,
+    cam2world_gl: torch.Tensor,
+    far_m: Optional[float] = None,
+    stride: int = 1,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Back-project every pixel (or every ``stride``-th row and column) of ``C`` depth cameras per env.
+
+    Args:
+        depth_m: (B, C, H, W) float depth in metres; 0 (or negative) = no return.
+        intrinsic: (B, C, 3, 3) or (C, 3, 3) OpenCV camera matrices K.
+        cam2world_gl: (B, C, 4, 4) OpenGL camera-to-world poses.
+        far_m: optional maximum range in metres; pixels deeper than this are marked invalid.
+        stride: keep pixels (u, v) with u and v multiples of ``stride`` (the same floats as slicing the
+            full result).
+
+    Returns:
+        points: (B, C*H'*W', 3), H' = ceil(H / stride), W' = ceil(W / stride) float32 world xyz in metres, ordered camera, row v, column u. A view of
+            planar storage (the xyz axis has the largest stride); call ``.contiguous()`` for xyz-packed.
+            Invalid pixels hold the camera centre (harmless but meaningless).
+        valid: (B, C*H'*W') bool, ``0 < depth <= far_m``.
+    """
+    a_u, b_v, rotation, translation = pixel_ray_terms(depth_m, intrinsic, cam2world_gl)
+    if stride < 1:
+        raise ValueError(f"stride must be >= 1, got {stride}")
+    a_u, b_v = a_u[..., ::stride], b_v[..., ::stride, :]
+    depth = depth_m.to(torch.float32)[..., ::stride, ::stride]
+    batch, cameras, height, width = depth.shape
+    device = depth_m.device
     # Planar storage (x plane, y plane, z plane): each write is contiguous, and consumers that take
     # ``points.unbind(-1)`` get contiguous planes (strided ones cost ~3x per op on CPU).
     world = torch.empty(3, batch, cameras, height, width, device=device)

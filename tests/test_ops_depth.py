@@ -133,3 +133,16 @@ def test_pose_noise_moves_cameras_like_the_agent():
     assert moved[0, 0, :3, 0].tolist() == pytest.approx([0.0, 1.0, 0.0], abs=1e-6)
     xy, yaw = noise.apply_to_pose(agent, torch.zeros(1))
     assert xy[0].tolist() == pytest.approx([1.3, 1.8]) and float(yaw) == pytest.approx(math.pi / 2)
+
+
+def test_depth_to_points_stride_equals_slicing_the_full_result():
+    rng = np.random.default_rng(3)
+    depth = torch.tensor(rng.uniform(0.0, 4.0, (2, 3, 10, 13)), dtype=torch.float32)
+    K = torch.tensor([[8.0, 0.0, 6.5], [0.0, 8.0, 5.0], [0.0, 0.0, 1.0]]).expand(3, 3, 3)
+    poses = torch.eye(4).repeat(2, 3, 1, 1)
+    poses[..., :3, 3] = torch.tensor(rng.normal(size=(2, 3, 3)), dtype=torch.float32)
+    full, full_valid = depth_to_points(depth, K, poses, far_m=3.0)
+    points, valid = depth_to_points(depth, K, poses, far_m=3.0, stride=3)
+    sliced = full.reshape(2, 3, 10, 13, 3)[:, :, ::3, ::3].reshape(2, -1, 3)
+    assert torch.equal(points, sliced)
+    assert torch.equal(valid, full_valid.view(2, 3, 10, 13)[:, :, ::3, ::3].reshape(2, -1))
