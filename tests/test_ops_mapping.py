@@ -259,3 +259,75 @@ def test_point_memory_layout_does_not_change_the_map():
         maps.append(grid.log_odds)
     assert torch.equal(maps[0], maps[1]) and torch.equal(maps[0], maps[2])
     assert int((maps[0] != 0).sum()) > 1000
+
+
+# ------------------------------------------------------------------------------------- integrate_depth
+def both_updates(depth, K, poses, sensor, grid_shape=(60, 60), **kwargs):
+    """The maps and hits of integrate(depth_to_points(...)) and of integrate_depth on the same images."""
+    B = depth.shape[0]
+    far_m = kwargs.pop("far_m", None)
+    reference, fused = OccupancyGrid(B, grid_shape), OccupancyGrid(B, grid_shape)
+    points, valid = depth_to_points(depth, K, poses, far_m=far_m)
+    hits = reference.integrate(points, valid, sensor, 1.5, **kwargs)
+    fused_hits = fused.integrate_depth(depth, K, poses, sensor, 1.5, far_m=far_m, **kwargs)
+    return reference, fused, hits, fused_hits
+
+
+@pytest.mark.parametrize("eye", [(2.0, 2.5, 1.5), (0.8, 2.5, 1.5), (3.93, 1.17, 1.62), (2.5, 2.5, 1.3)])
+@pytest.mark.parametrize("kwargs", [{}, {"carve_free_from_out_of_band": False}, {"far_m": 2.0}, {"band_m": 0.05}])
+def test_integrate_depth_equals_integrate_in_closed_rooms(eye, kwargs):
+    # Same hits, bit for bit. The clearing rays differ (one candidate per image column); in a closed
+    # room with the sensor at the band's centre both end inside the walls' reach, so the maps are
+    # identical. Off centre or with far_m (open directions) a rare cell may miss its free update.
+    depth, K, poses = (torch.tensor(a, dtype=torch.float32) for a in box_room_depth(np.array(eye), 64))
+    sensor = torch.tensor([eye[:2]], dtype=torch.float32)
+    reference, fused, hits, fused_hits = both_updates(depth, K, poses, sensor, **kwargs)
+    assert torch.equal(hits, fused_hits) and int(hits.sum()) > 0
+    differ = reference.log_odds != fused.log_odds
+    if eye[2] == 1.5 and "far_m" not in kwargs:
+        assert not differ.any()
+    assert int(differ.sum()) <= 0.01 * int((reference.log_odds != 0).sum())
+    assert torch.all(reference.log_odds[differ] * fused.log_odds[differ] == 0), "only free-or-unknown differences"
+
+
+def test_integrate_depth_batch_env_mask_and_bad_input():
+    eyes = [(2.0, 2.5, 1.5), (1.1, 3.7, 1.5), (3.0, 3.0, 1.5)]
+    scenes = [box_room_depth(np.array(eye), 48) for eye in eyes]
+    depth = torch.tensor(np.concatenate([s[0] for s in scenes]), dtype=torch.float32)
+    depth[1, 2, 10:20, 5:40] = 0.0  # missing returns
+    K = torch.tensor(scenes[0][1], dtype=torch.float32)
+    poses = torch.tensor(np.concatenate([s[2] for s in scenes]), dtype=torch.float32)
+    sensor = torch.tensor([eye[:2] for eye in eyes], dtype=torch.float32)
+    mask = torch.tensor([True, True, False])
+    reference, fused, hits, fused_hits = both_updates(depth, K, poses, sensor, env_mask=mask)
+    assert torch.equal(hits, fused_hits) and torch.equal(reference.log_odds, fused.log_odds)
+    assert torch.all(fused.log_odds[2] == 0) and (fused.log_odds[:2] != 0).sum() > 2000
+    with pytest.raises(ValueError):
+        fused.integrate_depth(depth[:2], K, poses[:2], sensor[:2], 1.5)
+    with pytest.raises(ValueError):
+        fused.integrate_depth(depth, K, poses, sensor[:2], 1.5)
+
+
+def floor_only_depth(eye: np.ndarray, size: int = 64) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Like box_room_depth with no walls and no ceiling: only the floor returns (the rest is sky, 0)."""
+    depth, K, poses = box_room_depth(eye, size)
+    f = size / 2.0
+    v = np.arange(size) + 0.5
+    rise = -(v - size / 2) / f  # vertical component of each row's ray (forward component 1)
+    floor = np.where(rise < 0, -eye[2] / np.where(rise < 0, rise, -1.0), 0.0)
+    depth[:] = np.broadcast_to(floor[:, None], (size, size))
+    return depth, K, poses
+
+
+def test_integrate_depth_clearing_rays_in_the_open_free_about_the_same_area():
+    # No walls: only clearing rays. integrate_depth keeps one candidate per image column instead of
+    # every floor pixel; the free disc must be nearly the same, and nothing may be called occupied.
+    eye = (3.0, 3.0, 1.5)
+    depth, K, poses = (torch.tensor(a, dtype=torch.float32) for a in floor_only_depth(np.array(eye), 96))
+    sensor = torch.tensor([eye[:2]], dtype=torch.float32)
+    reference, fused, hits, fused_hits = both_updates(depth, K, poses, sensor, carve_band_m=0.5)
+    assert not hits.any() and not fused_hits.any()
+    free, fused_free = reference.state()[0] == FREE, fused.state()[0] == FREE
+    assert int(free.sum()) > 100
+    assert int((free ^ fused_free).sum()) <= 0.03 * int(free.sum())
+    assert not (fused.state() == OCCUPIED).any()
