@@ -4,7 +4,8 @@
 
 Prints one table of median milliseconds:
 
-* map update: 4 depth cameras of 256x256 (box room, analytic depth) -> points -> log-odds map;
+* map update: 4 depth cameras of 256x256 (box room, analytic depth) -> log-odds map
+  (``OccupancyGrid.integrate_depth``);
 * egocentric crop (128x128, rotated) with frontiers computed on the global map;
 * geodesic distance on a synthetic house (rooms, doors, furniture): the torch line sweeps, the
   "auto" method (SciPy's Dijkstra on CPU tensors), and a plain SciPy baseline (vectorised graph build +
@@ -30,7 +31,6 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from gleam_ms.constants import OCCUPIED
-from gleam_ms.depth import depth_to_points
 from gleam_ms.egocentric import egocentric_map
 from gleam_ms.mapping import OccupancyGrid
 from gleam_ms.planning import geodesic_distance
@@ -134,7 +134,7 @@ def scipy_baseline(traversable: np.ndarray, starts: np.ndarray) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------------- cases
 def map_update_case(batch: int, grid: int, device: str):
-    """Closures: (depth -> points -> integrate) and (egocentric map) for ``batch`` envs in a box room."""
+    """Closures: (depth -> integrate_depth) and (egocentric map) for ``batch`` envs in a box room."""
     room_min, room_max = np.array([1.0, 1.5]), np.array([grid * CELL_M - 1.0, grid * CELL_M - 2.5])
     eye = np.array([room_min[0] + 2.3, room_min[1] + 1.7, 1.5])
     depth, K, poses = box_room_depth(eye, room_min, room_max, 3.0)
@@ -145,8 +145,7 @@ def map_update_case(batch: int, grid: int, device: str):
     occupancy = OccupancyGrid(batch, (grid, grid), CELL_M, device=device)
 
     def update():
-        points, valid = depth_to_points(depth, K, poses)
-        occupancy.integrate(points, valid, sensor, 1.5)
+        occupancy.integrate_depth(depth, K, poses, sensor, 1.5)
 
     update()
     state = occupancy.state()
@@ -209,7 +208,7 @@ def main() -> None:
                      f"{value['auto']:.1f}", f"{value['scipy']:.1f}", f"{value['scipy'] / value['sweep']:.2f}",
                      f"{value['scipy'] / value['auto']:.2f}", f"{value['update'] + value['auto']:.1f}")
             print(" | ".join(f"{c:>12}" for c in cells))
-    print("\nmap update = depth_to_points + integrate of 4 x 256^2 depth per env (box room, carving on); "
+    print("\nmap update = OccupancyGrid.integrate_depth of 4 x 256^2 depth per env (box room, carving on); "
           "ego = 128^2 rotated crop incl. frontiers on the global map; geo = exact 8-connected geodesic "
           "distance field on a synthetic house (sweep = torch line sweeps, auto = what geodesic_distance "
           "picks for CPU tensors: SciPy Dijkstra, one compiled call per env); scipy = a plain vectorised graph "

@@ -418,14 +418,12 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             low = self.map.origin_xy + 0.5 * cell
             high = self.map.origin_xy + (torch.tensor(self.map.shape, device=self.device) - 0.5) * cell
             sensor_xy = torch.minimum(torch.maximum(sensor_xy, low), high)
-        points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=self.cfg.camera_far_m)
-        self.map.integrate(points, valid, sensor_xy, self.cfg.flight_height_m, band_m=self.cfg.map_height_band_m,
-                           env_mask=dirty)
-        stride = self.cfg.coverage_3d_pixel_stride
-        b, c, h, w = depth_m.shape
-        strided = (slice(None), slice(None), slice(None, None, stride), slice(None, None, stride))
-        self.surface_coverage.update(points.view(b, c, h, w, 3)[strided].reshape(b, -1, 3),
-                                     valid.view(b, c, h, w)[strided].reshape(b, -1), env_mask=dirty)
+        self.map.integrate_depth(depth_m, intrinsic, cam2world, sensor_xy, self.cfg.flight_height_m,
+                                 band_m=self.cfg.map_height_band_m, env_mask=dirty, far_m=self.cfg.camera_far_m)
+        # 3D coverage needs world points, but only of every stride-th pixel.
+        points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=self.cfg.camera_far_m,
+                                        stride=self.cfg.coverage_3d_pixel_stride)
+        self.surface_coverage.update(points, valid, env_mask=dirty)
         self._state = self.map.state()  # the maps only change here and on reset: cache the codes
         covered_now = (self._state == OCCUPIED) & self.gt.layout
         self.covered |= covered_now & dirty[:, None, None]
