@@ -47,7 +47,7 @@ free, and a saturated free cell needs three hits to turn occupied.
 from __future__ import annotations
 
 import math
-from typing import Optional, Union
+from typing import NamedTuple, Optional, Union
 
 import torch
 
@@ -173,6 +173,7 @@ class OccupancyGrid:
         self.origin_xy = torch.zeros(num_envs, 2, dtype=torch.float32, device=self.device)
         """(B, 2) float32 world xy of the corner of cell (0, 0), metres."""
         self._padded = _PaddedGrid(num_envs, *self.shape, self.device)
+        self._planes: Optional[tuple[torch.Tensor, ...]] = None  # integrate_depth's work planes (CPU)
 
     # ------------------------------------------------------------------ coordinates
     def world_to_cell(self, xy: torch.Tensor) -> torch.Tensor:
@@ -305,108 +306,112 @@ class OccupancyGrid:
         differ (module doc, "Clearing rays from depth images"): per image column only the out-of-band
         return whose pulled-back ray reaches farthest is a candidate, instead of every such return.
 
+        Cost: about ten passes over the (B, C, H, W) images, into work planes kept between calls, then
+        a few dozen ops on the few thousand chosen pixels (gathered from per-camera, per-column and
+        per-row tables, both map axes at once).
+
         Returns:
             (B, H, W) bool, the cells hit by an in-band point this call (all False for masked envs).
         """
         a_u, b_v, rotation, translation = pixel_ray_terms(depth_m, intrinsic, cam2world_gl)
-        B, (H, W), padded = self.num_envs, self.shape, self._padded
+        B, padded = self.num_envs, self._padded
         if depth_m.shape[0] != B:
             raise ValueError(f"depth_m must hold {B} envs, got {depth_m.shape[0]}")
         active_env, height, sensor_units, sensor_cell = self._check_update(sensor_xy, flight_height_m, env_mask)
-        device = self.device
-        depth = depth_m.to(device, torch.float32).contiguous()
-        rays = _PixelRays(a_u.to(device), b_v.to(device), rotation.to(device), translation.to(device))
+        depth = depth_m.to(self.device, torch.float32).contiguous()
+        rays = _PixelRays(a_u.to(self.device), b_v.to(self.device), rotation.to(self.device),
+                          translation.to(self.device), depth)
+        sensor = sensor_xy.to(self.device, torch.float32)
+        pull_back = carve_band_m if carve_free_from_out_of_band else None
+        plane_dz, plane_in_band, plane_reach = self._work_planes(depth.shape)
 
         # Height above the band's centre, computed exactly as depth_to_points + integrate do.
-        z = torch.addcmul(rays.per_camera(rays.translation[..., 2]), depth, rays.direction(2))
-        dz = z.sub_(height[:, None, None, None]).abs_()
+        dz = rays.direction_z(out=plane_dz)
+        torch.addcmul(rays.per_camera(rays.translation[..., 2]), depth, dz, out=dz)
+        dz.sub_(height[:, None, None, None]).abs_()
 
         # Hits: only the in-band pixels get their world xy (a few percent of the image). Missing returns
-        # and masked envs are dropped after compaction, on the few pixels left.
-        hit_pixel = torch.nonzero((dz <= band_m).view(-1))[:, 0]
-        hit_pixel = hit_pixel[self._returned(depth, hit_pixel, far_m, active_env)]
-        pull_back = carve_band_m if carve_free_from_out_of_band else None
-        hit_env, hit_keys, hit_xy = self._pixel_keys(rays, depth, hit_pixel, dz, sensor_xy, pull_back, False)
-        endpoints = [(hit_env, hit_keys, hit_xy, 0)]
+        # and masked envs keep their slot but get key -1 (a spare mark), which saves a compaction.
+        env, camera, row, column = torch.nonzero(torch.le(dz, band_m, out=plane_in_band)).unbind(1)
+        at = rays.locate(env, camera, row, column)
+        d = rays.depth.index_select(0, at.pixel)
+        keep = d > 0
+        if far_m is not None:
+            keep &= d <= far_m
+        if env_mask is not None:
+            keep &= active_env.index_select(0, env)
+        # integrate pulls in-band points back by a factor computed from dz = 0 (1 unless carve < 1e-6).
+        shrink = None if pull_back is None else (pull_back / torch.zeros(1, device=self.device).clamp_min(1e-6)).clamp_max(1.0)
+        hit_xy = rays.world_xy(at, d)
+        hit_keys = self._cell_keys(env, hit_xy, sensor, shrink).add_(1).mul_(keep).sub_(1).long()
+        endpoints = [(env, hit_keys, hit_xy)]
 
         if carve_free_from_out_of_band:
             # Per column, the out-of-band return whose pulled-back ray is longest: depth * min(1, carve / dz)
             # (for a level camera all pixels of a column share one azimuth, so this ray covers the others'
-            # cells). In-band pixels get dz = inf, hence 0, and missing returns <= 0: neither is chosen.
-            reach = depth / torch.threshold(dz, band_m, math.inf).clamp_min_(carve_band_m)
+            # cells). In-band pixels get dz = inf, hence 0, and missing returns <= 0: neither is chosen, so
+            # every chosen pixel is a real return (0 < depth <= far_m).
+            reach = torch.threshold(dz, band_m, math.inf, out=plane_reach).clamp_min_(carve_band_m)
+            torch.div(depth, reach, out=reach)
             if far_m is not None:
                 reach.mul_(depth <= far_m)
-            best, row = reach.max(dim=2)  # (B, C, W)
-            column = torch.nonzero((best > 0).view(-1))[:, 0]
-            image_w, plane = depth.shape[3], depth.shape[2] * depth.shape[3]
-            pixel = (column // image_w) * plane + row.view(-1)[column] * image_w + column % image_w
-            pixel = pixel[self._returned(depth, pixel, far_m, active_env)]
-            clear_env, clear_keys, clear_xy = self._pixel_keys(rays, depth, pixel, dz, sensor_xy, pull_back, True)
-            endpoints.append((clear_env, clear_keys, clear_xy, 1))
+            best, best_row = reach.max(dim=2)  # (B, C, W)
+            chosen = best > 0
+            if env_mask is not None:
+                chosen &= active_env[:, None, None]
+            env, camera, column = torch.nonzero(chosen).unbind(1)
+            at = rays.locate(env, camera, None, column, best_row)
+            d = rays.depth.index_select(0, at.pixel)
+            shrink = (pull_back / dz.view(-1).index_select(0, at.pixel).clamp_min(1e-6)).clamp_max(1.0)
+            clear_xy = rays.world_xy(at, d)
+            clear_keys = self._cell_keys(env, clear_xy, sensor, shrink[:, None]).long()
+            endpoints.append((env, clear_keys, clear_xy))
 
-        hit = torch.zeros(padded.size, dtype=torch.bool, device=device)
-        stop_at = torch.zeros_like(hit)
-        for _, keys, _, kind in endpoints:
-            (hit if kind == 0 else stop_at)[keys] = True
+        # Hit marks in the first copy of the padded grid, clearing endpoints in the second, and the
+        # spare mark (-1) last.
+        marks = torch.zeros(2 * padded.size + 1, dtype=torch.bool, device=self.device)
+        marks[torch.cat([keys + kind * padded.size for kind, (_, keys, _) in enumerate(endpoints)])] = True
+        hit, stop_at = marks[: padded.size], marks[padded.size : 2 * padded.size]
 
         def beyond_grid() -> tuple[torch.Tensor, torch.Tensor]:
-            env = torch.cat([e for e, _, _, _ in endpoints])
-            keys = torch.cat([k for _, k, _, _ in endpoints])
-            world = torch.cat([xy for _, _, xy, _ in endpoints])
-            outside = padded.ring[keys]
+            env = torch.cat([e for e, _, _ in endpoints])
+            outside = padded.ring_and_spare[torch.cat([k for _, k, _ in endpoints])]
+            world = torch.cat([xy for _, _, xy in endpoints])
             env = env[outside]
             return env, (world[outside] - self.origin_xy[env]) / self.cell_size_m
 
         return self._cast_rays(hit, stop_at, beyond_grid, sensor_units, sensor_cell)
 
-    @staticmethod
-    def _returned(depth: torch.Tensor, pixel: torch.Tensor, far_m: Optional[float], active_env: torch.Tensor) -> torch.Tensor:
-        """(n,) bool: which flat pixels ``pixel`` are real returns (0 < depth <= far_m) of updated envs."""
-        d = depth.view(-1).index_select(0, pixel)
-        keep = d > 0
-        if far_m is not None:
-            keep &= d <= far_m
-        return keep & active_env.index_select(0, pixel // depth[0].numel())
+    def _work_planes(self, shape: torch.Size) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(dz float32, in-band bool, reach float32) work planes of ``shape`` (B, C, H, W).
 
-    def _pixel_keys(
-        self,
-        rays: "_PixelRays",
-        depth: torch.Tensor,
-        pixel: torch.Tensor,
-        dz: torch.Tensor,
-        sensor_xy: torch.Tensor,
-        pull_back: Optional[float],
-        out_of_band: bool,
-    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Padded keys of the endpoints of the flat pixels ``pixel`` (n,), by the very float operations
-        of depth_to_points + integrate (so the cells are bit-identical).
-
-        ``pull_back``: the carving band when carving is on (integrate then moves every endpoint as
-        ``s + (p - s) * shrink``, with shrink exactly 1 in the band), None when off.
-
-        Returns (env (n,) long, keys (n,) long, world xy (n, 2) float32 of the returns, not pulled back).
+        On CPU they are kept between calls: a fresh megabyte tensor costs page faults (the allocator
+        hands such blocks back to the OS) that take as long as the pass itself. CUDA's caching
+        allocator already reuses its blocks, so there they are allocated per call and not held.
         """
-        H, W, padded = self.shape[0], self.shape[1], self._padded
-        at = rays.split(pixel, depth.shape)
-        env = at[0] // depth.shape[1]
-        d = depth.view(-1).index_select(0, pixel)
-        sensor = sensor_xy.to(self.device, torch.float32).index_select(0, env)
-        origin = self.origin_xy.index_select(0, env)
+        if self.device.type != "cpu":
+            return (torch.empty(shape, device=self.device), torch.empty(shape, dtype=torch.bool, device=self.device),
+                    torch.empty(shape, device=self.device))
+        if self._planes is None or self._planes[0].shape != shape:
+            self._planes = (torch.empty(shape), torch.empty(shape, dtype=torch.bool), torch.empty(shape))
+        return self._planes
+
+    def _cell_keys(
+        self, env: torch.Tensor, world_xy: torch.Tensor, sensor_xy: torch.Tensor, shrink: Optional[torch.Tensor]
+    ) -> torch.Tensor:
+        """Padded keys (n,) in ``key_dtype`` of the cells of world points ``world_xy`` (n, 2) of envs
+        ``env`` (n,), first pulled back towards the sensor as ``s + (p - s) * shrink`` unless ``shrink``
+        is None: the very float operations of integrate, both axes at once. Beyond the grid: the ring."""
+        padded = self._padded
         scale = torch.tensor(1.0 / self.cell_size_m, device=self.device)
-        if pull_back is not None:
-            dz_pixel = dz.view(-1).index_select(0, pixel) * float(out_of_band)
-            shrink = (pull_back / dz_pixel.clamp_min(1e-6)).clamp_max(1.0)
-        cells, world = [], []
-        for axis in range(2):
-            x = torch.addcmul(rays.translation_at(axis, at), d, rays.direction(axis, at))
-            world.append(x)
-            if pull_back is not None:
-                x = torch.addcmul(sensor[:, axis], x - sensor[:, axis], shrink)
-            unit = torch.addcmul(-origin[:, axis] * scale, x, scale)
-            cells.append(torch.floor(unit).clamp_(-1, (H, W)[axis]))
-        key = torch.add(cells[1].to(padded.key_dtype) + padded.env_base_float.index_select(0, env), cells[0].to(padded.key_dtype),
-                        alpha=W + 2)
-        return env, key.long(), torch.stack(world, dim=1)
+        # Per env: sensor xy, then -origin / cell (as integrate computes it), gathered once per point.
+        per_env = torch.cat((sensor_xy, -self.origin_xy * scale), dim=1).index_select(0, env)
+        if shrink is not None:
+            sensor = per_env[:, :2]
+            world_xy = torch.addcmul(sensor, world_xy - sensor, shrink)
+        cells = torch.floor(torch.addcmul(per_env[:, 2:], world_xy, scale)).clamp_(padded.cell_min, padded.cell_max)
+        cells = cells.to(padded.key_dtype)
+        return torch.add(cells[:, 1] + padded.env_base_float.index_select(0, env), cells[:, 0], alpha=padded.W + 2)
 
     def _check_update(
         self, sensor_xy: torch.Tensor, flight_height_m: Union[float, torch.Tensor], env_mask: Optional[torch.Tensor]
@@ -473,18 +478,48 @@ class OccupancyGrid:
             ray_keys.append(clear_keys[chosen])
             ray_passes_end.append(pass_at[clear_keys[chosen]])
 
-        endpoint_keys, endpoint_passed = torch.cat(ray_keys), torch.cat(ray_passes_end)
-        ray_env, ray_row, ray_col = padded.split(endpoint_keys)
-        row, col, step, length = _bresenham_padded(sensor_cell[ray_env], torch.stack((ray_row, ray_col), dim=1))
-        # Every cell before the last of its ray, and the last where the ray runs on beyond the grid.
-        passed = (step < length[:, None]) | ((step == length[:, None]) & endpoint_passed[:, None])
-        miss_keys = padded.env_base[ray_env].to(torch.int32)[:, None] + row * (W + 2) + col
-        miss = _mark_where(miss_keys, passed, padded.size) & ~hit
+        miss_keys = self._passed_cell_keys(torch.cat(ray_keys), torch.cat(ray_passes_end), sensor_cell)
+        miss = torch.zeros(padded.size + 1, dtype=torch.bool, device=self.device)  # + the spare slot
+        miss = miss.index_fill_(0, miss_keys.view(-1), True)[: padded.size] & ~hit
 
         update = hit.to(torch.float32) * self.log_odds_hit + miss.to(torch.float32) * self.log_odds_miss
         self.log_odds += padded.interior(update)
         self.log_odds.clamp_(*self.clamp)
         return padded.interior(hit).contiguous()
+
+    def _passed_cell_keys(self, end_keys: torch.Tensor, passes_end: torch.Tensor, sensor_cell: torch.Tensor) -> torch.Tensor:
+        """Padded keys (R, K) long of the cells that R rays pass, from their env's sensor cell to the
+        padded cells ``end_keys`` (R,): Bresenham steps 0 .. L - 1, and L where ``passes_end`` (R,) bool
+        (the ray runs on beyond the grid). Rows are padded with repeats of their last passed cell; a ray
+        that passes no cell (a hit in the sensor's own cell) gets the spare key ``size``.
+
+        The cells are :func:`_bresenham_padded`'s, written straight as keys: the start key plus k steps
+        along the major axis plus ``floor((2 k m + L) / (2 L))`` along the minor one, in floating point
+        (exact: ``_PaddedGrid.ray_dtype`` holds every numerator and key), which saves the integer
+        division, the row and column planes and the per-cell "passed" mask.
+        """
+        padded = self._padded
+        env, i, j = padded.split(end_keys)
+        start = sensor_cell.index_select(0, env)
+        delta = torch.stack((i, j), dim=1) - start
+        magnitude = delta.abs()
+        minor_length, length = torch.aminmax(magnitude, dim=1)
+        last = length - 1 + passes_end
+        sign = torch.sign(delta)
+        row_step, col_step = sign[:, 0] * (padded.W + 2), sign[:, 1]
+        row_major = magnitude[:, 0] >= magnitude[:, 1]
+        major_step, minor_step = torch.where(row_major, row_step, col_step), torch.where(row_major, col_step, row_step)
+        moves = last >= 0
+        first = torch.where(moves, padded.env_base.index_select(0, env) + start[:, 0] * (padded.W + 2) + start[:, 1],
+                            padded.size)
+        dtype = padded.ray_dtype
+        last = last.clamp_min(0)
+        step = torch.arange(int(last.max()) + 1 if last.numel() else 1, device=self.device, dtype=dtype)
+        k = torch.minimum(step[None], last.to(dtype)[:, None])
+        minor = torch.addcmul(length.to(dtype)[:, None], k, (2 * minor_length).to(dtype)[:, None])
+        minor = minor.div_((2 * length.clamp_min(1)).to(dtype)[:, None]).floor_()
+        keys = torch.addcmul(first.to(dtype)[:, None], k, (major_step * moves).to(dtype)[:, None])
+        return keys.addcmul_(minor, (minor_step * moves).to(dtype)[:, None]).long()
 
     def _clearing_rays(
         self, clear_keys: torch.Tensor, hit_keys: torch.Tensor, sensor_units: torch.Tensor, padded: "_PaddedGrid"
@@ -514,43 +549,61 @@ class OccupancyGrid:
         return (distance >= farthest[group]) & (distance > reach[group] + 1.0)
 
 
-class _PixelRays:
-    """Pixel ray directions of depth_to_points, as whole (B, C, H, W) planes or for chosen pixels."""
+class _PixelLookup(NamedTuple):
+    """Flat indices of chosen pixels into the tables of :class:`_PixelRays` (all (n,) long)."""
 
-    def __init__(self, a_u: torch.Tensor, b_v: torch.Tensor, rotation: torch.Tensor, translation: torch.Tensor) -> None:
+    camera: torch.Tensor  # into (B * C,) per-camera rows
+    column: torch.Tensor  # into (B * C * W,) a_u
+    row: torch.Tensor  # into (B * C * H,) b_v
+    pixel: torch.Tensor  # into the (B * C * H * W,) image batch
+
+
+class _PixelRays:
+    """Pixel rays of depth_to_points, as a whole (B, C, H, W) plane (height) or for chosen pixels (xy).
+
+    The operations and their order are depth_to_points', so both give the same floats.
+    """
+
+    def __init__(self, a_u: torch.Tensor, b_v: torch.Tensor, rotation: torch.Tensor, translation: torch.Tensor,
+                 depth: torch.Tensor) -> None:
         self.a_u, self.b_v, self.rotation, self.translation = a_u, b_v, rotation, translation
+        self.shape = depth.shape
+        self.depth = depth.view(-1)
+        B, C = depth.shape[:2]
+        # Rows x and y of R and t, one row of 8 per camera ([R00 R01 R02 R10 R11 R12 t0 t1]): one gather
+        # per pixel instead of one per table and axis.
+        self.camera_rows = torch.cat((rotation[:, :, :2].reshape(B * C, 6), translation[:, :, :2].reshape(B * C, 2)), 1)
 
     @staticmethod
     def per_camera(value: torch.Tensor) -> torch.Tensor:
         """(B, C) -> (B, C, 1, 1), to broadcast over the image."""
         return value[:, :, None, None]
 
-    def direction(self, axis: int, pixel: Optional[tuple[torch.Tensor, ...]] = None) -> torch.Tensor:
-        """World component ``axis`` of the rays: a (B, C, H, W) plane, or (n,) at ``pixel`` (from :meth:`split`).
+    def direction_z(self, out: torch.Tensor) -> torch.Tensor:
+        """World z of every pixel's ray, written to ``out`` (B, C, H, W)."""
+        r0, r1, r2 = (self.per_camera(self.rotation[:, :, 2, k]) for k in range(3))
+        return torch.add(self.a_u * r0, self.b_v * r1 - r2, out=out)
 
-        The operations and their order are depth_to_points', so both give the same floats.
-        """
-        r = self.rotation[:, :, axis]  # (B, C, 3): row `axis` of R
-        if pixel is None:
-            r0, r1, r2 = (self.per_camera(r[..., k]) for k in range(3))
-            return self.a_u * r0 + (self.b_v * r1 - r2)
-        camera, column, row = pixel
-        r = r.reshape(-1, 3).index_select(0, camera)
-        a_u = self.a_u.reshape(-1).index_select(0, column)
-        b_v = self.b_v.reshape(-1).index_select(0, row)
-        return a_u * r[:, 0] + (b_v * r[:, 1] - r[:, 2])
+    def locate(self, env: torch.Tensor, camera: torch.Tensor, row: Optional[torch.Tensor], column: torch.Tensor,
+               row_of_column: Optional[torch.Tensor] = None) -> _PixelLookup:
+        """Table indices of pixels (env, camera, row, column) (n,) each, as from ``nonzero`` (no
+        divisions); with ``row`` None, the row is looked up per column in ``row_of_column`` (B, C, W)."""
+        _, C, H, W = self.shape
+        camera = torch.add(camera, env, alpha=C)
+        flat_column = torch.add(column, camera, alpha=W)
+        if row is None:
+            row = row_of_column.view(-1).index_select(0, flat_column)
+        flat_row = torch.add(row, camera, alpha=H)
+        return _PixelLookup(camera, flat_column, flat_row, torch.add(column, flat_row, alpha=W))
 
-    def translation_at(self, axis: int, pixel: tuple[torch.Tensor, ...]) -> torch.Tensor:
-        """(n,) component ``axis`` of the camera centre of each pixel."""
-        return self.translation[:, :, axis].reshape(-1).index_select(0, pixel[0])
-
-    @staticmethod
-    def split(pixel: torch.Tensor, shape: torch.Size) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Flat indices (camera of the batch, its column, its row) into the (B * C,), (B * C * W,) and
-        (B * C * H,) tables of flat pixel indices into a (B, C, H, W) image batch."""
-        _, _, H, W = shape
-        camera = pixel // (H * W)
-        return camera, camera * W + pixel % W, pixel // W  # pixel // W = camera * H + row
+    def world_xy(self, at: _PixelLookup, depth: torch.Tensor) -> torch.Tensor:
+        """(n, 2) world xy of the returns ``depth`` (n,) at pixels ``at``."""
+        rows = self.camera_rows.index_select(0, at.camera)
+        r = rows[:, :6].view(-1, 2, 3)  # r[:, axis, k] = R[axis, k]
+        a_u = self.a_u.reshape(-1).index_select(0, at.column)[:, None]
+        b_v = self.b_v.reshape(-1).index_select(0, at.row)[:, None]
+        direction = a_u * r[..., 0] + (b_v * r[..., 1] - r[..., 2])
+        return torch.addcmul(rows[:, 6:], depth[:, None], direction)
 
 
 class _PaddedGrid:
@@ -563,9 +616,18 @@ class _PaddedGrid:
         self.env_base = torch.arange(B, device=device) * ((H + 2) * (W + 2)) + (W + 2) + 1
         self.key_dtype = torch.float32 if 2 * self.size < 2**24 else torch.float64  # keys reach 2 * size
         self.env_base_float = self.env_base.to(self.key_dtype)
+        # Float type for the Bresenham keys of _passed_cell_keys: exact for keys and for numerators up to
+        # 2 L^2 + L, L <= max(H, W) + 1 steps per ray.
+        longest = max(H, W) + 1
+        exact_f32 = self.key_dtype == torch.float32 and 2 * longest**2 + longest < 2**24
+        self.ray_dtype = torch.float32 if exact_f32 else torch.float64
         ring = torch.ones(B, H + 2, W + 2, dtype=torch.bool, device=device)
         ring[:, 1:-1, 1:-1] = False
         self.ring = ring.view(-1)
+        self.ring_and_spare = torch.cat((self.ring, self.ring.new_zeros(1)))  # key -1: a spare slot, not ring
+        # Bounds of padded (i, j) cells, as float32 (1, 2) rows, for clamping both axes at once.
+        self.cell_min = torch.tensor([[-1.0, -1.0]], device=device)
+        self.cell_max = torch.tensor([[float(H), float(W)]], device=device)
 
     def interior(self, flat: torch.Tensor) -> torch.Tensor:
         """(B, H, W) interior of a (size,) padded tensor."""
