@@ -36,7 +36,9 @@ column: the out-of-band return whose pulled-back ray is longest (``depth * min(1
 level cameras centred on the sensor every pixel of a column lies on one azimuth, so that ray crosses
 the cells the shorter ones would have. The per-azimuth thinning above then applies as before. Maps
 equal ``integrate``'s in closed rooms; where open directions leave clearing rays, a rare rim cell may
-miss (or get) its free update. About 1.5x faster than ``depth_to_points`` + ``integrate`` at B = 1.
+miss (or get) its free update. About 1.5x faster than ``depth_to_points`` + ``integrate`` at B = 1, and
+about 1.45x faster again since it gathers both map axes at once, keeps its work planes between calls
+(CPU) and writes the Bresenham cells straight as keys (docs/performance.md, both under background load).
 
 Defaults are OctoMap's sensor model (hit p=0.7 -> +0.85, miss p=0.4 -> -0.4, clamp p in [0.12, 0.97]
 -> [-2, 3.5]) with a dead band for "unknown": a cell is occupied above +0.4 and free below -0.2, so one
@@ -453,7 +455,7 @@ class OccupancyGrid:
         Returns:
             (B, H, W) bool, the cells hit this call.
         """
-        B, (H, W), padded = self.num_envs, self.shape, self._padded
+        (H, W), padded = self.shape, self._padded
         beyond = bool(((hit | stop_at) & padded.ring).any())
         hit &= ~padded.ring
         stop_at &= ~padded.ring
