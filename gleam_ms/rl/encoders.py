@@ -187,11 +187,14 @@ class LocoTransformerExtractor(BaseFeaturesExtractor):
 
     def tokens(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         """(B, 1 + h*w, token_dim) input tokens: the pose token first, then the map tokens row-major."""
-        image = self.map_encoding(observations["ego_map"])
-        grid = self.tokenizer(image)                                     # (B, D, h, w)
+        grid = self.tokenizer(self.map_encoding(observations["ego_map"]))   # (B, D, h, w)
+        return self.tokens_from_grid(grid, observations["pose_history"])
+
+    def tokens_from_grid(self, grid: torch.Tensor, pose_history: torch.Tensor) -> torch.Tensor:
+        """Tokenizer output (B, D, h, w) and poses (B, K, 3) -> the (B, 1 + h*w, D) input tokens."""
         position = self.row_embedding[:, None, :] + self.col_embedding[None, :, :]   # (h, w, D)
         map_tokens = grid.permute(0, 2, 3, 1) + position                 # (B, h, w, D)
-        pose_token = self.pose_encoder(observations["pose_history"]) + self.pose_type_embedding
+        pose_token = self.pose_encoder(pose_history) + self.pose_type_embedding
         return torch.cat([pose_token[:, None], map_tokens.flatten(1, 2)], 1)
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -199,7 +202,10 @@ class LocoTransformerExtractor(BaseFeaturesExtractor):
 
     def readout(self, tokens: torch.Tensor) -> torch.Tensor:
         """(B, T, token_dim) tokens -> (B, features_dim): Transformer, pooling over all tokens, MLP."""
-        out = self.transformer(tokens)
+        return self.pooled_features(self.transformer(tokens))
+
+    def pooled_features(self, out: torch.Tensor) -> torch.Tensor:
+        """Transformer outputs (B, T, D) -> (B, features_dim): pose token + pooling over all tokens, MLP."""
         if self.pooling == "mean":
             pooled = out.mean(1)
         else:

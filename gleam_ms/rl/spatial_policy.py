@@ -100,9 +100,8 @@ class SpatialGoalExtractor(LocoTransformerExtractor):
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         image = self.map_encoding(observations["ego_map"])               # (B, C, H, W)
         grid = self.tokenizer(image)                                     # (B, D, h, w)
-        tokens = self._tokens_from_grid(grid, observations["pose_history"])
-        out = self.transformer(tokens)                                   # (B, 1 + h*w, D)
-        pooled = self._pool(out)
+        out = self.transformer(self.tokens_from_grid(grid, observations["pose_history"]))   # (B, 1 + h*w, D)
+        pooled = self.pooled_features(out)
         h, w = self.grid_shape
         context = self.token_context(out[:, 1:]).transpose(1, 2).reshape(out.shape[0], -1, h, w)
         local = self.local_scorer(image)                                 # (B, c, H/2, W/2)
@@ -111,20 +110,6 @@ class SpatialGoalExtractor(LocoTransformerExtractor):
         logits = F.interpolate(coarse, size=self.map_shape, mode="nearest") + self.cell_state_logit(image)
         logits = self.logit_gain * logits
         return torch.cat([logits.flatten(1), pooled], 1)
-
-    def _tokens_from_grid(self, grid: torch.Tensor, pose_history: torch.Tensor) -> torch.Tensor:
-        position = self.row_embedding[:, None, :] + self.col_embedding[None, :, :]
-        map_tokens = grid.permute(0, 2, 3, 1) + position
-        pose_token = self.pose_encoder(pose_history) + self.pose_type_embedding
-        return torch.cat([pose_token[:, None], map_tokens.flatten(1, 2)], 1)
-
-    def _pool(self, out: torch.Tensor) -> torch.Tensor:
-        if self.pooling == "mean":
-            pooled = out.mean(1)
-        else:
-            query = self.pool_query.expand(out.shape[0], -1, -1)
-            pooled = self.pool_attention(query, out, out, need_weights=False)[0][:, 0]
-        return self.head(torch.cat([out[:, 0], pooled], -1))
 
 
 class SpatialGoalPolicy(MultiInputActorCriticPolicy):
