@@ -331,3 +331,28 @@ def test_integrate_depth_clearing_rays_in_the_open_free_about_the_same_area():
     assert int(free.sum()) > 100
     assert int((free ^ fused_free).sum()) <= 0.03 * int(free.sum())
     assert not (fused.state() == OCCUPIED).any()
+
+
+@pytest.mark.parametrize("device", devices())
+def test_ray_keys_of_the_map_update_are_the_bresenham_cells(device):
+    """The map update writes Bresenham cells straight as padded-grid keys (a second, faster form of the
+    same formula); every ray must pass exactly bresenham_cells' cells (the end cell only where the ray
+    runs on beyond it), so the two forms cannot drift apart."""
+    g = torch.Generator().manual_seed(3)
+    B, H, W, R = 3, 40, 57, 400
+    grid = OccupancyGrid(B, (H, W), 0.1, device=device)
+    padded = grid._padded
+    sensor = torch.stack([torch.randint(0, H, (B,), generator=g), torch.randint(0, W, (B,), generator=g)], 1)
+    env = torch.randint(0, B, (R,), generator=g)
+    end = torch.stack([torch.randint(-1, H + 1, (R,), generator=g), torch.randint(-1, W + 1, (R,), generator=g)], 1)
+    passes_end = torch.rand(R, generator=g) < 0.5
+    end_keys = padded.env_base[env] + end[:, 0] * (W + 2) + end[:, 1]
+    keys = grid._passed_cell_keys(end_keys.to(device), passes_end.to(device), sensor.to(device)).cpu()
+    ray, cells = bresenham_cells(sensor[env], end)
+    for r in range(R):
+        expected = cells[ray == r]
+        if not passes_end[r]:
+            expected = expected[:-1]
+        expected_keys = {int(padded.env_base[env[r]] + i * (W + 2) + j) for i, j in expected.tolist()}
+        got = set(keys[r].tolist())
+        assert got == (expected_keys or {padded.size}), r

@@ -7,7 +7,7 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
-from gleam_ms.constants import FREE, FRONTIER, OCCUPIED, UNKNOWN
+from gleam_ms.constants import FREE, FRONTIER
 from gleam_ms.rl.encoders import count_parameters
 from gleam_ms.rl.spatial_policy import SpatialGoalExtractor, SpatialGoalPolicy, spatial_policy_kwargs
 from gleam_ms.rl.wrappers import flat_observation_space

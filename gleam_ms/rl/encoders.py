@@ -53,6 +53,7 @@ __all__ = [
     "UNetExtractor",
     "CNNExtractor",
     "make_policy_kwargs",
+    "extractor_policy_kwargs",
     "count_parameters",
 ]
 
@@ -292,17 +293,26 @@ def make_policy_kwargs(encoder: str = "locotransformer", map_input: str = "seman
     """
     if encoder not in _EXTRACTORS:
         raise ValueError(f"unknown encoder {encoder!r}; choose one of {ENCODERS}")
+    return extractor_policy_kwargs(_EXTRACTORS[encoder], encoder, map_input, features_dim, ortho_init,
+                                   extractor_kwargs)
+
+
+def extractor_policy_kwargs(extractor_class: type, name: str, map_input: str = "semantic", features_dim: int = 256,
+                            ortho_init: bool = False,
+                            extractor_kwargs: Optional[dict[str, Any]] = None) -> dict[str, Any]:
+    """The ``policy_kwargs`` of :func:`make_policy_kwargs` for any extractor class (``name`` labels
+    its options in errors): shared extractor, no MLP, Adam with eps 1e-5."""
     if map_input not in MAP_INPUTS:
         raise ValueError(f"unknown map_input {map_input!r}; choose one of {MAP_INPUTS}")
     # Record every constructor argument, defaults included: SB3 stores policy_kwargs in the zip, so a
     # saved model keeps its architecture even if these defaults change later.
-    signature = inspect.signature(_EXTRACTORS[encoder].__init__)
-    kwargs = {name: p.default for name, p in signature.parameters.items()
-              if name not in ("self", "observation_space") and p.default is not inspect.Parameter.empty}
+    signature = inspect.signature(extractor_class.__init__)
+    kwargs = {arg: p.default for arg, p in signature.parameters.items()
+              if arg not in ("self", "observation_space") and p.default is not inspect.Parameter.empty}
     unknown = set(extractor_kwargs or {}) - set(kwargs)
     if unknown:
-        raise ValueError(f"unknown {encoder} options {sorted(unknown)}; valid: {sorted(kwargs)}")
+        raise ValueError(f"unknown {name} options {sorted(unknown)}; valid: {sorted(kwargs)}")
     kwargs.update(features_dim=features_dim, map_input=map_input, **(extractor_kwargs or {}))
-    return dict(features_extractor_class=_EXTRACTORS[encoder], features_extractor_kwargs=kwargs,
+    return dict(features_extractor_class=extractor_class, features_extractor_kwargs=kwargs,
                 share_features_extractor=True, net_arch=[], ortho_init=ortho_init,
                 optimizer_class=torch.optim.Adam, optimizer_kwargs=dict(eps=1e-5))

@@ -35,7 +35,7 @@ from torch.nn import functional as F
 
 from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
-from gleam_ms.rl.encoders import LocoTransformerExtractor
+from gleam_ms.rl.encoders import LocoTransformerExtractor, extractor_policy_kwargs
 
 __all__ = ["SpatialGoalExtractor", "SpatialGoalPolicy", "spatial_policy_kwargs"]
 
@@ -141,15 +141,5 @@ def spatial_policy_kwargs(map_input: str = "semantic", features_dim: int = 256,
                           extractor_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """``policy_kwargs`` for ``PPO(SpatialGoalPolicy, env, policy_kwargs=...)`` (same conventions as
     :func:`gleam_ms.rl.encoders.make_policy_kwargs`: shared extractor, no MLP, no orthogonal init)."""
-    import inspect
-
-    signature = inspect.signature(SpatialGoalExtractor.__init__)
-    kwargs = {name: p.default for name, p in signature.parameters.items()
-              if name not in ("self", "observation_space") and p.default is not inspect.Parameter.empty}
-    unknown = set(extractor_kwargs or {}) - set(kwargs)
-    if unknown:
-        raise ValueError(f"unknown spatial-head options {sorted(unknown)}; valid: {sorted(kwargs)}")
-    kwargs.update(features_dim=features_dim, map_input=map_input, **(extractor_kwargs or {}))
-    return dict(features_extractor_class=SpatialGoalExtractor, features_extractor_kwargs=kwargs,
-                share_features_extractor=True, net_arch=[], ortho_init=False,
-                optimizer_class=torch.optim.Adam, optimizer_kwargs=dict(eps=1e-5))
+    return extractor_policy_kwargs(SpatialGoalExtractor, "spatial-head", map_input, features_dim,
+                                   extractor_kwargs=extractor_kwargs)
