@@ -24,7 +24,7 @@ from gleam_ms.constants import OCCUPIED
 from gleam_ms.depth import PoseNoise, add_depth_noise, depth_to_points
 from gleam_ms.egocentric import egocentric_map
 from gleam_ms.mapping import OccupancyGrid
-from gleam_ms.metrics import SurfaceCoverage3D, layout_coverage
+from gleam_ms.metrics import SurfaceCoverage3D, layout_coverage, near_cells
 from gleam_ms.navigation import (
     decode_goal_cell,
     decode_goal_se2,
@@ -39,6 +39,7 @@ from gleam_ms.scene_builders.catalog import SceneSource, resolve_scenes
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig
 from gleam_ms.scene_builders.sapien_builder import GleamSceneBuilder
 from gleam_ms.scene_tensors import EnvGroundTruth, stack_ground_truth
+from gleam_ms.tasks.batching import batch_action, rig_pose_rows
 from gleam_ms.tasks.crazyflie import build_crazyflie
 from gleam_ms.tasks.rendering import ExploreRenderingMixin
 
@@ -64,7 +65,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
 
     **Action** (``control_mode``): ``goal_se2`` (default, the paper's) is Box(-1, 1, (3,)) scaled to
     (forward, left, turn) = (6.4 m, 6.4 m, pi); ``goal_cell`` is Discrete(128 * 128): a cell of the
-    egocentric map, heading kept. Out-of-range actions are clipped to the space; NaN or inf raise.
+    egocentric map, heading kept. Out-of-range actions are clipped to the space; NaN or inf raise. One
+    unbatched action ((3,) or one cell) applies to every env.
 
     **Reward** (``reward_mode="dense"``): 100 x coverage gain (coverage as a fraction), -1 on a
     collision or a rejected goal (known obstacle, unreachable, path longer than 20 m: the agent
@@ -107,6 +109,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.gt_config = GroundTruthConfig(cell_size_m=self.cfg.map_cell_size_m,
                                            flight_height_m=self.cfg.flight_height_m,
                                            drone_radius_m=self.cfg.drone_radius_m,
+                                           height_band_m=self.cfg.height_band_m,
                                            start_margin_m=self.cfg.start_margin_m)
         self.drone_visual_scale = drone_visual_scale
         self.episode_budget: Optional[int] = self._budget_from_gym_make()
@@ -185,13 +188,23 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.drone = build_crazyflie(self.scene, name="crazyflie", scale=self.drone_visual_scale, initial_z=height)
         self._hidden_objects.append(self.drone)  # never the rig: hiding moves actors on GPU
 
+    def _clear(self):
+        # BaseEnv._clear's gc.collect() only frees the old ManiSkillScene (on GPU: its PhysX system
+        # and every sub-scene's render buffers) when nothing of ours still points into it.
+        self.rig = self.drone = self.scene_builder = None
+        self._sensor_configs, self._agent_sensor_configs = {}, {}  # their cameras' mount is the rig
+        self.__dict__.pop("segmentation_id_map", None)  # cached_property holding the old actors
+        self._depth_cache = None  # on GPU the images may be views of the old render buffers
+        super()._clear()
+
     def _after_reconfigure(self, options: dict):
         """(Re)allocate the per-env maps for the scenes just built."""
         cfg, device = self.cfg, self.device
         self.gt: EnvGroundTruth = stack_ground_truth([self._scene(i).ground_truth for i in self.scene_idxs],
                                                      coverage_protocol=cfg.coverage_protocol,
                                                      drone_radius_m=cfg.drone_radius_m, device=device,
-                                                     geometries=[self._scene(i).geometry for i in self.scene_idxs])
+                                                     geometries=[self._scene(i).geometry for i in self.scene_idxs],
+                                                     height_band_m=cfg.height_band_m)
         b = self.num_envs
         self.map = OccupancyGrid(b, self.gt.shape, cell_size_m=cfg.map_cell_size_m, device=device)
         gts = [self._scene(i).ground_truth for i in self.scene_idxs]
@@ -222,6 +235,11 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
 
     # ------------------------------------------------------------------ episodes
     def reset(self, seed=None, options=None):
+        if seed is not None:
+            # gymnasium's own RNG (`np_random`, read by env checkers and wrappers), seeded like ManiSkill's
+            # main RNG from the first env's seed. The episode itself draws only from ManiSkill's episode
+            # RNG (seeded in BaseEnv.reset), so episodes are unchanged.
+            gym.Env.reset(self, seed=int(np.atleast_1d(seed)[0]))
         options = dict(options or {})
         partial = "env_idx" in options and len(options["env_idx"]) != self.num_envs
         if (not partial and not options.get("reconfigure") and self.num_envs == 1 and len(self.scene_sources) > 1
@@ -286,38 +304,16 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             raise ValueError(f"start_pose {xy[hits].tolist()} is inside or too close to an obstacle")
 
     def _set_rig_pose(self, env_idx: Optional[torch.Tensor] = None) -> None:
-        idx = slice(None) if env_idx is None else env_idx
-        xy, yaw = self.agent_xy[idx], self.agent_yaw[idx]
-        z = torch.full_like(yaw, self.cfg.flight_height_m)
-        half = yaw / 2
-        q = torch.stack([torch.cos(half), torch.zeros_like(half), torch.zeros_like(half), torch.sin(half)], -1)
-        pose = Pose.create_from_pq(torch.cat([xy, z[:, None]], -1), q)
+        # ManiSkill writes pose rows to the reset envs in ascending order: rig_pose_rows sorts env_idx.
+        p, q = rig_pose_rows(self.agent_xy, self.agent_yaw, self.cfg.flight_height_m, env_idx)
+        pose = Pose.create_from_pq(p, q)
         self.rig.set_pose(pose)
         self.drone.set_pose(pose)
 
     # ------------------------------------------------------------------ step
     def _validate_action(self, action) -> torch.Tensor:
-        if action is None:
-            raise ValueError(f"{ENV_ID} needs an action every step")
-        action = torch.as_tensor(np.asarray(action) if not isinstance(action, torch.Tensor) else action,
-                                 device=self.device)
-        if self._control_mode_name == "goal_se2":
-            action = action.float()
-            if action.ndim == 1:
-                action = action[None]
-            if action.shape != (self.num_envs, 3):
-                raise ValueError(f"goal_se2 actions must have shape (3,) or ({self.num_envs}, 3), got {tuple(action.shape)}")
-            if not torch.isfinite(action).all():
-                raise ValueError("action contains NaN or inf; goal_se2 actions must be finite numbers in [-1, 1]")
-            return action.clamp(-1.0, 1.0)  # documented: out-of-range actions are clipped
-        if action.is_floating_point():
-            if not torch.isfinite(action).all():
-                raise ValueError("action contains NaN or inf; goal_cell actions are integer cell indices")
-            action = action.round()
-        action = action.long().reshape(-1)
-        if action.shape[0] != self.num_envs:
-            raise ValueError(f"goal_cell actions must be {self.num_envs} integer(s), got shape {tuple(action.shape)}")
-        return action.clamp(0, self.cfg.ego_map_size ** 2 - 1)
+        return batch_action(action, self._control_mode_name, self.num_envs, self.cfg.ego_map_size ** 2,
+                            device=self.device)
 
     def _step_action(self, action):
         action = self._validate_action(action)
@@ -425,7 +421,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
                                         stride=self.cfg.coverage_3d_pixel_stride)
         self.surface_coverage.update(points, valid, env_mask=dirty)
         self._state = self.map.state()  # the maps only change here and on reset: cache the codes
-        covered_now = (self._state == OCCUPIED) & self.gt.layout
+        # Tolerant matching: a wall face off the cell grid is often mapped into the neighbouring cell.
+        covered_now = near_cells(self._state == OCCUPIED, self.cfg.coverage_tolerance_cells) & self.gt.layout
         self.covered |= covered_now & dirty[:, None, None]
         previous = self.coverage.clone()
         coverage = layout_coverage(self.covered, self.gt.layout)
@@ -540,6 +537,21 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def planner_traversable(self) -> torch.Tensor:
         """(B, H, W) bool: the cells the planner may route through (what policies should plan on)."""
         return traversable_cells(self.map_state(), self.agent_cells(), self._planning_inflation_cells())
+
+    def observe_from(self, xy: torch.Tensor, yaw: torch.Tensor) -> None:
+        """Privileged: put every env's rig at world ``xy`` (B, 2) / ``yaw`` (B,) and fuse one keyframe there.
+
+        No planning, collision check, budget or reward: this is for oracle sweeps and scene checks
+        (:mod:`gleam_ms.scene_builders.check`), which ask what the maps hold after seeing from given places.
+        """
+        self.agent_xy = torch.as_tensor(xy, dtype=torch.float32, device=self.device).reshape(self.num_envs, 2)
+        self.agent_yaw = torch.as_tensor(yaw, dtype=torch.float32, device=self.device).reshape(self.num_envs)
+        self._set_rig_pose()
+        if self.gpu_sim_enabled:
+            self.scene.px.gpu_apply_rigid_dynamic_data()
+            self.scene.px.gpu_fetch_rigid_dynamic_data()
+        self._dirty[:] = True
+        self._integrate_keyframe()
 
     def agent_cells(self) -> torch.Tensor:
         """(B, 2) long global-map cells of the agents."""
