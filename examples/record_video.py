@@ -14,8 +14,9 @@ Per episode ``k`` (0-based) it writes, into ``--out``:
 
 Frames come from ``env.render()`` (``render_mode="rgb_array"``): the composed bird's-eye / map / depth view
 of :mod:`gleam_ms.tasks.rendering`. ``info_on_video`` stays off (ManiSkill 3.0.1 crashes with numpy 2.x;
-the frame header already shows the numbers). ``--num-envs N > 1`` (GPU backend) records N envs tiled in
-one video per round of ``--steps`` steps (the envs reset together).
+the frame header already shows the numbers). ``--num-envs N > 1`` (GPU backend) runs N envs and records the
+``--video-envs`` subset (default the first 4) tiled in one video per round of ``--steps`` steps (the envs
+reset together). The bird's-eye edge ``--size`` shrinks until the tiled frame fits ``--max-frame``.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import torch
 
 import gleam_ms
 from gleam_ms.policies import load_policy
+from gleam_ms.video_layout import DEFAULT_MAX_FRAME, parse_frame_bound, video_envs, video_frame_size, video_grid
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -51,14 +53,18 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--size", type=int, default=512, help="bird's-eye render edge in pixels (frame: 2.5x wide)")
     p.add_argument("--shader", default="minimal", choices=["minimal", "default"], help="bird's-eye shader")
     p.add_argument("--num-envs", type=int, default=1)
+    p.add_argument("--video-envs", default=None, metavar="I,J,...",
+                   help="env indices to record, comma-separated (default: the first 4)")
+    p.add_argument("--max-frame", default="{}x{}".format(*DEFAULT_MAX_FRAME), metavar="WxH",
+                   help="bound of the (tiled) video frame in pixels; --size shrinks to fit (default %(default)s)")
     p.add_argument("--backend", default=None, help='sim/render backend ("cpu", "gpu"); default cpu for 1 env')
     p.add_argument("--no-trajectory", action="store_true", help="do not write traj.h5 / traj.json")
     p.add_argument("--camera-size", type=int, default=None, help="depth camera width = height (default: task's)")
     return p.parse_args(argv)
 
 
-def video_frame(img, num_envs: int) -> np.ndarray:
-    """A (B, H, W, 3) render as RecordEpisode stores it: (H, W, 3), tiled when B > 1."""
+def video_frame(img, nrows: int) -> np.ndarray:
+    """A (K, H, W, 3) render as RecordEpisode stores it: (H, W, 3), tiled in ``nrows`` rows when K > 1."""
     from mani_skill.utils.visualization.misc import tile_images
 
     arr = img.detach().cpu().numpy() if isinstance(img, torch.Tensor) else np.asarray(img)
@@ -66,7 +72,7 @@ def video_frame(img, num_envs: int) -> np.ndarray:
         return arr
     if len(arr) == 1:
         return arr[0]
-    return tile_images(arr, nrows=int(np.sqrt(num_envs)))
+    return tile_images(list(arr), nrows=nrows)
 
 
 def save_coverage_plot(path: Path, coverage: list, coverage_3d: list, title: str) -> None:
@@ -99,8 +105,13 @@ def record(args: argparse.Namespace) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     backend = args.backend or ("cpu" if args.num_envs == 1 else "gpu")
+    shown = video_envs(args.video_envs, args.num_envs)
+    nrows = video_grid(len(shown))[0]
+    size = video_frame_size(len(shown), args.size, parse_frame_bound(args.max_frame))
+    if size != args.size:
+        print(f"bird's-eye edge {size} px instead of {args.size}: {len(shown)} frame(s) must fit {args.max_frame}")
     kwargs = dict(scenes=args.scenes, render_mode="rgb_array", num_envs=args.num_envs, max_episode_steps=args.steps,
-                  human_render_camera_configs=dict(width=args.size, height=args.size, shader_pack=args.shader))
+                  human_render_camera_configs=dict(width=size, height=size, shader_pack=args.shader))
     if backend == "cpu":
         kwargs["render_backend"] = "cpu"
     else:
@@ -119,7 +130,9 @@ def record(args: argparse.Namespace) -> dict:
     rec = RecordEpisode(env, str(out), save_trajectory=not args.no_trajectory, trajectory_name="traj", save_video=True, info_on_video=False,
                         max_steps_per_video=args.steps if args.num_envs > 1 else None, video_fps=fps,
                         source_type="gleam_ms", source_desc=f"examples/record_video.py --policy {args.policy}")
+    rec.video_nrows = nrows  # ManiSkill tiles sqrt(num_envs) rows; only the shown envs are rendered
     base = env.unwrapped
+    base.render_envs = shown
     policy = load_policy(args.policy, base, seed=args.seed)
     summary = dict(policy=args.policy, scenes=args.scenes, episodes=[])
     for ep in range(args.episodes):
@@ -133,7 +146,7 @@ def record(args: argparse.Namespace) -> dict:
             obs, reward, terminated, truncated, info = rec.step(action)
             total_reward += torch.as_tensor(reward).float().cpu().reshape(-1)
             if args.flythrough > 0 and rec.render_images:
-                extra = [video_frame(f, base.num_envs) for f in base.render_flythrough(args.flythrough)]
+                extra = [video_frame(f, nrows) for f in base.render_flythrough(args.flythrough)]
                 rec.render_images[-1:-1] = extra  # before this step's keyframe frame
             coverage.append(float(info["coverage"].reshape(-1)[0]))
             if "coverage_3d" in info:
@@ -143,9 +156,9 @@ def record(args: argparse.Namespace) -> dict:
                 break
         final = base.render()
         name = base._scene(base.scene_idxs[0]).name if base.num_envs == 1 else args.scenes
-        imageio.imwrite(out / f"episode{ep}_final.png", video_frame(final, base.num_envs))
-        map_panel = base._render_side_panels()["map"]
-        imageio.imwrite(out / f"episode{ep}_map.png", video_frame(map_panel, base.num_envs))
+        imageio.imwrite(out / f"episode{ep}_final.png", video_frame(final, nrows))
+        map_panel = base._render_side_panels()["map"][list(shown)]
+        imageio.imwrite(out / f"episode{ep}_map.png", video_frame(map_panel, nrows))
         save_coverage_plot(out / f"episode{ep}_coverage.png", coverage, coverage_3d,
                            f"{args.policy} on {name}: {100 * coverage[-1]:.1f}% after {len(coverage) - 1} keyframes")
         summary["episodes"].append(dict(scene=name, keyframes=len(coverage) - 1, coverage=coverage[-1],

@@ -12,7 +12,8 @@ torch (layout: :func:`gleam_ms.visualization.compose_frame`):
 * the **egocentric map** of the observation (forward up) and the **four depth images**;
 * a header with the scene, keyframe count, coverage and path length.
 
-``RecordEpisode`` and ``env.render()`` pick this up automatically. The render camera's size and shader
+``render_envs`` narrows the frames to a subset of envs (videos of 64 envs). ``RecordEpisode`` and
+``env.render()`` pick this up automatically. The render camera's size and shader
 come from ManiSkill's overrides, e.g. ``gym.make(..., human_render_camera_configs=dict(width=384,
 height=384, shader_pack="minimal"))``.
 
@@ -55,6 +56,9 @@ class ExploreRenderingMixin:
     render_background = None
     """An RGB colour to replace the empty (pure black with the ``minimal`` shader) background of the bird's-eye
     render, or None to keep it (saves a pass over the image)."""
+    render_envs: Optional[tuple[int, ...]] = None
+    """The envs whose frames ``render()`` composes, in this order (None: all). Videos of many envs record a
+    few (:func:`gleam_ms.video_layout.video_envs`); the simulator and the maps still run for every env."""
 
     # ------------------------------------------------------------------ camera
     def _render_scene_geometries(self) -> list:
@@ -319,6 +323,12 @@ class ExploreRenderingMixin:
         return panels
 
     def _render_compose(self, bev: torch.Tensor, side: dict) -> torch.Tensor:
+        if self.render_envs is not None:
+            ids = list(self.render_envs)
+            if not all(0 <= i < bev.shape[0] for i in ids):
+                raise ValueError(f"render_envs {self.render_envs} must be env indices in [0, {bev.shape[0]})")
+            bev = bev[ids]
+            side = {k: [p[ids] for p in v] if k == "depth" else v[ids] for k, v in side.items()}
         vis.label_panel(bev, "bird's-eye", font_size=max(10, bev.shape[1] // 32))
         return vis.compose_frame(bev, side["map"], side["ego"], side["depth"], side["header"])
 

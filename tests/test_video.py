@@ -237,3 +237,20 @@ def test_preview_picture(env, tmp_path):
     env.reset(seed=0)
     pic = scene_picture(env.unwrapped)
     assert pic.dtype == np.uint8 and pic.shape[1] == 2 * RENDER_SIZE and pic.std() > 10
+
+
+def test_render_envs_picks_the_frames_of_those_envs(env):
+    base = env.unwrapped
+    env.reset(seed=3)
+    full = env.render()
+    try:
+        base.render_envs = (0, 0)
+        picked = env.render()
+        assert picked.shape == (2, *full.shape[1:])
+        for frame in picked:
+            assert torch.equal(frame, full[0])
+        base.render_envs = (1,)
+        with pytest.raises(ValueError, match=r"render_envs \(1,\) must be env indices in \[0, 1\)"):
+            env.render()
+    finally:
+        base.render_envs = None
