@@ -10,10 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 
 from gleam_ms.constants import FREE, OCCUPIED
 from gleam_ms.egocentric import ego_cell_to_agent_offset
-from gleam_ms.planning import geodesic_distance, inflate_obstacles, shortest_path
+from gleam_ms.planning import bounded_shortest_path, inflate_obstacles
 
 
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
@@ -59,7 +60,7 @@ class MovePlan:
     reason: torch.Tensor
     """(B,) long: 0 accepted, 1 goal outside the map, 2 goal on a known obstacle, 3 unreachable, 4 too long."""
     paths: torch.Tensor
-    """(B, L, 2) long cells from start to goal, padded with -1."""
+    """(B, L, 2) long cells from start to goal, padded with -1 (all -1 where not accepted)."""
     lengths: torch.Tensor
     """(B,) long number of valid cells in ``paths`` (0 where not accepted)."""
     path_cost_cells: torch.Tensor
@@ -69,14 +70,74 @@ class MovePlan:
 def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cells: int) -> torch.Tensor:
     """(B, H, W) bool: known-free cells farther than ``inflate_cells`` from known obstacles.
 
-    Each agent's own cell ``start_cell`` (B, 2) always counts as traversable (the agent is there).
+    Each agent's own cell ``start_cell`` (B, 2) always counts as traversable (the agent is there). An
+    agent whose cell has no traversable 4-neighbour (an obstacle seen only on arrival inflated all of
+    them) would be stuck for the rest of the episode, so for it the way out is added as well
+    (:func:`_escape_cells`); every other env's cells are exactly the definition above.
     """
     occupied = state == OCCUPIED
     blocked = inflate_obstacles(occupied, inflate_cells) if inflate_cells > 0 else occupied
     traversable = (state == FREE) & ~blocked
     env = torch.arange(state.shape[0], device=state.device)
     traversable[env, start_cell[:, 0], start_cell[:, 1]] = True
+    if inflate_cells > 0:
+        trapped = ~_has_traversable_neighbour(traversable, start_cell)
+        if bool(trapped.any()):  # the one host sync; the escape search runs for trapped agents only
+            which = torch.nonzero(trapped)[:, 0]
+            traversable[which] |= _escape_cells(state[which], traversable[which], start_cell[which], inflate_cells)
     return traversable
+
+
+def _has_traversable_neighbour(traversable: torch.Tensor, cell: torch.Tensor) -> torch.Tensor:
+    """(B,) bool: one of the four side neighbours of ``cell`` (B, 2) is traversable.
+
+    With either connectivity this is whether any move leaves the cell: a diagonal move needs both of
+    its side cells.
+    """
+    padded = F.pad(traversable, (1, 1, 1, 1), value=False)
+    env = torch.arange(traversable.shape[0], device=traversable.device)
+    i, j = cell[:, 0] + 1, cell[:, 1] + 1
+    return padded[env, i - 1, j] | padded[env, i + 1, j] | padded[env, i, j - 1] | padded[env, i, j + 1]
+
+
+def _escape_cells(state: torch.Tensor, traversable: torch.Tensor, start_cell: torch.Tensor,
+                  inflate_cells: int) -> torch.Tensor:
+    """(B, H, W) bool: the least-inflated way from each trapped agent's cell to its traversable cells.
+
+    For the largest clearance k < ``inflate_cells`` that works, the cells of the way out are the known-free
+    cells farther than k from every known obstacle that are at most n 4-steps from the agent through
+    such cells, with n the fewest steps after which one of them touches a traversable cell (a
+    breadth-first ball, so only the way out, not every wall-hugging cell, is opened). 4-steps keep
+    every move of the ball a move the planner may take under either connectivity. All False for an
+    env that no clearance connects (boxed in by unknown space or obstacles).
+    """
+    B, H, W = state.shape
+    occupied = state == OCCUPIED
+    free = state == FREE
+    env = torch.arange(B, device=state.device)
+    target = traversable.clone()
+    target[env, start_cell[:, 0], start_cell[:, 1]] = False
+    escape = torch.zeros_like(traversable)
+    pending = torch.ones(B, dtype=torch.bool, device=state.device)
+    for clearance in range(inflate_cells - 1, -1, -1):
+        band = free & ~(inflate_obstacles(occupied, clearance) if clearance > 0 else occupied) & ~target
+        ball = torch.zeros_like(traversable)
+        ball[env, start_cell[:, 0], start_cell[:, 1]] = True
+        ball &= pending[:, None, None]
+        for _ in range(H * W):
+            padded = F.pad(ball, (1, 1, 1, 1), value=False)
+            reach = (padded[:, :-2, 1:-1] | padded[:, 2:, 1:-1] | padded[:, 1:-1, :-2] | padded[:, 1:-1, 2:])
+            out = (reach & target).flatten(1).any(1) & pending
+            grown = ball | (reach & band)
+            stuck = (grown == ball).flatten(1).all(1)
+            escape |= ball & out[:, None, None]
+            pending &= ~out
+            ball = grown & pending[:, None, None]
+            if not bool((pending & ~stuck).any()):
+                break
+        if not bool(pending.any()):
+            break
+    return escape
 
 
 REJECT_OUTSIDE, REJECT_OBSTACLE, REJECT_UNREACHABLE, REJECT_TOO_LONG = 1, 2, 3, 4
@@ -86,8 +147,10 @@ def plan_moves(state: torch.Tensor, start_cell: torch.Tensor, goal_cell: torch.T
                max_path_cells: float, connectivity: int = 8, active: torch.Tensor | None = None) -> MovePlan:
     """Plan from ``start_cell`` to ``goal_cell`` (B, 2) on the map ``state`` (B, H, W) uint8 codes.
 
-    Traversable = known-free cells not within ``inflate_cells`` of a known obstacle; the start cell
-    always counts as traversable (the agent is there). ``active`` (B,) bool limits which envs plan.
+    Traversable cells: :func:`traversable_cells`. ``active`` (B,) bool limits which envs may move.
+    The search stops at the path limit (:func:`gleam_ms.planning.bounded_shortest_path`); a goal it
+    does not reach is told apart as unreachable or too long by a connectivity check, run only then.
+    Distances, paths and reasons equal those of planning on the whole distance field.
     """
     b, h, w = state.shape
     device = state.device
@@ -100,20 +163,20 @@ def plan_moves(state: torch.Tensor, start_cell: torch.Tensor, goal_cell: torch.T
     goal_state = state[env, goal_safe[:, 0], goal_safe[:, 1]]
 
     traversable = traversable_cells(state, start_cell, inflate_cells)
-    distance = geodesic_distance(traversable, start_cell, connectivity=connectivity)
-    goal_distance = distance[env, goal_safe[:, 0], goal_safe[:, 1]]
+    paths, lengths, cost, goal_distance, farther = bounded_shortest_path(traversable, start_cell, goal_safe,
+                                                                         max_path_cells, connectivity=connectivity)
 
     reason = torch.zeros(b, dtype=torch.long, device=device)
     reason = torch.where(~inside, REJECT_OUTSIDE, reason)
     reason = torch.where(inside & (goal_state == OCCUPIED), REJECT_OBSTACLE, reason)
-    reason = torch.where((reason == 0) & torch.isinf(goal_distance), REJECT_UNREACHABLE, reason)
+    beyond = (reason == 0) & torch.isinf(goal_distance)  # not within the limit: too long, or unreachable
+    reason = torch.where(beyond, torch.where(farther, REJECT_TOO_LONG, REJECT_UNREACHABLE), reason)
     reason = torch.where((reason == 0) & (goal_distance > max_path_cells), REJECT_TOO_LONG, reason)
     accepted = (reason == 0) & active
 
-    paths, lengths, cost = shortest_path(traversable, start_cell, goal_safe, connectivity=connectivity,
-                                         distance=distance)
     lengths = torch.where(accepted, lengths, torch.zeros_like(lengths))
     cost = torch.where(accepted, cost, torch.zeros_like(cost))
+    paths = torch.where(accepted[:, None, None], paths, -1)
     return MovePlan(accepted=accepted, reason=reason, paths=paths, lengths=lengths, path_cost_cells=cost)
 
 

@@ -31,18 +31,31 @@ for one map, so ``method="auto"`` runs it for CPU tensors (one compiled call per
 elsewhere; both are exact. Its graph is laid out directly in CSR form from the move masks (no COO
 build, no sort), so SciPy's solve is most of its cost: on a 256x256 house it measured 1.3-1.5x faster
 than a textbook COO build + ``csgraph.dijkstra`` (``benchmarks/bench_ops.py``, A/B in one process).
+
+**Bounded search.** The task needs one path per step, and only up to its path limit, so
+:func:`bounded_shortest_path` searches only the cells within the limit of the start (a path of length
+d stays within Chebyshev distance d): SciPy's Dijkstra with ``limit=`` on a box around the start (first
+sized a little above the goal's octile distance, then, only if the goal is connected but was not reached,
+the full limit), or the sweeps on the bounding box of the limit disc, in the whole grid's fixed-point
+units. The descent then runs on the box of the goal's distance. Where the goal is within the limit
+the float32 distance and the path are bit-identical to the whole-field ones: Dijkstra's float64
+value of a cell is the minimum of its neighbours' values plus the step, whatever the order or the
+numbering, and every cell closer than the goal lies in the box. Whole fields (FBE's frontier
+ranking) still come from :func:`geodesic_distance`.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["inflate_obstacles", "geodesic_distance", "shortest_path", "path_length_m"]
+__all__ = ["inflate_obstacles", "geodesic_distance", "shortest_path", "bounded_shortest_path", "connected",
+           "path_length_m"]
 
 _MAX_SIDE = 4096
 _EXACT_LIMIT = 2.0**52
@@ -74,10 +87,20 @@ def inflate_obstacles(blocked: torch.Tensor, radius_cells: int) -> torch.Tensor:
         raise ValueError(f"radius_cells must be >= 0, got {radius_cells}")
     if radius_cells == 0:
         return blocked.clone()
-    offsets = torch.arange(-radius_cells, radius_cells + 1, device=blocked.device)
-    disc = (offsets[:, None] ** 2 + offsets[None, :] ** 2 <= radius_cells**2).to(torch.float32)
-    hits = F.conv2d(blocked[:, None].to(torch.float32), disc[None, None], padding=radius_cells)
-    return hits[:, 0] > 0.5
+    # The disc is a stack of horizontal runs (half-width isqrt(r^2 - di^2) at row offset di): dilate
+    # the rows by each half-width (one OR per width), then OR the runs shifted by their row offset.
+    # Boolean ORs of shifted views: several times cheaper on CPU than a float convolution.
+    r = radius_cells
+    B, H, W = blocked.shape
+    padded = blocked.new_zeros(B, H + 2 * r, W + 2 * r)
+    padded[:, r : r + H, r : r + W] = blocked
+    runs = [padded[:, :, r : r + W].clone()]  # runs[h]: dilated along rows by half-width h
+    for h in range(1, r + 1):
+        runs.append(runs[-1] | padded[:, :, r - h : r - h + W] | padded[:, :, r + h : r + h + W])
+    out = blocked.new_zeros(B, H, W)
+    for di in range(-r, r + 1):
+        out |= runs[math.isqrt(r * r - di * di)][:, r + di : r + di + H]
+    return out
 
 
 # ---------------------------------------------------------------------------------------------- sweeps
@@ -161,23 +184,42 @@ class _LineFamily:
         return True
 
 
-def _geodesic_fixed_point(
-    traversable: torch.Tensor, start: torch.Tensor, connectivity: int
-) -> tuple[torch.Tensor, float, float]:
-    """Distances in fixed point: ((B, H*W) float64 integers, units per cell, unreached value)."""
+def _line_families(traversable: torch.Tensor, connectivity: int) -> list[_LineFamily]:
     B, H, W = traversable.shape
-    shape = (B, H, W)
     moves = _move_masks(traversable, connectivity)
     if W == 1:  # a single column has no diagonal moves (and a zero anti-diagonal stride)
         moves = {offset: ok for offset, ok in moves.items() if offset[1] == 0}
-    families = [_LineFamily(ok.view(B, -1), offset, shape) for offset, ok in moves.items()]
+    return [_LineFamily(ok.view(B, -1), offset, (B, H, W)) for offset, ok in moves.items()]
 
-    # Size the fixed point so that every intermediate stays an exact float64 integer.
+
+def _fixed_point_magnitude(traversable: torch.Tensor, families: list[_LineFamily]) -> tuple[float, float, float]:
+    """(longest path, segment offset, largest intermediate value), in cells, of the sweeps on ``traversable``."""
+    B = traversable.shape[0]
     longest_path_cells = float(traversable.view(B, -1).sum(1).max()) * math.sqrt(2.0) + 1.0
     longest_line = max(f.length for f in families)
     most_segments = max(int(f.segment.max()) for f in families)
     segment_offset_cells = longest_path_cells + longest_line * math.sqrt(2.0) + 2.0
-    magnitude_cells = 2.0 * (most_segments + 1) * segment_offset_cells
+    return longest_path_cells, segment_offset_cells, 2.0 * (most_segments + 1) * segment_offset_cells
+
+
+def _sweep_magnitude(traversable: torch.Tensor, connectivity: int) -> float:
+    """The largest intermediate value (cells) the sweeps would size their fixed point for on ``traversable``."""
+    return _fixed_point_magnitude(traversable, _line_families(traversable, connectivity))[2]
+
+
+def _geodesic_fixed_point(
+    traversable: torch.Tensor, start: torch.Tensor, connectivity: int, min_magnitude_cells: float = 0.0
+) -> tuple[torch.Tensor, float, float]:
+    """Distances in fixed point: ((B, H*W) float64 integers, units per cell, unreached value).
+
+    ``min_magnitude_cells`` sizes the fixed point for at least that magnitude: a crop of a larger grid
+    passes the grid's (:func:`_sweep_magnitude`) to get the same units, hence the same distances.
+    """
+    B, H, W = traversable.shape
+    families = _line_families(traversable, connectivity)
+    # Size the fixed point so that every intermediate stays an exact float64 integer.
+    longest_path_cells, segment_offset_cells, magnitude_cells = _fixed_point_magnitude(traversable, families)
+    magnitude_cells = max(magnitude_cells, min_magnitude_cells)
     scale_bits = min(40, math.floor(math.log2(_EXACT_LIMIT / magnitude_cells)))
     if scale_bits < _MIN_SCALE_BITS:
         raise ValueError(f"grid {H}x{W} is too large for exact fixed-point distances")
@@ -206,10 +248,21 @@ def _on_bounding_box(solve, traversable: torch.Tensor, start: torch.Tensor, conn
     traversable cells (early in an episode a small part of the map) and paste the result back."""
     B, H, W = traversable.shape
     result = torch.full((B, H, W), math.inf, dtype=torch.float64, device=traversable.device)
+    found = _traversable_box(traversable, start)
+    if found is None:
+        return result
+    (i0, i1, j0, j1), box, local_start = found
+    result[:, i0:i1, j0:j1] = solve(box, local_start, connectivity)
+    return result
+
+
+def _traversable_box(traversable: torch.Tensor, start: torch.Tensor):
+    """The bounding box of all traversable cells: ((i0, i1, j0, j1), box (B, h, w) bool, local start (B, 2)),
+    or None when nothing is traversable."""
     rows = torch.nonzero(traversable.any(dim=2).any(dim=0))[:, 0]
     cols = torch.nonzero(traversable.any(dim=1).any(dim=0))[:, 0]
     if rows.numel() == 0:
-        return result
+        return None
     i0, i1, j0, j1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
     box = traversable[:, i0:i1, j0:j1]
     # A start outside the box is not traversable, so its env's answer is all inf: clamp the start into
@@ -218,9 +271,7 @@ def _on_bounding_box(solve, traversable: torch.Tensor, start: torch.Tensor, conn
     high = torch.tensor([i1 - 1, j1 - 1], device=start.device)
     inside = ((start >= low) & (start <= high)).all(dim=1)
     local_start = torch.minimum(torch.maximum(start, low), high) - low
-    box = box & inside[:, None, None]
-    result[:, i0:i1, j0:j1] = solve(box, local_start, connectivity)
-    return result
+    return (i0, i1, j0, j1), box & inside[:, None, None], local_start
 
 
 def _geodesic_sweeps_box(box: torch.Tensor, start: torch.Tensor, connectivity: int) -> torch.Tensor:
@@ -233,14 +284,22 @@ def _geodesic_sweeps(traversable: torch.Tensor, start: torch.Tensor, connectivit
     return _on_bounding_box(_geodesic_sweeps_box, traversable, start, connectivity)
 
 
-@functools.lru_cache(maxsize=8)
 def _forward_edge_table(H: int, W: int, connectivity: int) -> tuple[np.ndarray, np.ndarray]:
     """Target cell (int32) and cost of every cell's forward moves, (H*W*k,) each, k = 2 or 4.
 
     Moves are ordered by flat offset (+1, +W for 4-connectivity; +1, +W-1, +W, +W+1 for 8), so each
     cell's targets come out sorted. Targets of moves that leave the grid are garbage; the move masks
-    drop them. Cached: the bounding box of an episode's map rarely changes between calls.
+    drop them. The table of the first H rows depends on W only, so one cached table (rows rounded up
+    to 64) serves every height: the bounding box of an episode's map, and the boxes of the bounded
+    search, rarely change width between calls.
     """
+    targets, costs = _forward_edge_rows(-(-H // 64) * 64, W, connectivity)
+    n = H * W * (2 if connectivity == 4 else 4)
+    return targets[:n], costs[:n]
+
+
+@functools.lru_cache(maxsize=8)
+def _forward_edge_rows(H: int, W: int, connectivity: int) -> tuple[np.ndarray, np.ndarray]:
     offsets = [1, W] if connectivity == 4 else [1, W - 1, W, W + 1]
     costs = [1.0, 1.0] if connectivity == 4 else [1.0, math.sqrt(2.0), 1.0, math.sqrt(2.0)]
     targets = (np.arange(H * W, dtype=np.int32)[:, None] + np.array(offsets, np.int32)).ravel()
@@ -401,16 +460,23 @@ def shortest_path(
             raise ValueError(f"distance must be ({B}, {H}, {W}), got {tuple(distance.shape)}")
         field = distance.to(device, torch.float64)
 
-    # Best predecessor of every cell.
+    # Best predecessor of every cell: a running minimum over the moves in a fixed order, replaced only
+    # on a strictly smaller value (the first minimum wins, as an argmin would; a stacked argmin over
+    # the move axis is about ten times slower on CPU).
     padded = F.pad(field, (1, 1, 1, 1), value=math.inf)
-    candidates, steps = [], []
+    best_value, best_step = None, None
     for di, dj, cost, allowed in _neighbour_moves(traversable, connectivity):
         neighbour = padded[:, 1 + di : 1 + di + H, 1 + dj : 1 + dj + W]
-        candidates.append(torch.where(allowed, neighbour + cost, math.inf))
-        steps.append(di * W + dj)
-    best = torch.stack(candidates).argmin(dim=0)  # (B, H, W) index into the move list
+        candidate = torch.where(allowed, neighbour + cost, math.inf)
+        if best_value is None:
+            best_value = candidate
+            best_step = torch.full((B, H, W), di * W + dj, dtype=torch.long, device=device)
+            continue
+        better = candidate < best_value
+        best_value = torch.minimum(best_value, candidate)
+        best_step.masked_fill_(better, di * W + dj)
     flat_index = torch.arange(H * W, device=device).view(1, H, W)
-    parent = (flat_index + torch.tensor(steps, device=device)[best]).view(B, H * W)
+    parent = (flat_index + best_step).view(B, H * W)
     flat_start = start[:, 0] * W + start[:, 1]
     flat_goal = goal[:, 0] * W + goal[:, 1]
     parent.scatter_(1, flat_start[:, None], flat_start[:, None])  # the walk stops at the start
@@ -439,6 +505,243 @@ def shortest_path(
     cost = path_length_m(paths, lengths, 1.0)
     cost = torch.where(reachable, cost, math.inf)
     return paths, lengths, cost
+
+
+# ----------------------------------------------------------------------------------------- bounded paths
+def _search_limit(max_cost: float) -> float:
+    """float64 search radius keeping every distance whose float32 value is <= float32(``max_cost``).
+
+    Callers compare float32 distances with the limit (as :func:`geodesic_distance` returns them), so a
+    distance a hair above ``max_cost`` in float64 may still round onto it; the margin keeps those.
+    """
+    return float(np.float32(max_cost)) * (1.0 + 2.0**-20)
+
+
+def _box_around(cells: np.ndarray, radius: int, H: int, W: int) -> tuple[int, int, int, int]:
+    """(i0, i1, j0, j1): the grid part within Chebyshev ``radius`` of any of ``cells`` (K, 2)."""
+    low, high = cells.min(axis=0) - radius, cells.max(axis=0) + radius + 1
+    return max(int(low[0]), 0), min(int(high[0]), H), max(int(low[1]), 0), min(int(high[1]), W)
+
+
+def _square_around(cell: np.ndarray, radius: int, H: int, W: int) -> tuple[int, int, int, int]:
+    """A box of side min(2 radius + 1, grid side) holding every cell within Chebyshev ``radius`` of
+    ``cell``: shifted inside the grid rather than clipped, so its shape (and the cached edge table of
+    :func:`_grid_graph`) does not change as the agent moves near a border."""
+    side_i, side_j = min(2 * radius + 1, H), min(2 * radius + 1, W)
+    i0 = min(max(int(cell[0]) - radius, 0), H - side_i)
+    j0 = min(max(int(cell[1]) - radius, 0), W - side_j)
+    return i0, i0 + side_i, j0, j0 + side_j
+
+
+def _limited_dijkstra(cells: np.ndarray, start: np.ndarray, goal: np.ndarray, limit: float, connectivity: int):
+    """Distances from ``start`` up to ``limit`` on one (H, W) bool map.
+
+    Returns ((i0, i1, j0, j1), (h, w) float64 distances on that box, whether start and goal are
+    connected at all).
+
+    SciPy's Dijkstra cannot stop at a goal, so it runs on the box that holds every cell within the
+    search radius (a path of length d stays within Chebyshev distance d), with ``limit=`` ending the
+    search there: first with a radius a little above the octile distance to the goal (most goals need
+    no long detour), then, if the goal was not reached, with the full ``limit``. Distances up to the
+    radius are final, so both give the full-field values there.
+    """
+    from scipy.sparse.csgraph import dijkstra
+
+    H, W = cells.shape
+    di, dj = np.abs(goal - start)
+    octile = max(di, dj) + (math.sqrt(2.0) - 1.0) * min(di, dj)
+    first = min(limit, 16.0 * math.ceil((1.5 * octile + 8.0) / 16.0))  # steps of 16: few box shapes
+    for radius in (first, limit) if first < limit else (limit,):
+        if radius > first and not _connected_cells(cells, start, goal):
+            return box, distance, False  # unreachable at any length: the longer search cannot find it
+        box = _square_around(start, math.ceil(radius) + 1, H, W)
+        i0, i1, j0, j1 = box
+        sub = cells[i0:i1, j0:j1]
+        local = start - (i0, j0)
+        distance = dijkstra(_grid_graph(sub, connectivity), directed=False,
+                            indices=int(local[0] * sub.shape[1] + local[1]), limit=radius,
+                            min_only=True).reshape(sub.shape)
+        gi, gj = goal - (i0, j0)
+        if 0 <= gi < sub.shape[0] and 0 <= gj < sub.shape[1] and np.isfinite(distance[gi, gj]):
+            return box, distance, True
+    # Not within the limit: connected when the first search already proved it (before the second).
+    return box, distance, radius > first or _connected_cells(cells, start, goal)
+
+
+def _limited_fields_dijkstra(traversable: torch.Tensor, start: torch.Tensor, goal: torch.Tensor, limit: float,
+                             connectivity: int, box: tuple[int, int, int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, h, w) float64 distances up to ``limit`` on ``box`` by SciPy, one search per env, inf elsewhere,
+    and (B,) bool: start and goal connected at all."""
+    i0, i1, j0, j1 = box
+    B = traversable.shape[0]
+    cells = traversable.cpu().numpy()
+    start_np, goal_np = start.cpu().numpy(), goal.cpu().numpy()
+    field = np.full((B, i1 - i0, j1 - j0), np.inf)
+    # A goal that is not traversable is unreachable (unless it is the start): no search.
+    searched = cells[np.arange(B), start_np[:, 0], start_np[:, 1]]
+    searched &= cells[np.arange(B), goal_np[:, 0], goal_np[:, 1]] | (start_np == goal_np).all(1)
+    linked = np.zeros(B, bool)
+    for b in np.flatnonzero(searched):
+        (a0, a1, c0, c1), distance, linked[b] = _limited_dijkstra(cells[b], start_np[b], goal_np[b], limit,
+                                                                  connectivity)
+        # The square may reach past the union box where it was shifted inside the grid: clip.
+        k0, k1, l0, l1 = max(a0, i0), min(a1, i1), max(c0, j0), min(c1, j1)
+        field[b, k0 - i0 : k1 - i0, l0 - j0 : l1 - j0] = distance[k0 - a0 : k1 - a0, l0 - c0 : l1 - c0]
+    device = traversable.device
+    return torch.from_numpy(field).to(device), torch.from_numpy(linked).to(device)
+
+
+def _limited_fields_sweeps(traversable: torch.Tensor, start: torch.Tensor, limit: float, connectivity: int,
+                           box: tuple[int, int, int, int]) -> torch.Tensor:
+    """(B, h, w) float64 distances on ``box`` by the line sweeps, in the units of the full-grid sweeps."""
+    B = traversable.shape[0]
+    i0, i1, j0, j1 = box
+    field = torch.full((B, i1 - i0, j1 - j0), math.inf, dtype=torch.float64, device=traversable.device)
+    found = _traversable_box(traversable, start)
+    if found is None:
+        return field
+    (t0, t1, u0, u1), whole, _ = found
+    # The crop sizes its fixed point as the whole-grid solve would (same units, same distances).
+    magnitude = _sweep_magnitude(whole, connectivity)
+    a0, a1, c0, c1 = max(i0, t0), min(i1, t1), max(j0, u0), min(j1, u1)
+    if a0 >= a1 or c0 >= c1:
+        return field
+    crop = traversable[:, a0:a1, c0:c1]
+    low = torch.tensor([a0, c0], device=start.device)
+    high = torch.tensor([a1 - 1, c1 - 1], device=start.device)
+    inside = ((start >= low) & (start <= high)).all(dim=1)
+    crop = crop & inside[:, None, None]  # a start outside the crop is not traversable: all inf
+    local_start = torch.minimum(torch.maximum(start, low), high) - low
+    fixed, scale, unreached = _geodesic_fixed_point(crop, local_start, connectivity, magnitude)
+    distance = torch.where(fixed >= unreached, math.inf, fixed / scale).view(crop.shape)
+    field[:, a0 - i0 : a1 - i0, c0 - j0 : c1 - j0] = distance
+    return field
+
+
+class BoundedPaths(NamedTuple):
+    """Result of :func:`bounded_shortest_path` (each field has the batch as its first dimension)."""
+
+    paths: torch.Tensor
+    """(B, L, 2) long cells from start to goal, padded with -1; all -1 where the goal is not within."""
+    lengths: torch.Tensor
+    """(B,) long number of cells on each path (0 where the goal is not within the limit)."""
+    cost: torch.Tensor
+    """(B,) float32 sum of step costs in cells; inf where the goal is not within the limit."""
+    goal_distance: torch.Tensor
+    """(B,) float32 geodesic distance to the goal where it is within the limit (bit-identical to
+    :func:`geodesic_distance`'s value there); inf elsewhere."""
+    farther: torch.Tensor
+    """(B,) bool: the goal is reachable but not within the limit (False: within, or unreachable)."""
+
+
+def bounded_shortest_path(
+    traversable: torch.Tensor,
+    start: torch.Tensor,
+    goal: torch.Tensor,
+    max_cost: float,
+    connectivity: int = 8,
+    method: str = "auto",
+) -> BoundedPaths:
+    """:func:`shortest_path` for goals within ``max_cost`` of the start, searching no farther than that.
+
+    The search covers only the cells within the path limit (on CPU tensors, SciPy's Dijkstra with
+    ``limit=``, first with a radius just above the goal's octile distance; elsewhere the line sweeps on
+    the bounding box of the limit disc), so its cost follows the limit, not the map. Where the goal is
+    within ``max_cost``, distance, path and cost are those of :func:`geodesic_distance` and
+    :func:`shortest_path` on the whole grid (the same float32 field and tie-breaking).
+
+    Args:
+        traversable: (B, H, W) bool.
+        start, goal: (B, 2) long (i, j) cells.
+        max_cost: path-length limit in cells; a goal whose float32 distance exceeds it counts as beyond.
+        connectivity: 4 or 8 (see module doc).
+        method: "auto", "dijkstra" or "sweep" (as in :func:`geodesic_distance`).
+
+    Returns:
+        :class:`BoundedPaths`: paths, lengths and cost as :func:`shortest_path`'s where the goal is
+        within the limit, the goal's distance, and which goals beyond the limit are reachable at all
+        (a connectivity label, computed only for goals the search did not reach).
+    """
+    _check_grid(traversable)
+    _check_connectivity(connectivity)
+    if method not in GEODESIC_METHODS:
+        raise ValueError(f"method must be one of {GEODESIC_METHODS}, got {method!r}")
+    if not max_cost >= 0:
+        raise ValueError(f"max_cost must be a number >= 0, got {max_cost}")
+    B, H, W = traversable.shape
+    if max(H, W) > _MAX_SIDE:
+        raise ValueError(f"grids are limited to {_MAX_SIDE} cells a side, got {H}x{W}")
+    device = traversable.device
+    _check_cells(start, (B, H, W), "start")
+    _check_cells(goal, (B, H, W), "goal")
+    start, goal = start.to(device), goal.to(device)
+    limit = _search_limit(min(max_cost, 2.0 * H * W))  # no path is longer than sqrt(2) per cell
+    box = _box_around(start.cpu().numpy(), math.ceil(limit) + 1, H, W) if B else (0, H, 0, W)
+    i0, i1, j0, j1 = box
+    if method == "dijkstra" or (method == "auto" and device.type == "cpu"):
+        field, linked = _limited_fields_dijkstra(traversable, start, goal, limit, connectivity, box)
+    else:
+        field, linked = _limited_fields_sweeps(traversable, start, limit, connectivity, box), None
+    # float32 as geodesic_distance returns it, so that the descent breaks ties as on the full field.
+    field = torch.where(field <= limit, field, math.inf).to(torch.float32)
+
+    low = torch.tensor([i0, j0], device=device)
+    local_goal = goal - low
+    in_box = ((local_goal >= 0) & (local_goal < torch.tensor([i1 - i0, j1 - j0], device=device))).all(dim=1)
+    env = torch.arange(B, device=device)
+    local_goal = torch.where(in_box[:, None], local_goal, start - low)
+    goal_distance = torch.where(in_box, field[env, local_goal[:, 0], local_goal[:, 1]], math.inf)
+    within = torch.isfinite(goal_distance)
+    # The descent needs only the cells closer than the goal (and their neighbours): a path of length
+    # d stays within Chebyshev distance d of the start.
+    reach = torch.where(within, goal_distance, 0.0).floor().long() + 2
+    reach_np, start_np = reach.cpu().numpy(), start.cpu().numpy()
+    k0 = max(int((start_np[:, 0] - reach_np).min()), i0) if B else i0
+    k1 = min(int((start_np[:, 0] + reach_np).max()) + 1, i1) if B else i1
+    l0 = max(int((start_np[:, 1] - reach_np).min()), j0) if B else j0
+    l1 = min(int((start_np[:, 1] + reach_np).max()) + 1, j1) if B else j1
+    field = field[:, k0 - i0 : k1 - i0, l0 - j0 : l1 - j0]
+    low = torch.tensor([k0, l0], device=device)
+    # Envs whose goal is beyond the limit walk a path from the start to itself; it is masked below.
+    local_goal = torch.where(within[:, None], goal, start) - low
+    paths, lengths, cost = shortest_path(traversable[:, k0:k1, l0:l1].contiguous(), start - low, local_goal,
+                                         connectivity, distance=field)
+    valid = within[:, None] & (torch.arange(paths.shape[1], device=device)[None] < lengths[:, None])
+    paths = torch.where(valid[..., None], paths + low, -1)
+    lengths = torch.where(within, lengths, 0)
+    cost = torch.where(within, cost, math.inf)
+    if linked is None:  # the sweeps saw only the crop: label the grid where the goal was not reached
+        linked = within.clone()
+        if bool((~within).any()):
+            which = torch.nonzero(~within)[:, 0]
+            linked[which] = connected(traversable[which], start[which], goal[which])
+    return BoundedPaths(paths, lengths, cost, goal_distance, linked & ~within)
+
+
+def connected(traversable: torch.Tensor, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    """(B,) bool: some path joins ``start`` and ``goal`` (B, 2) over ``traversable`` (B, H, W), at any length.
+
+    Both connectivities join the same cells (a diagonal move needs its two side cells, which make a
+    4-connected detour), so this labels 4-connected components (SciPy, on the host).
+    """
+    _check_grid(traversable)
+    B, H, W = traversable.shape
+    _check_cells(start, (B, H, W), "start")
+    _check_cells(goal, (B, H, W), "goal")
+    cells = traversable.cpu().numpy()
+    start_np, goal_np = start.cpu().numpy(), goal.cpu().numpy()
+    result = np.array([_connected_cells(cells[b], start_np[b], goal_np[b]) for b in range(B)], bool)
+    return torch.from_numpy(result).to(traversable.device)
+
+
+def _connected_cells(cells: np.ndarray, start: np.ndarray, goal: np.ndarray) -> bool:
+    """Whether ``start`` and ``goal`` (i, j) lie in one 4-connected component of ``cells`` (H, W) bool."""
+    from scipy.ndimage import label
+
+    if not (cells[start[0], start[1]] and cells[goal[0], goal[1]]):
+        return False
+    labels, _ = label(cells)  # default structure: 4-connectivity
+    return bool(labels[start[0], start[1]] == labels[goal[0], goal[1]])
 
 
 def path_length_m(paths: torch.Tensor, lengths: torch.Tensor, cell_size_m: float) -> torch.Tensor:
