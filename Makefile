@@ -19,8 +19,9 @@ bench: setup
 	$(PY) benchmarks/bench_ops.py
 	$(PY) benchmarks/bench_render.py
 
-device-check: setup
-	PY=$(PY) bash scripts/device_check.sh
+# No `setup`: on a GPU machine the installed (CUDA) torch stays; .venv's Python if there is one.
+device-check:
+	PY=$$([ -x $(PY) ] && echo $(PY) || echo python) bash scripts/device_check.sh
 
 clean:
 	rm -rf $(VENV) build *.egg-info

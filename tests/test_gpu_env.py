@@ -52,3 +52,14 @@ def test_depth_points_in_sub_scene_frame(env):
     base = env.unwrapped
     cam = base._sensors[base.CAMERA_NAMES[0]].get_params()["cam2world_gl"]
     np.testing.assert_allclose(cam[:, :2, 3].cpu().numpy(), base.agent_xy.cpu().numpy(), atol=1e-4)
+
+
+def test_unsorted_partial_reset_puts_each_rig_at_its_own_start(env):
+    env.reset(seed=3)
+    base = env.unwrapped
+    env.step(torch.zeros(3, device=base.device))  # one unbatched action for all four envs
+    env.reset(options=dict(env_idx=torch.tensor([3, 0], device=base.device)))
+    np.testing.assert_allclose(base.rig.pose.p[:, :2].cpu().numpy(), base.agent_xy.cpu().numpy(), atol=1e-4)
+    yaw = 2 * torch.atan2(base.rig.pose.q[:, 3], base.rig.pose.q[:, 0])
+    np.testing.assert_allclose(torch.remainder(yaw - base.agent_yaw + np.pi, 2 * np.pi).cpu().numpy() - np.pi, 0,
+                               atol=1e-4)
