@@ -11,7 +11,8 @@ See docs/evaluation.md for the protocol and the result files.
 
 import sys
 
+from gleam_ms.cli_errors import run_cli
 from gleam_ms.evaluate import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main))

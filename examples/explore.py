@@ -9,6 +9,7 @@ Needs no downloads: the default scene is generated procedurally.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -17,6 +18,7 @@ import numpy as np
 import torch
 
 import gleam_ms
+from gleam_ms.cli_errors import add_debug_flag, run_cli
 from gleam_ms.constants import FREE, OCCUPIED, UNKNOWN
 from gleam_ms.policies import load_policy
 
@@ -55,14 +57,14 @@ def save_map_png(env, path: Path, trajectory: list[np.ndarray]) -> None:
     plt.close(fig)
 
 
-def main() -> None:
+def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", default="fbe", help="random, vacuum, fbe or a PPO checkpoint .zip")
     parser.add_argument("--scenes", default="default", help="scene spec (see docs/scenes.md)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--budget", type=int, default=50, help="keyframes (moves) per episode")
     parser.add_argument("--out", type=Path, default=Path("outputs/explore"))
-    args = parser.parse_args()
+    args = add_debug_flag(parser).parse_args(argv)
     torch.set_num_threads(1)
 
     t0 = time.perf_counter()
@@ -95,4 +97,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_cli(main))

@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from pathlib import Path
 
 os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
@@ -33,6 +34,7 @@ import numpy as np
 import torch
 
 import gleam_ms
+from gleam_ms.cli_errors import add_debug_flag, run_cli
 from gleam_ms.policies import load_policy
 from gleam_ms.video_layout import DEFAULT_MAX_FRAME, parse_frame_bound, video_envs, video_frame_size, video_grid
 
@@ -60,7 +62,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--backend", default=None, help='sim/render backend ("cpu", "gpu"); default cpu for 1 env')
     p.add_argument("--no-trajectory", action="store_true", help="do not write traj.h5 / traj.json")
     p.add_argument("--camera-size", type=int, default=None, help="depth camera width = height (default: task's)")
-    return p.parse_args(argv)
+    return add_debug_flag(p).parse_args(argv)
 
 
 def video_frame(img, nrows: int) -> np.ndarray:
@@ -178,4 +180,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_cli(main))

@@ -130,7 +130,10 @@ def parse_args(argv: Optional[list[str]] = None) -> Args:
                     "Optional[float]": float}[str(f.type)]
             parser.add_argument(flag, type=kind, default=None, metavar=kind.__name__.upper(),
                                 help=f"{help_text} (default: {f.default})")
-    given = {k: v for k, v in vars(parser.parse_args(argv)).items() if v is not None}
+    from gleam_ms.cli_errors import add_debug_flag
+
+    add_debug_flag(parser)  # read by run_cli, not a training argument
+    given = {k: v for k, v in vars(parser.parse_args(argv)).items() if v is not None and k != "debug"}
     # On --resume, the checkpoint's own arguments are the defaults (flags given now still win).
     saved = _checkpoint_args(given["resume"], parser) if given.get("resume") else {}
     values = {**(QUICK if given.get("quick") else {}), **saved, **given}
@@ -328,4 +331,6 @@ def _extractor_kwargs(args: Args) -> dict:
 
 
 if __name__ == "__main__":  # the guard is required: CPU envs are started with forkserver
-    sys.exit(main())
+    from gleam_ms.cli_errors import run_cli
+
+    sys.exit(run_cli(main))

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import sys
 
+from gleam_ms.cli_errors import run_cli
+
 # The names outside __all__ (marked noqa: F401) stay importable from here for existing callers: public helpers,
 # and the private ones tests/test_evaluate.py and gleam_ms.plots use.
 from gleam_ms.evaluation.cli import build_parser, main  # noqa: F401
@@ -57,4 +59,4 @@ __all__ = [
 ]
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main))

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from gleam_ms.cli_errors import add_debug_flag, run_cli
 from gleam_ms.scene_builders.catalog import resolve_scenes
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, compute_maps_2d, largest_component
 
@@ -164,7 +165,7 @@ def main(argv=None) -> int:
     ap.add_argument("--png", action="store_true", help="write a top-down picture of one house per program")
     ap.add_argument("--out", default="docs/img", help="folder for --png (default docs/img)")
     ap.add_argument("--no-nc", action="store_true", help="skip the navigation-complexity column (faster)")
-    a = ap.parse_args(argv)
+    a = add_debug_flag(ap).parse_args(argv)
     rows = split_stats(a.spec, complexity=not a.no_nc)
     print(f"scene spec: {a.spec}")
     print(format_table(rows))
@@ -182,4 +183,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main))

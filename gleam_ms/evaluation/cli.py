@@ -87,7 +87,9 @@ def control_mode_for(policy: str, default: str = EvalSettings.control_mode) -> s
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    args = build_parser().parse_args(argv)
+    from gleam_ms.cli_errors import add_debug_flag
+
+    args = add_debug_flag(build_parser()).parse_args(argv)
     if args.compare:
         table = compare_table(args.compare)
         print(table)
