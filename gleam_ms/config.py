@@ -30,6 +30,9 @@ class ExploreConfig:
     """Height of the rig (and of the 2D maps) above the floor."""
     drone_radius_m: float = 0.1
     """Collision radius of the Crazyflie (GLEAM/GenNBV use a 0.1 m cylinder)."""
+    height_band_m: float = 0.1
+    """Half height of the drone's band around the flight height: geometry in it is an obstacle for the
+    ground-truth occupancy, the coverage layout and the collision check."""
 
     # --- action ----------------------------------------------------------------------------
     translation_range_m: float = 6.4
@@ -77,6 +80,10 @@ class ExploreConfig:
     coverage_protocol: str = "layout"
     """"layout": observable obstacle outline at flight height (default); "reference": the GLEAM
     code's hollow layout map, for comparison with published numbers."""
+    coverage_tolerance_m: float = 0.1
+    """A layout cell counts as covered when a cell observed as occupied lies within this distance
+    (Chebyshev, in whole cells: 0.1 m = the 8-neighbourhood at 0.1 m cells). 0 is the reference
+    code's exact matching. Wall faces off the cell grid are often mapped into the neighbouring cell."""
 
     # --- scenes and starts ---------------------------------------------------------------------
     scene_update_prob: float = 1.0
@@ -114,6 +121,8 @@ class ExploreConfig:
             raise ValueError(f"frontier_variant must be 'yamauchi' or 'gleam_reference', got {self.frontier_variant!r}")
         if self.coverage_protocol not in ("layout", "reference"):
             raise ValueError(f"coverage_protocol must be 'layout' or 'reference', got {self.coverage_protocol!r}")
+        if self.coverage_tolerance_m < 0:
+            raise ValueError(f"coverage_tolerance_m must be >= 0 (0 = exact matching), got {self.coverage_tolerance_m}")
         if self.pose_noise_mode not in ("cumulative", "per-step"):
             raise ValueError(f"pose_noise_mode must be 'cumulative' or 'per-step', got {self.pose_noise_mode!r}")
         if not 0.0 <= self.scene_update_prob <= 1.0:
@@ -122,6 +131,11 @@ class ExploreConfig:
             raise ValueError("noise standard deviations must be >= 0")
         if self.stagnation_keyframes is not None and self.stagnation_keyframes < 1:
             raise ValueError("stagnation_keyframes must be None or >= 1")
+
+    @property
+    def coverage_tolerance_cells(self) -> int:
+        """``coverage_tolerance_m`` in whole map cells."""
+        return int(round(self.coverage_tolerance_m / self.map_cell_size_m + 1e-9))
 
     @property
     def camera_vfov_rad(self) -> float:

@@ -2,7 +2,9 @@
 trajectory length.
 
 Protocol (reference spec section 8): coverage is the fraction of ground-truth layout cells ever
-observed as occupied; AUC is the mean coverage over the keyframe budget with the curve held at its
+observed as occupied, where a layout cell counts as observed when an observed occupied cell lies within
+``tolerance_cells`` of it (Chebyshev distance, so one cell = the 8-neighbourhood; 0 = the reference code's
+exact matching; see docs/design.md); AUC is the mean coverage over the keyframe budget with the curve held at its
 last value after the episode ends; "CD" is the mono-directional mean distance from ground-truth points
 to the nearest observed point (reported here in metres, the reference code printed centimetres).
 
@@ -19,6 +21,7 @@ import torch
 
 __all__ = [
     "layout_coverage",
+    "near_cells",
     "SurfaceCoverage3D",
     "auc",
     "chamfer_distance",
@@ -36,13 +39,29 @@ def _ratio(numerator: torch.Tensor, denominator: torch.Tensor) -> torch.Tensor:
     return torch.where(den > 0, num / den.clamp_min(1.0), torch.zeros_like(num))
 
 
-def layout_coverage(observed_occupied: torch.Tensor, layout: torch.Tensor) -> torch.Tensor:
-    """Fraction of layout cells observed: (B, H, W) bool, (B, H, W) bool -> (B,) float32 (0 if no layout)."""
+def near_cells(mask: torch.Tensor, radius_cells: int) -> torch.Tensor:
+    """(B, H, W) bool: cells within Chebyshev distance ``radius_cells`` of a True cell of ``mask`` (B, H, W)."""
+    if radius_cells < 0:
+        raise ValueError(f"radius_cells must be >= 0, got {radius_cells}")
+    if radius_cells == 0:
+        return mask
+    size = 2 * radius_cells + 1
+    grown = torch.nn.functional.max_pool2d(mask[:, None].to(torch.float32), size, stride=1, padding=radius_cells)
+    return grown[:, 0] > 0
+
+
+def layout_coverage(observed_occupied: torch.Tensor, layout: torch.Tensor, tolerance_cells: int = 0) -> torch.Tensor:
+    """Fraction of layout cells observed: (B, H, W) bool, (B, H, W) bool -> (B,) float32 (0 if no layout).
+
+    A layout cell is observed when an ``observed_occupied`` cell lies within ``tolerance_cells`` of it
+    (:func:`near_cells`); 0 is exact matching.
+    """
     if observed_occupied.shape != layout.shape or layout.dim() != 3:
         raise ValueError(f"need two (B, H, W) masks, got {tuple(observed_occupied.shape)} and {tuple(layout.shape)}")
     if observed_occupied.dtype != torch.bool or layout.dtype != torch.bool:
         raise ValueError("observed_occupied and layout must be bool tensors")
-    return _ratio((observed_occupied & layout).sum(dim=(1, 2)), layout.sum(dim=(1, 2)))
+    hits = near_cells(observed_occupied, tolerance_cells) & layout
+    return _ratio(hits.sum(dim=(1, 2)), layout.sum(dim=(1, 2)))
 
 
 class SurfaceCoverage3D:

@@ -34,8 +34,9 @@ class EnvGroundTruth:
         return tuple(self.layout.shape[1:])  # type: ignore[return-value]
 
 
-def _pad(grid: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    out = np.zeros(shape, dtype=grid.dtype)
+def _pad(grid: np.ndarray, shape: tuple[int, int], fill=False) -> np.ndarray:
+    """``grid`` in the top-left corner of a ``shape`` grid filled with ``fill``."""
+    out = np.full(shape, fill, dtype=grid.dtype)
     out[: grid.shape[0], : grid.shape[1]] = grid
     return out
 
@@ -70,8 +71,12 @@ def box_collision_map(geometry: SceneGeometry, gt: SceneGroundTruth, drone_radiu
 
 def stack_ground_truth(per_env: Sequence[SceneGroundTruth], *, coverage_protocol: str, drone_radius_m: float,
                        device: torch.device | str,
-                       geometries: Optional[Sequence[SceneGeometry]] = None) -> EnvGroundTruth:
+                       geometries: Optional[Sequence[SceneGeometry]] = None,
+                       height_band_m: float = 0.1) -> EnvGroundTruth:
     """Stack one :class:`SceneGroundTruth` per env into padded batch tensors.
+
+    Cells outside a smaller scene's footprint are padded as occupied (so as collision): the drone of a small
+    scene must not fly into the padding of a batch with a larger one.
 
     With ``geometries``, box scenes get the exact sub-cell collision map of :func:`box_collision_map`;
     mesh scenes (and calls without geometry) dilate the rasterised occupancy by the drone radius.
@@ -88,7 +93,7 @@ def stack_ground_truth(per_env: Sequence[SceneGroundTruth], *, coverage_protocol
     shape = (max(gt.shape[0] for gt in per_env), max(gt.shape[1] for gt in per_env))
     layout_key = "layout" if coverage_protocol == "layout" else "layout_reference"
     layout = np.stack([_pad(getattr(gt, layout_key), shape) for gt in per_env])
-    occupancy = np.stack([_pad(gt.occupancy, shape) for gt in per_env])
+    occupancy = np.stack([_pad(gt.occupancy, shape, fill=True) for gt in per_env])
     starts = [np.argwhere(gt.start_area) for gt in per_env]
     n = max(len(s) for s in starts)
     start_cells = np.stack([np.concatenate([s, np.repeat(s[:1], n - len(s), 0)]) for s in starts])
@@ -98,7 +103,7 @@ def stack_ground_truth(per_env: Sequence[SceneGroundTruth], *, coverage_protocol
     collision = inflate_obstacles(occupancy_t, radius_cells) if radius_cells > 0 else occupancy_t
     for e, geometry in enumerate(geometries or []):
         if len(geometry.boxes) and geometry.mesh_path is None:
-            exact = _pad(box_collision_map(geometry, per_env[e], drone_radius_m), shape)
+            exact = _pad(box_collision_map(geometry, per_env[e], drone_radius_m, band_m=height_band_m), shape, fill=True)
             collision[e] = torch.as_tensor(exact, device=device)
     layout_t = torch.as_tensor(layout, device=device)
     return EnvGroundTruth(

@@ -195,8 +195,9 @@ class SceneSource:
             if not gt.navigable.any():
                 raise ValueError(
                     f"{self.path or self.name}: no navigable area at flight height {cfg.flight_height_m} m (no free "
-                    f"space enclosed under a ceiling, scene bounds {np.round(geom.bounds, 2).tolist()}). Fix: check "
-                    f"up_axis= / units=, and that the mesh has a floor, walls and a ceiling")
+                    f"space over a floor, {cfg.drone_radius_m} m from obstacles; scene bounds "
+                    f"{np.round(geom.bounds, 2).tolist()}). Fix: check up_axis= / units=, and that the mesh has a "
+                    f"floor below {cfg.flight_height_m - cfg.height_band_m:.2f} m with room to fly above it")
             try:
                 _save_gt(gt, path)
             except OSError:

@@ -1,43 +1,49 @@
 """Ground truth for a :class:`~gleam_ms.scene.SceneGeometry`: 2D maps at flight height, surface points, voxels.
 
-Definitions (all grids ``[i, j]``, ``i`` along +x, cell ``(i, j)`` spans ``origin_xy + [i, i+1) * cell``):
+Every definition below is one function of this module. All grids are ``[i, j]``, ``i`` along +x; cell
+``(i, j)`` spans ``origin_xy + [i, i+1) * cell`` (:class:`MapFrame`). ``h`` is the flight height, ``band`` the
+half height of the drone's band, ``r`` the drone radius.
 
-``occupancy``
-    Any geometry except floor and ceiling boxes that intersects the drone's height band
-    ``z in [h - band, h + band]`` (``h`` = flight height), solid. Box scenes: a cell is occupied when a box's xy
-    rectangle overlaps the cell's square with positive area (exact, conservative). Mesh scenes: triangles are
-    cut with planes at 5 heights across the band (plus triangles lying entirely within the band), the cut
-    segments are rasterised, and small enclosed free pockets (< ``solid_fill_max_area_m2``, not connected to the
-    grid border) are filled so thick objects count as solid.
-``inside``  (not stored; defines the building)
-    Box scenes: cell centres under a ceiling box (floor boxes when there is no ceiling). Mesh scenes: cells where a
-    vertical ray from flight height hits geometry both above and below (dense surface samples above the band and
-    below it). If the mesh has no real ceiling (above-and-below covers less than half of the below-only area),
-    cells that cannot be reached from the grid border through free space at flight height are used instead.
-``layout`` (our coverage target)
-    Occupied cells with a 4-neighbour that is free and inside: the outline visible from the navigable space.
-``layout_reference``
+``occupancy`` (:func:`band_occupancy`)
+    Geometry other than floor and ceiling boxes that intersects ``z in [h - band, h + band]``, solid. Boxes: a
+    cell is occupied when a box's xy rectangle overlaps its square with positive area. Meshes: triangles are cut
+    at 5 heights across the band (plus triangles lying inside it), the cuts rasterised, and enclosed free pockets
+    smaller than ``solid_fill_max_area_m2`` filled so that thick objects count as solid.
+``floor`` (:func:`floor_support`)
+    Cells over an up-facing surface below the band (floor slabs, furniture tops, stairs, mesh floors), by cell
+    centre for boxes and by dense samples for meshes. A mesh with no such surface falls back to the free cells
+    that cannot be reached from the grid border.
+``drone_space`` (:func:`drone_centre_space`)
+    Cells over the floor, not occupied, whose centre is farther than ``r`` from band geometry (boxes: exact
+    distance; meshes: occupancy dilated by the cells within ``r``), with a one-cell margin at the grid border.
+``navigable`` (:func:`navigable_space`)
+    The connected component of ``drone_space`` the drone lives in: the largest one (4-connected), or the one
+    holding a user's ``interior_point_xy`` / restricted to ``interior_region_xy``. Sealed pockets and the
+    outside of a building that is not connected to it are never navigable.
+``reachable_free`` (:func:`reachable_free_space`)
+    Free cells the drone's disc covers from some navigable centre: ``navigable`` grown by ``r``.
+``inside`` (:func:`interior`)
+    Free cells over the floor in the components that hold the navigable space (the building's interior as the
+    drone can fly it); reported by the scene check, not used by the task.
+``layout`` (:func:`observable_layout`, the coverage target)
+    Occupied cells with a 4-neighbour in ``reachable_free``: the outline the drone can see from where it can
+    fly. Outer faces of exterior walls, walls of sealed pockets and faces in gaps narrower than the drone are not
+    targets, whatever covers them.
+``layout_reference`` (:func:`reference_layout`)
     The GLEAM preprocessing protocol on our occupancy: fill cells whose 4 neighbours are all occupied, then remove
     occupied cells whose 8 neighbours are all occupied (zero padding instead of ``torch.roll``'s wrap-around).
-``navigable``
-    Inside, not occupied, and the cell centre is farther than ``drone_radius_m`` from band geometry (box scenes:
-    exact distance to the boxes; mesh scenes: occupancy dilated by the cells within that radius).
-``start_area``
-    Navigable cells at least ``start_margin_m`` (from the cell centre to the nearest non-navigable cell square) into
-    the navigable space, restricted to the largest 4-connected component of ``navigable``.
+``start_area`` (:func:`start_area`)
+    Navigable cells at least ``start_margin_m`` (from the cell centre to the nearest non-navigable cell square)
+    into the navigable space.
 ``surface_points``
-    ``num_surface_points`` points uniform by area on the scene surfaces. Box scenes sample the box faces and drop
-    hidden ones (points inside or on another box: contact faces, wall tops under the ceiling, bottoms on the
-    floor), keep only the top face of floor slabs and the underside of ceiling slabs, and, with
-    ``surface_exclude_exterior``, points outside the building footprint (outer faces of exterior
-    walls and slab edges, never visible from inside). Floor and ceiling are included unless
+    ``num_surface_points`` points uniform by area on the scene surfaces (:class:`SceneSurfaces`). Box scenes drop
+    hidden faces, keep only the top of floor slabs and the underside of ceiling slabs and, with
+    ``surface_exclude_exterior``, points outside the building footprint. Floor and ceiling are included unless
     ``surface_include_floor`` / ``surface_include_ceiling`` is False (the GLEAM reference removes the floor).
-``surface_voxels``
-    Voxels containing surface points (boxes: one point per voxel a face crosses, i.e. an exact face voxelisation;
-    meshes: a dense random point set; both with the same filters), keeping only voxels with at least one empty 6-neighbour (outside the grid = empty).
-    The grid is ``voxel_resolution`` voxels per axis over the scene bounds, or cubes of ``voxel_size_m``.
-
-Every map has at least one cell of non-navigable margin around the scene.
+``surface_voxels`` (:func:`surface_voxels_from_points`)
+    Voxels containing surface points (boxes: an exact face voxelisation; meshes: a dense random point set), keeping
+    only voxels with at least one empty 6-neighbour. ``voxel_resolution`` voxels per axis over the bounds, or
+    cubes of ``voxel_size_m``.
 """
 
 from __future__ import annotations
@@ -51,11 +57,15 @@ import numpy as np
 from scipy import ndimage
 
 from gleam_ms.scene import SceneGeometry, SceneGroundTruth
+from gleam_ms.scene_builders.surfaces import SceneSurfaces, box_minmax
 
-__all__ = ["GroundTruthConfig", "compute_ground_truth", "compute_maps_2d", "config_hash", "GT_VERSION"]
+__all__ = ["GroundTruthConfig", "MapFrame", "compute_ground_truth", "compute_maps_2d", "config_hash", "GT_VERSION",
+           "band_occupancy", "floor_support", "drone_centre_space", "navigable_space", "reachable_free_space",
+           "interior", "observable_layout", "reference_layout", "start_area", "largest_component"]
 
-GT_VERSION = 1
-"""Bumped whenever the ground-truth definitions change (part of the cache key)."""
+GT_VERSION = 2
+"""Bumped whenever the ground-truth definitions change (part of the cache key). 2: inside from the floor and
+the navigable component, layout from the reachable free space."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +74,7 @@ class GroundTruthConfig:
     flight_height_m: float = 1.5
     drone_radius_m: float = 0.1
     height_band_m: float = 0.1
-    """Half height of the drone's collision band used for ``occupancy``."""
+    """Half height of the drone's band used for ``occupancy`` (and so for the layout and the collision check)."""
     start_margin_m: float = 0.3
     num_surface_points: int = 100_000
     surface_include_floor: bool = True
@@ -79,6 +89,10 @@ class GroundTruthConfig:
     "reference" = ``layout_reference``). Both maps are always computed."""
     solid_fill_max_area_m2: float = 1.0
     """Mesh scenes: enclosed free pockets smaller than this at flight height are treated as solid."""
+    interior_point_xy: Optional[tuple] = None
+    """Optional (x, y) in the scene's frame: the navigable space is the component holding this point."""
+    interior_region_xy: Optional[tuple] = None
+    """Optional (x0, y0, x1, y1) in the scene's frame: only drone space inside this rectangle is navigable."""
     seed: int = 0
     """Seed of the surface-point sampler."""
 
@@ -90,8 +104,52 @@ def config_hash(config: GroundTruthConfig) -> str:
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# helpers
+# grid helpers
 # ---------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MapFrame:
+    """The 2D grid of a scene: at least one cell of margin around its bounds."""
+
+    origin_xy: np.ndarray
+    """(2,) float64 world xy of the corner of cell (0, 0)."""
+    shape: tuple[int, int]
+    cell_size_m: float
+
+    @classmethod
+    def around(cls, bounds: np.ndarray, cell_size_m: float) -> "MapFrame":
+        c = float(cell_size_m)
+        lo = np.asarray(bounds[0][:2], np.float64)
+        hi = np.asarray(bounds[1][:2], np.float64)
+        origin = np.floor(lo / c) * c - c
+        shape = np.ceil((hi - origin) / c - 1e-9).astype(int) + 1
+        return cls(origin, (int(shape[0]), int(shape[1])), c)
+
+    @property
+    def centres_x(self) -> np.ndarray:
+        return self.origin_xy[0] + (np.arange(self.shape[0]) + 0.5) * self.cell_size_m
+
+    @property
+    def centres_y(self) -> np.ndarray:
+        return self.origin_xy[1] + (np.arange(self.shape[1]) + 0.5) * self.cell_size_m
+
+    def mark(self, points_xy: np.ndarray) -> np.ndarray:
+        """(H, W) bool: cells holding at least one of the points (N, >=2); points off the grid are ignored."""
+        grid = np.zeros(self.shape, bool)
+        ij = np.floor((np.asarray(points_xy)[:, :2] - self.origin_xy) / self.cell_size_m).astype(np.int64)
+        ok = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < self.shape[0]) & (ij[:, 1] < self.shape[1])
+        grid[ij[ok, 0], ij[ok, 1]] = True
+        return grid
+
+    def centre_cells_of_rect(self, x0: float, y0: float, x1: float, y1: float) -> tuple[slice, slice]:
+        """Index slices of the cells whose centres lie inside the closed rectangle."""
+        c = self.cell_size_m
+        i0 = max(0, int(np.ceil((x0 - self.origin_xy[0]) / c - 0.5)))
+        i1 = min(self.shape[0], int(np.floor((x1 - self.origin_xy[0]) / c - 0.5)) + 1)
+        j0 = max(0, int(np.ceil((y0 - self.origin_xy[1]) / c - 0.5)))
+        j1 = min(self.shape[1], int(np.floor((y1 - self.origin_xy[1]) / c - 0.5)) + 1)
+        return slice(i0, max(i0, i1)), slice(j0, max(j0, j1))
 
 
 def _shift(m: np.ndarray, dx: int, dy: int, fill=False) -> np.ndarray:
@@ -107,17 +165,18 @@ _N4 = ((1, 0), (-1, 0), (0, 1), (0, -1))
 _N8 = _N4 + ((1, 1), (1, -1), (-1, 1), (-1, -1))
 
 
-def _grid_frame(bounds: np.ndarray, c: float):
-    lo = np.asarray(bounds[0][:2], np.float64)
-    hi = np.asarray(bounds[1][:2], np.float64)
-    origin = np.floor(lo / c) * c - c
-    shape = np.ceil((hi - origin) / c - 1e-9).astype(int) + 1
-    return origin, (int(shape[0]), int(shape[1]))
+def _any_neighbour(mask: np.ndarray, offsets) -> np.ndarray:
+    out = np.zeros_like(mask)
+    for (dx, dy) in offsets:
+        out |= _shift(mask, dx, dy)
+    return out
 
 
-def _box_minmax(boxes: np.ndarray):
-    b = np.asarray(boxes, np.float64).reshape(-1, 6)
-    return b[:, :3] - b[:, 3:], b[:, :3] + b[:, 3:]
+def _all_neighbours(mask: np.ndarray, offsets) -> np.ndarray:
+    out = np.ones_like(mask)
+    for (dx, dy) in offsets:
+        out &= _shift(mask, dx, dy)
+    return out
 
 
 def _disk_offsets(radius_cells: float) -> np.ndarray:
@@ -138,237 +197,28 @@ def largest_component(mask: np.ndarray) -> np.ndarray:
     return lab == (1 + int(np.argmax(sizes)))
 
 
-# ---------------------------------------------------------------------------------------------------------------
-# geometry sources: boxes and meshes as one "scene surface" interface
-# ---------------------------------------------------------------------------------------------------------------
+def _border_connected(free: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Labels of the 4-connected free components, the labels touching the grid border, and their count."""
+    lab, n = ndimage.label(free)
+    border = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
+    return lab, border[border > 0], n
 
 
-def _load_mesh_arrays(geometry: SceneGeometry):
-    """Concatenated (vertices float64 (V,3), faces int64 (F,3)) of the mesh files, or None."""
-    paths = [p for p in (geometry.mesh_path, geometry.ceiling_mesh_path) if p]
-    if not paths:
-        return None
-    import trimesh
-
-    vs, fs, n = [], [], 0
-    for p in paths:
-        m = trimesh.load(p, force="mesh", process=False)
-        v = np.asarray(m.vertices, np.float64)
-        f = np.asarray(m.faces, np.int64)
-        vs.append(v)
-        fs.append(f + n)
-        n += len(v)
-    return np.concatenate(vs), np.concatenate(fs)
-
-
-def _box_faces(lo: np.ndarray, hi: np.ndarray):
-    """Per box 6 axis-aligned faces: (K*6,) axis, coord, u-range, v-range arrays and the box index."""
-    K = len(lo)
-    axes, coords, umin, umax, vmin, vmax, src, sides = [], [], [], [], [], [], [], []
-    for ax in range(3):
-        u, v = [a for a in range(3) if a != ax]
-        for si, side in enumerate((lo, hi)):
-            sides.append(np.full(K, si))
-            axes.append(np.full(K, ax))
-            coords.append(side[:, ax])
-            umin.append(lo[:, u]); umax.append(hi[:, u])
-            vmin.append(lo[:, v]); vmax.append(hi[:, v])
-            src.append(np.arange(K))
-    return (np.concatenate(axes), np.concatenate(coords), np.concatenate(umin), np.concatenate(umax),
-            np.concatenate(vmin), np.concatenate(vmax), np.concatenate(src), np.concatenate(sides))
-
-
-def _face_points(ax, coord, u, v):
-    """Points from per-point face axis, face coordinate and in-face coordinates (u, v along the other axes)."""
-    P = np.empty((len(ax), 3))
-    for a in range(3):
-        ua, va = [b for b in range(3) if b != a]
-        sel = ax == a
-        P[sel, a] = coord[sel]
-        P[sel, ua] = u[sel]
-        P[sel, va] = v[sel]
-    return P
-
-
-def _hidden_mask(P: np.ndarray, src: np.ndarray, lo: np.ndarray, hi: np.ndarray, eps=1e-6) -> np.ndarray:
-    """Points (sampled on box ``src``) lying inside or on another box."""
-    hidden = np.zeros(len(P), bool)
-    # candidate pairs: boxes whose closed AABBs touch
-    touch = np.all((lo[:, None, :] <= hi[None, :, :] + eps) & (hi[:, None, :] >= lo[None, :, :] - eps), axis=2)
-    np.fill_diagonal(touch, False)
-    order = np.argsort(src, kind="stable")
-    bounds = np.searchsorted(src[order], np.arange(len(lo) + 1))
-    for a in range(len(lo)):
-        idx = order[bounds[a] : bounds[a + 1]]
-        if len(idx) == 0:
-            continue
-        others = np.flatnonzero(touch[a])
-        if len(others) == 0:
-            continue
-        p = P[idx]
-        inside = np.all((p[:, None, :] >= lo[None, others, :] - eps) & (p[:, None, :] <= hi[None, others, :] + eps), axis=2)
-        hidden[idx] = inside.any(1)
-    return hidden
-
-
-def _footprint_mask_xy(P: np.ndarray, rects, eps=1e-6) -> np.ndarray:
-    ok = np.zeros(len(P), bool)
-    for (x0, y0, x1, y1) in rects:
-        ok |= (P[:, 0] >= x0 - eps) & (P[:, 0] <= x1 + eps) & (P[:, 1] >= y0 - eps) & (P[:, 1] <= y1 + eps)
-    return ok
-
-
-class _Surfaces:
-    """Sampling interface over box faces and mesh triangles."""
-
-    def __init__(self, geometry: SceneGeometry, config: GroundTruthConfig):
-        self.cfg = config
-        kinds = np.asarray(geometry.box_kinds if len(geometry.box_kinds) else [], dtype=object)
-        boxes = np.asarray(geometry.boxes, np.float64).reshape(-1, 6)
-        if len(kinds) != len(boxes):
-            raise ValueError(f"{geometry.name}: {len(boxes)} boxes but {len(kinds)} box_kinds")
-        self.lo, self.hi = _box_minmax(boxes)
-        self.kinds = kinds
-        keep = np.ones(len(boxes), bool)
-        if not config.surface_include_floor:
-            keep &= kinds != "floor"
-        if not config.surface_include_ceiling:
-            keep &= kinds != "ceiling"
-        self.sample_box = keep
-        self.rects = geometry.metadata.get("footprint_rects") if config.surface_exclude_exterior else None
-        if self.rects is not None and len(self.rects) == 0:
-            self.rects = None
-        # faces of the sampled boxes
-        ax, co, u0, u1, v0, v1, src, side = _box_faces(self.lo, self.hi)
-        # slabs only show one face: the floor's top and the ceiling's underside
-        fk = kinds[src] if len(kinds) else np.zeros(0, object)
-        sel = keep[src] & ~((fk == "floor") & ~((ax == 2) & (side == 1))) & ~((fk == "ceiling") & ~((ax == 2) & (side == 0)))
-        self.f_ax, self.f_co, self.f_u0, self.f_u1, self.f_v0, self.f_v1, self.f_src = (
-            ax[sel], co[sel], u0[sel], u1[sel], v0[sel], v1[sel], src[sel])
-        self.f_area = (self.f_u1 - self.f_u0) * (self.f_v1 - self.f_v0)
-        mesh = _load_mesh_arrays(geometry)
-        self.V, self.F = mesh if mesh is not None else (np.zeros((0, 3)), np.zeros((0, 3), np.int64))
-        if len(self.F):
-            a, b, c = self.V[self.F[:, 0]], self.V[self.F[:, 1]], self.V[self.F[:, 2]]
-            self.t_area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-            if not config.surface_include_floor or not config.surface_include_ceiling:
-                n = np.cross(b - a, c - a)
-                nz = n[:, 2] / np.maximum(np.linalg.norm(n, axis=1), 1e-12)
-                zc = (a[:, 2] + b[:, 2] + c[:, 2]) / 3
-                zmin = self.V[:, 2].min() if len(self.V) else 0.0
-                drop = np.zeros(len(self.F), bool)
-                if not config.surface_include_floor:
-                    drop |= (nz > 0.9) & (zc < zmin + 0.05)
-                if not config.surface_include_ceiling:
-                    drop |= (nz < -0.9) & (zc > config.flight_height_m + config.height_band_m)
-                self.t_area = np.where(drop, 0.0, self.t_area)
-        else:
-            self.t_area = np.zeros(0)
-
-    def _filter_box_points(self, P, src):
-        ok = ~_hidden_mask(P, src, self.lo, self.hi)
-        if self.rects is not None:
-            ok &= _footprint_mask_xy(P, self.rects)
-        return ok
-
-    def random_points(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``n`` points uniform by area over the (visible) surfaces."""
-        A_box = float(self.f_area.sum())
-        A_mesh = float(self.t_area.sum())
-        if A_box + A_mesh <= 0:
-            return np.zeros((0, 3), np.float32)
-        out, have = [], 0
-        for _ in range(20):
-            m = int(1.5 * (n - have)) + 16
-            nb = rng.binomial(m, A_box / (A_box + A_mesh)) if A_mesh > 0 else m
-            parts = []
-            if nb:
-                fi = rng.choice(len(self.f_area), size=nb, p=self.f_area / A_box)
-                u = self.f_u0[fi] + rng.random(nb) * (self.f_u1[fi] - self.f_u0[fi])
-                v = self.f_v0[fi] + rng.random(nb) * (self.f_v1[fi] - self.f_v0[fi])
-                P = _face_points(self.f_ax[fi], self.f_co[fi], u, v)
-                parts.append(P[self._filter_box_points(P, self.f_src[fi])])
-            if m - nb:
-                parts.append(self._mesh_random(m - nb, rng))
-            P = np.concatenate(parts) if parts else np.zeros((0, 3))
-            if len(P) > 1:
-                P = P[rng.permutation(len(P))]
-            out.append(P)
-            have += len(P)
-            if have >= n:
-                break
-        P = np.concatenate(out)[:n]
-        return P.astype(np.float32)
-
-    def _mesh_random(self, m, rng):
-        A = self.t_area.sum()
-        ti = rng.choice(len(self.t_area), size=m, p=self.t_area / A)
-        r1, r2 = rng.random(m), rng.random(m)
-        flip = r1 + r2 > 1
-        r1[flip], r2[flip] = 1 - r1[flip], 1 - r2[flip]
-        a, b, c = self.V[self.F[ti, 0]], self.V[self.F[ti, 1]], self.V[self.F[ti, 2]]
-        return a + r1[:, None] * (b - a) + r2[:, None] * (c - a)
-
-    def dense_points(self, spacing, rng: np.random.Generator, max_points: int = 4_000_000, voxel_frame=None):
-        """Points dense enough to hit every voxel / cell a surface crosses: regular grids on box faces
-        (``spacing`` per axis, scalar or (3,)), random samples at 4 per ``spacing_u * spacing_v`` on mesh
-        triangles (plus their vertices). With ``voxel_frame=(origin, voxel_size)`` box faces get exactly one point
-        per voxel they cross (the voxel centre clamped onto the face): an exact face voxelisation."""
-        sp = np.broadcast_to(np.asarray(spacing, np.float64), (3,))
-        parts = []
-        if len(self.f_area) and voxel_frame is not None:
-            vo, vsz = (np.asarray(a, np.float64) for a in voxel_frame)
-            uax = np.where(self.f_ax == 0, 1, 0)
-            vax = np.where(self.f_ax == 2, 1, 2)
-            ou, su, ov, sv = vo[uax], vsz[uax], vo[vax], vsz[vax]
-            iu0 = np.floor((self.f_u0 - ou) / su + 1e-9).astype(np.int64)
-            iu1 = np.maximum(iu0 + 1, np.ceil((self.f_u1 - ou) / su - 1e-9).astype(np.int64))
-            iv0 = np.floor((self.f_v0 - ov) / sv + 1e-9).astype(np.int64)
-            iv1 = np.maximum(iv0 + 1, np.ceil((self.f_v1 - ov) / sv - 1e-9).astype(np.int64))
-            nu, nv = iu1 - iu0, iv1 - iv0
-            cnt = nu * nv
-            fi = np.repeat(np.arange(len(cnt)), cnt)
-            k = np.arange(len(fi)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-            u = np.clip(ou[fi] + (iu0[fi] + k % nu[fi] + 0.5) * su[fi], self.f_u0[fi], self.f_u1[fi])
-            v = np.clip(ov[fi] + (iv0[fi] + k // nu[fi] + 0.5) * sv[fi], self.f_v0[fi], self.f_v1[fi])
-            P = _face_points(self.f_ax[fi], self.f_co[fi], u, v)
-            parts.append(P[self._filter_box_points(P, self.f_src[fi])])
-        elif len(self.f_area):
-            su = np.where(self.f_ax == 0, sp[1], sp[0])
-            sv = np.where(self.f_ax == 2, sp[1], sp[2])
-            nu = np.maximum(1, np.ceil((self.f_u1 - self.f_u0) / su)).astype(np.int64)
-            nv = np.maximum(1, np.ceil((self.f_v1 - self.f_v0) / sv)).astype(np.int64)
-            cnt = nu * nv
-            total = int(cnt.sum())
-            if total > max_points:
-                scale = np.sqrt(total / max_points)
-                nu = np.maximum(1, (nu / scale).astype(np.int64))
-                nv = np.maximum(1, (nv / scale).astype(np.int64))
-                cnt = nu * nv
-            fi = np.repeat(np.arange(len(cnt)), cnt)
-            start = np.repeat(np.cumsum(cnt) - cnt, cnt)
-            k = np.arange(len(fi)) - start
-            ku = k % nu[fi]
-            kv = k // nu[fi]
-            u = self.f_u0[fi] + (ku + 0.5) / nu[fi] * (self.f_u1[fi] - self.f_u0[fi])
-            v = self.f_v0[fi] + (kv + 0.5) / nv[fi] * (self.f_v1[fi] - self.f_v0[fi])
-            P = _face_points(self.f_ax[fi], self.f_co[fi], u, v)
-            parts.append(P[self._filter_box_points(P, self.f_src[fi])])
-        spacing = float(np.sqrt(np.sort(sp)[0] * np.sort(sp)[1]))
-        if len(self.t_area) and self.t_area.sum() > 0:
-            m = int(min(max_points, 4.0 * self.t_area.sum() / spacing**2))
-            parts.append(self._mesh_random(max(m, 1), rng))
-            used = np.unique(self.F[self.t_area > 0])
-            parts.append(self.V[used])
-        return np.concatenate(parts) if parts else np.zeros((0, 3))
+def _band_boxes(geometry: SceneGeometry, h: float, b: float) -> np.ndarray:
+    """Indices of the boxes (not floor or ceiling slabs) that cross the band."""
+    kinds = np.asarray(list(geometry.box_kinds), dtype=object)
+    lo, hi = box_minmax(geometry.boxes)
+    if not len(lo):
+        return np.zeros(0, np.int64)
+    return np.flatnonzero((kinds != "floor") & (kinds != "ceiling") & (lo[:, 2] < h + b) & (hi[:, 2] > h - b))
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# 2D maps
+# the definitions, one function each
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def _mesh_band_occupancy(V, F, origin, shape, c, h, b):
+def _mesh_band_cells(V, F, origin, shape, c, h, b):
     """Cells crossed by the mesh within the band: plane cuts at 5 heights + triangles inside the band."""
     occ = np.zeros(shape, bool)
     if len(F) == 0:
@@ -424,116 +274,189 @@ def _mesh_band_occupancy(V, F, origin, shape, c, h, b):
     return occ
 
 
-def compute_maps_2d(geometry: SceneGeometry, config: Optional[GroundTruthConfig] = None, surfaces=None) -> dict:
-    """The 2D maps only (fast; what connectivity tests need). Keys: origin_xy, occupancy, inside, layout,
-    layout_reference, navigable, start_area."""
-    cfg = config or GroundTruthConfig()
-    c = float(cfg.cell_size_m)
-    h, b, r = float(cfg.flight_height_m), float(cfg.height_band_m), float(cfg.drone_radius_m)
-    origin, shape = _grid_frame(geometry.bounds, c)
-    occ = np.zeros(shape, bool)
-    inside = np.zeros(shape, bool)
-    near = np.zeros(shape, bool)  # centre within drone radius of band geometry (boxes, exact)
+
+def box_band_occupancy(geometry: SceneGeometry, frame: MapFrame, cfg: GroundTruthConfig) -> np.ndarray:
+    """(H, W) bool cells whose square a band-crossing box overlaps with positive area (exact)."""
+    occ = np.zeros(frame.shape, bool)
+    c, origin = frame.cell_size_m, frame.origin_xy
+    lo, hi = box_minmax(geometry.boxes)
+    for k in _band_boxes(geometry, cfg.flight_height_m, cfg.height_band_m):
+        i0 = int(np.floor((lo[k, 0] - origin[0]) / c + 1e-6))
+        i1 = int(np.ceil((hi[k, 0] - origin[0]) / c - 1e-6))
+        j0 = int(np.floor((lo[k, 1] - origin[1]) / c + 1e-6))
+        j1 = int(np.ceil((hi[k, 1] - origin[1]) / c - 1e-6))
+        occ[max(i0, 0) : max(i1, i0 + 1), max(j0, 0) : max(j1, j0 + 1)] = True
+    return occ
+
+
+def mesh_band_occupancy(surfaces: SceneSurfaces, frame: MapFrame, cfg: GroundTruthConfig) -> np.ndarray:
+    """(H, W) bool cells the mesh crosses within the band, with small enclosed free pockets filled (solid)."""
+    if len(surfaces.F) == 0:
+        return np.zeros(frame.shape, bool)
+    occ = _mesh_band_cells(surfaces.V, surfaces.F, frame.origin_xy, frame.shape, frame.cell_size_m,
+                           float(cfg.flight_height_m), float(cfg.height_band_m))
+    labels, border, n = _border_connected(~occ)
+    if n:
+        # Enclosed pockets that are small, or too thin for the drone anywhere (the inside of a long thick
+        # wall between its two faces), are the inside of solid objects.
+        sizes = np.bincount(labels.ravel(), minlength=n + 1)
+        depth = ndimage.distance_transform_edt(~occ)
+        deepest = ndimage.maximum(depth, labels, index=np.arange(n + 1))
+        thin = (np.asarray(deepest) - 0.5) * frame.cell_size_m <= cfg.drone_radius_m
+        solid = (sizes * frame.cell_size_m ** 2 < cfg.solid_fill_max_area_m2) | thin
+        solid[0] = False
+        solid[border] = False
+        occ |= solid[labels]
+    return occ
+
+
+def band_occupancy(geometry: SceneGeometry, frame: MapFrame, cfg: GroundTruthConfig,
+                   surfaces: SceneSurfaces) -> np.ndarray:
+    """``occupancy``: boxes and mesh together."""
+    return box_band_occupancy(geometry, frame, cfg) | mesh_band_occupancy(surfaces, frame, cfg)
+
+
+def obstacle_proximity(geometry: SceneGeometry, frame: MapFrame, cfg: GroundTruthConfig,
+                       mesh_occupancy: np.ndarray) -> np.ndarray:
+    """(H, W) bool cells whose centre lies within the drone radius of band geometry.
+
+    Boxes: the exact distance from the centre to each box rectangle. Meshes: their occupancy dilated by the
+    cells whose square is within the radius.
+    """
+    near = np.zeros(frame.shape, bool)
+    c, origin, r = frame.cell_size_m, frame.origin_xy, float(cfg.drone_radius_m)
+    cx, cy = frame.centres_x, frame.centres_y
+    lo, hi = box_minmax(geometry.boxes)
+    for k in _band_boxes(geometry, cfg.flight_height_m, cfg.height_band_m):
+        a0 = max(0, int(np.floor((lo[k, 0] - r - origin[0]) / c)))
+        a1 = min(frame.shape[0], int(np.ceil((hi[k, 0] + r - origin[0]) / c)) + 1)
+        b0 = max(0, int(np.floor((lo[k, 1] - r - origin[1]) / c)))
+        b1 = min(frame.shape[1], int(np.ceil((hi[k, 1] + r - origin[1]) / c)) + 1)
+        dx = np.maximum(np.maximum(lo[k, 0] - cx[a0:a1], 0), cx[a0:a1] - hi[k, 0])
+        dy = np.maximum(np.maximum(lo[k, 1] - cy[b0:b1], 0), cy[b0:b1] - hi[k, 1])
+        near[a0:a1, b0:b1] |= (dx[:, None] ** 2 + dy[None, :] ** 2) <= r * r
+    if mesh_occupancy.any():
+        near |= ndimage.binary_dilation(mesh_occupancy, structure=_disk_offsets(r / c))
+    return near
+
+
+def floor_support(geometry: SceneGeometry, frame: MapFrame, cfg: GroundTruthConfig, surfaces: SceneSurfaces,
+                  occupancy: np.ndarray) -> np.ndarray:
+    """``floor``: cells over an up-facing surface below the band (see the module doc)."""
+    low = float(cfg.flight_height_m - cfg.height_band_m)
+    floor = np.zeros(frame.shape, bool)
     kinds = np.asarray(list(geometry.box_kinds), dtype=object)
-    lo, hi = _box_minmax(geometry.boxes)
-    cx = origin[0] + (np.arange(shape[0]) + 0.5) * c
-    cy = origin[1] + (np.arange(shape[1]) + 0.5) * c
-    if len(lo):
-        band = (kinds != "floor") & (kinds != "ceiling") & (lo[:, 2] < h + b) & (hi[:, 2] > h - b)
-        for k in np.flatnonzero(band):
-            i0 = int(np.floor((lo[k, 0] - origin[0]) / c + 1e-6))
-            i1 = int(np.ceil((hi[k, 0] - origin[0]) / c - 1e-6))
-            j0 = int(np.floor((lo[k, 1] - origin[1]) / c + 1e-6))
-            j1 = int(np.ceil((hi[k, 1] - origin[1]) / c - 1e-6))
-            occ[max(i0, 0) : max(i1, i0 + 1), max(j0, 0) : max(j1, j0 + 1)] = True
-            # exact distance from cell centres to the rectangle
-            a0 = max(0, int(np.floor((lo[k, 0] - r - origin[0]) / c)))
-            a1 = min(shape[0], int(np.ceil((hi[k, 0] + r - origin[0]) / c)) + 1)
-            b0 = max(0, int(np.floor((lo[k, 1] - r - origin[1]) / c)))
-            b1 = min(shape[1], int(np.ceil((hi[k, 1] + r - origin[1]) / c)) + 1)
-            dx = np.maximum(np.maximum(lo[k, 0] - cx[a0:a1], 0), cx[a0:a1] - hi[k, 0])
-            dy = np.maximum(np.maximum(lo[k, 1] - cy[b0:b1], 0), cy[b0:b1] - hi[k, 1])
-            near[a0:a1, b0:b1] |= (dx[:, None] ** 2 + dy[None, :] ** 2) <= r * r
-        roof = kinds == "ceiling"
-        if not roof.any():
-            roof = kinds == "floor"
-        for k in np.flatnonzero(roof):
-            i0 = max(0, int(np.ceil((lo[k, 0] - origin[0]) / c - 0.5)))
-            i1 = min(shape[0], int(np.floor((hi[k, 0] - origin[0]) / c - 0.5)) + 1)
-            j0 = max(0, int(np.ceil((lo[k, 1] - origin[1]) / c - 0.5)))
-            j1 = min(shape[1], int(np.floor((hi[k, 1] - origin[1]) / c - 0.5)) + 1)
-            inside[i0:i1, j0:j1] = True
-    mesh = None
-    if geometry.mesh_path:
-        if surfaces is None:
-            surfaces = _Surfaces(geometry, cfg)
-        mesh = surfaces
-    if mesh is not None and len(mesh.F):
-        mocc = _mesh_band_occupancy(mesh.V, mesh.F, origin, shape, c, h, b)
-        # inside from dense samples above and below the band
-        rng = np.random.default_rng(cfg.seed + 7)
-        n_inside = int(min(4_000_000, 16 * mesh.t_area.sum() / c**2)) + 1
-        P = np.concatenate([mesh._mesh_random(n_inside, rng), mesh.V])
-        ij = np.floor((P[:, :2] - origin) / c).astype(np.int64)
-        ok = (ij[:, 0] >= 0) & (ij[:, 1] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] < shape[1])
-        above = np.zeros(shape, bool)
-        below = np.zeros(shape, bool)
-        up = ok & (P[:, 2] > h + b)
-        dn = ok & (P[:, 2] < h - b)
-        above[ij[up, 0], ij[up, 1]] = True
-        below[ij[dn, 0], ij[dn, 1]] = True
-        # close sampling gaps of single cells
-        above = ndimage.binary_closing(above, structure=np.ones((3, 3)), border_value=0) | above
-        below = ndimage.binary_closing(below, structure=np.ones((3, 3)), border_value=0) | below
-        m_inside = above & below
-        free = ~mocc
-        lab, n = ndimage.label(free)
-        border = np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
-        border = border[border > 0]
-        enclosed = free & ~np.isin(lab, border)
-        if m_inside.sum() < 0.5 * below.sum():
-            m_inside = below & (enclosed | mocc)
-        # solid fill: small enclosed free pockets
-        if n:
-            sizes = np.bincount(lab.ravel(), minlength=n + 1)
-            small = sizes * c * c < cfg.solid_fill_max_area_m2
-            small[0] = False
-            small[border] = False
-            mocc |= small[lab]
-        occ |= mocc
-        inside |= m_inside
-        near |= ndimage.binary_dilation(mocc, structure=_disk_offsets(r / c))
-    free_in = inside & ~occ
-    has_free_nbr = np.zeros(shape, bool)
-    for (dx, dy) in _N4:
-        has_free_nbr |= _shift(free_in, dx, dy)
-    layout = occ & has_free_nbr
-    # GLEAM reference: hole fill (all 4 neighbours occupied), then interior removal (all 8 neighbours occupied)
-    all4 = np.ones(shape, bool)
-    for (dx, dy) in _N4:
-        all4 &= _shift(occ, dx, dy)
-    filled = occ | all4
-    all8 = np.ones(shape, bool)
-    for (dx, dy) in _N8:
-        all8 &= _shift(filled, dx, dy)
-    layout_ref = filled & ~all8
-    navigable = inside & ~occ & ~near
-    # one-cell non-navigable margin
-    navigable[0, :] = navigable[-1, :] = navigable[:, 0] = navigable[:, -1] = False
-    main = largest_component(navigable)
-    if navigable.any():
-        edt = ndimage.distance_transform_edt(navigable)
-        start = navigable & ((edt - 0.5) * c >= cfg.start_margin_m - 1e-9) & main
-    else:
-        start = np.zeros(shape, bool)
+    lo, hi = box_minmax(geometry.boxes)
+    for k in np.flatnonzero((hi[:, 2] <= low) & (kinds != "ceiling")) if len(lo) else []:
+        floor[frame.centre_cells_of_rect(lo[k, 0], lo[k, 1], hi[k, 0], hi[k, 1])] = True
+    if len(surfaces.F):
+        tri = surfaces.V[surfaces.F]
+        n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        # |n_z|: scans and CAD exports often have floors whose normals point down.
+        level = np.abs(n[:, 2]) > 0.5 * np.maximum(np.linalg.norm(n, axis=1), 1e-30)
+        under = level & (tri[:, :, 2].max(1) < low) & (surfaces.t_area > 0)
+        if under.any():
+            area = float(surfaces.t_area[under].sum())
+            count = int(min(4_000_000, 16 * area / frame.cell_size_m ** 2)) + 1
+            rng = np.random.default_rng(cfg.seed + 7)
+            points, _ = surfaces.mesh_random_with_faces(count, rng, weights=under.astype(np.float64))
+            marks = frame.mark(np.concatenate([points[:, :2], tri[under].reshape(-1, 3)[:, :2]]))
+            floor |= marks | ndimage.binary_closing(marks, structure=np.ones((3, 3)), border_value=0)
+    if not floor.any():
+        # Nothing to stand on below the band (a shell of walls): the enclosed free space stands in for it.
+        labels, border, _ = _border_connected(~occupancy)
+        floor = (labels > 0) & ~np.isin(labels, border)
+    return floor
+
+
+def drone_centre_space(floor: np.ndarray, occupancy: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """``drone_space``: where the drone's centre may be, with a one-cell margin at the grid border."""
+    space = floor & ~occupancy & ~near
+    space[0, :] = space[-1, :] = space[:, 0] = space[:, -1] = False
+    return space
+
+
+def navigable_space(drone_space: np.ndarray, frame: MapFrame, cfg: GroundTruthConfig) -> np.ndarray:
+    """``navigable``: the component of ``drone_space`` the drone flies in (largest, or the user's choice)."""
+    space = drone_space.copy()
+    if cfg.interior_region_xy is not None:
+        x0, y0, x1, y1 = (float(v) for v in cfg.interior_region_xy)
+        region = np.zeros_like(space)
+        region[frame.centre_cells_of_rect(min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))] = True
+        space &= region
+    if cfg.interior_point_xy is None:
+        return largest_component(space)
+    labels, _ = ndimage.label(space)
+    i, j = np.floor((np.asarray(cfg.interior_point_xy, np.float64)[:2] - frame.origin_xy) / frame.cell_size_m)
+    inside_grid = 0 <= i < frame.shape[0] and 0 <= j < frame.shape[1]
+    label = labels[int(i), int(j)] if inside_grid else 0
+    if label == 0:
+        raise ValueError(f"interior_point_xy={tuple(cfg.interior_point_xy)} is not in the drone's free space (it "
+                         f"must lie over the floor, {cfg.drone_radius_m} m from obstacles at {cfg.flight_height_m} m); "
+                         "move the point or leave it unset")
+    return labels == label
+
+
+def reachable_free_space(navigable: np.ndarray, occupancy: np.ndarray, frame: MapFrame,
+                         cfg: GroundTruthConfig) -> np.ndarray:
+    """``reachable_free``: free cells the drone's disc covers from some navigable centre."""
+    if not navigable.any():
+        return np.zeros_like(navigable)
+    grown = ndimage.binary_dilation(navigable, structure=_disk_offsets(cfg.drone_radius_m / frame.cell_size_m))
+    return grown & ~occupancy
+
+
+def interior(floor: np.ndarray, occupancy: np.ndarray, navigable: np.ndarray) -> np.ndarray:
+    """``inside``: free cells over the floor in the components holding the navigable space."""
+    labels, _ = ndimage.label(floor & ~occupancy)
+    held = np.unique(labels[navigable])
+    return np.isin(labels, held[held > 0])
+
+
+def observable_layout(occupancy: np.ndarray, reachable_free: np.ndarray) -> np.ndarray:
+    """``layout``: occupied cells with a 4-neighbour the drone can reach."""
+    return occupancy & _any_neighbour(reachable_free, _N4)
+
+
+def reference_layout(occupancy: np.ndarray) -> np.ndarray:
+    """``layout_reference``: GLEAM's hole fill (all 4 neighbours occupied), then interior removal (all 8)."""
+    filled = occupancy | _all_neighbours(occupancy, _N4)
+    return filled & ~_all_neighbours(filled, _N8)
+
+
+def start_area(navigable: np.ndarray, frame: MapFrame, cfg: GroundTruthConfig) -> np.ndarray:
+    """``start_area``: navigable cells at least ``start_margin_m`` deep into the navigable space."""
+    if not navigable.any():
+        return np.zeros_like(navigable)
+    depth_m = (ndimage.distance_transform_edt(navigable) - 0.5) * frame.cell_size_m
+    return navigable & (depth_m >= cfg.start_margin_m - 1e-9)
+
+
+def compute_maps_2d(geometry: SceneGeometry, config: Optional[GroundTruthConfig] = None,
+                    surfaces: Optional[SceneSurfaces] = None) -> dict:
+    """All 2D maps of the module doc (fast; what connectivity tests need).
+
+    Keys: origin_xy, occupancy, floor, inside, navigable, reachable_free, layout, layout_reference, start_area.
+    """
+    cfg = config or GroundTruthConfig()
+    frame = MapFrame.around(geometry.bounds, cfg.cell_size_m)
+    surfaces = surfaces if surfaces is not None else SceneSurfaces(geometry, cfg)
+    mesh_occupancy = mesh_band_occupancy(surfaces, frame, cfg)
+    occupancy = box_band_occupancy(geometry, frame, cfg) | mesh_occupancy
+    floor = floor_support(geometry, frame, cfg, surfaces, occupancy)
+    near = obstacle_proximity(geometry, frame, cfg, mesh_occupancy)
+    navigable = navigable_space(drone_centre_space(floor, occupancy, near), frame, cfg)
+    reachable = reachable_free_space(navigable, occupancy, frame, cfg)
     return {
-        "origin_xy": origin.astype(np.float32),
-        "occupancy": occ,
-        "inside": inside,
-        "layout": layout,
-        "layout_reference": layout_ref,
+        "origin_xy": frame.origin_xy.astype(np.float32),
+        "occupancy": occupancy,
+        "floor": floor,
+        "inside": interior(floor, occupancy, navigable),
         "navigable": navigable,
-        "start_area": start,
+        "reachable_free": reachable,
+        "layout": observable_layout(occupancy, reachable),
+        "layout_reference": reference_layout(occupancy),
+        "start_area": start_area(navigable, frame, cfg),
     }
 
 
@@ -572,7 +495,7 @@ def surface_voxels_from_points(P: np.ndarray, origin, vs, shape) -> np.ndarray:
 
 def compute_ground_truth(geometry: SceneGeometry, config: Optional[GroundTruthConfig] = None) -> SceneGroundTruth:
     cfg = config or GroundTruthConfig()
-    surfaces = _Surfaces(geometry, cfg)
+    surfaces = SceneSurfaces(geometry, cfg)
     maps = compute_maps_2d(geometry, cfg, surfaces=surfaces)
     rng = np.random.default_rng(cfg.seed)
     pts = surfaces.random_points(int(cfg.num_surface_points), rng)

@@ -261,8 +261,8 @@ def load_mesh_folder(folder: Union[str, Path], gt_config=None, cache_dir=None, *
         try:
             scene = src.load(gt_config=gt_config, cache_dir=cache_dir)
             if not scene.ground_truth.navigable.any():
-                raise _err(src.path, "no navigable area at flight height (no enclosed free space under a ceiling)",
-                           "check up_axis/units, or that the mesh has a floor and a ceiling")
+                raise _err(src.path, "no navigable area at flight height (no free space over a floor)",
+                           "check up_axis/units, or that the mesh has a floor with room to fly above it")
             scenes.append(scene)
         except (MeshSceneError, ValueError, OSError) as e:
             warnings.warn(f"skipping scene {src.name}: {e}", stacklevel=2)

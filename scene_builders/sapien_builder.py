@@ -5,6 +5,10 @@ pattern: envs are grouped by scene, and each scene is built once with ``set_scen
 group. Box scenes are merged into one triangle mesh per surface kind (a few draw calls instead of
 hundreds) and written under a content-hashed file name, because SAPIEN caches meshes by file name.
 The scene needs no collision shapes: collisions are checked against the ground-truth maps.
+
+Mesh files are rendered double-sided: SAPIEN culls back faces, and scans and CAD exports often have normals
+that face out of the rooms (a box room exported as a solid renders empty from inside). Each mesh file gets a
+cached copy holding every triangle in both windings, on its own vertices so that shading normals stay sound.
 """
 
 from __future__ import annotations
@@ -40,16 +44,39 @@ def boxes_to_trimesh(boxes: np.ndarray) -> trimesh.Trimesh:
     return trimesh.Trimesh(verts.reshape(-1, 3), faces.reshape(-1, 3), process=False)
 
 
+def double_sided(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """``mesh`` plus a reversed copy of every triangle on duplicated vertices (colours kept)."""
+    vertices = np.asarray(mesh.vertices)
+    faces = np.asarray(mesh.faces)
+    out = trimesh.Trimesh(np.concatenate([vertices, vertices]),
+                          np.concatenate([faces, faces[:, ::-1] + len(vertices)]), process=False)
+    if mesh.visual.kind == "vertex":
+        out.visual.vertex_colors = np.concatenate([mesh.visual.vertex_colors] * 2)
+    elif mesh.visual.kind == "face":
+        out.visual.face_colors = np.concatenate([mesh.visual.face_colors] * 2)
+    return out
+
+
+def double_sided_file(path: str, mesh_dir: Path) -> str:
+    """A cached double-sided copy of the mesh file ``path`` (named by its content, as SAPIEN caches by name)."""
+    digest = hashlib.sha1(Path(path).read_bytes()).hexdigest()[:16]
+    out = mesh_dir / f"{Path(path).stem}-2sided-{digest}.ply"
+    if not out.exists():
+        with atomic_path(out) as tmp:
+            double_sided(trimesh.load(path, force="mesh", process=False)).export(tmp, file_type="ply")
+    return str(out)
+
+
 def visual_mesh_files(geometry: SceneGeometry, cache_dir: Path | None = None) -> list[tuple[str, str]]:
-    """(kind, file) pairs to load for a scene, writing merged box meshes on first use."""
+    """(kind, file) pairs to load for a scene, writing merged box meshes and double-sided meshes on first use."""
     files: list[tuple[str, str]] = []
+    mesh_dir = (cache_dir or default_cache_dir()) / "meshes"
     if geometry.mesh_path is not None:
-        files.append(("mesh", str(geometry.mesh_path)))
+        files.append(("mesh", double_sided_file(str(geometry.mesh_path), mesh_dir)))
     if geometry.ceiling_mesh_path is not None:
-        files.append(("ceiling", str(geometry.ceiling_mesh_path)))
+        files.append(("ceiling", double_sided_file(str(geometry.ceiling_mesh_path), mesh_dir)))
     if len(geometry.boxes):
         kinds = np.asarray(geometry.box_kinds) if len(geometry.box_kinds) else np.full(len(geometry.boxes), "wall")
-        mesh_dir = (cache_dir or default_cache_dir()) / "meshes"
         for kind in sorted(set(kinds.tolist())):
             boxes = np.ascontiguousarray(geometry.boxes[kinds == kind], dtype=np.float32)
             digest = hashlib.sha1(boxes.tobytes()).hexdigest()[:16]

@@ -17,6 +17,7 @@ from gleam_ms.metrics import (
     chamfer_distance_batched,
     layout_coverage,
     layout_chamfer_distance,
+    near_cells,
     trajectory_length,
 )
 
@@ -32,6 +33,47 @@ def test_layout_coverage(device):
     assert layout_coverage(observed, layout).tolist() == [0.5, 0.0]
     with pytest.raises(ValueError):
         layout_coverage(observed[0], layout[0])
+
+
+def _tolerant_coverage_oracle(observed: np.ndarray, layout: np.ndarray, k: int) -> float:
+    """Scalar loops: a layout cell is covered when an observed cell lies within Chebyshev distance k."""
+    h, w = layout.shape
+    covered = total = 0
+    for i in range(h):
+        for j in range(w):
+            if not layout[i, j]:
+                continue
+            total += 1
+            covered += any(observed[a, b] for a in range(max(0, i - k), min(h, i + k + 1))
+                           for b in range(max(0, j - k), min(w, j + k + 1)))
+    return covered / total if total else 0.0
+
+
+@pytest.mark.parametrize("device", devices())
+def test_layout_coverage_tolerance(device):
+    # A wall face mapped one cell off: exact matching misses it, one cell of tolerance covers it.
+    layout = torch.zeros(1, 6, 8, dtype=torch.bool, device=device)
+    layout[0, 2, 1:7] = True
+    observed = torch.zeros_like(layout)
+    observed[0, 3, 1:7] = True  # the neighbouring row
+    observed[0, 0, 0] = True  # two cells from the layout: never within one cell
+    assert layout_coverage(observed, layout, tolerance_cells=0).item() == 0.0
+    assert layout_coverage(observed, layout, tolerance_cells=1).item() == 1.0
+    observed[0, 3, 4:7] = False
+    observed[0, 3, 3] = False
+    # cells (2, 1..3) have an observed cell within one cell (row 3, columns 1..2); (2, 4..6) do not
+    assert layout_coverage(observed, layout, tolerance_cells=1).item() == pytest.approx(3 / 6)
+    # diagonal neighbours count (8-neighbourhood): (2, 3) has (3, 2)
+    rng = np.random.default_rng(0)
+    for k in (0, 1, 2):
+        lay = rng.random((3, 17, 23)) < 0.3
+        obs = rng.random((3, 17, 23)) < 0.1
+        got = layout_coverage(torch.as_tensor(obs, device=device), torch.as_tensor(lay, device=device), tolerance_cells=k)
+        want = [_tolerant_coverage_oracle(obs[e], lay[e], k) for e in range(3)]
+        assert np.allclose(got.cpu().numpy(), want, atol=1e-6)
+    assert torch.equal(near_cells(observed, 0), observed)
+    with pytest.raises(ValueError, match="radius_cells"):
+        near_cells(observed, -1)
 
 
 @pytest.mark.parametrize("device", devices())

@@ -298,8 +298,14 @@ def run_episode(env, policy, start=START_A, budget=50, seed=0):
 @pytest.mark.render
 def test_fbe_reaches_the_far_room(env):
     xys, info, steps = run_episode(env, FrontierPolicy(), budget=20)
-    behind_partition = (xys[:, 0] > 7.6) & (xys[:, 1] < 3.4)
-    assert behind_partition.any(), f"FBE never got behind room B's partition: positions {xys.round(2).tolist()}"
+    past_partition = xys[:, 0] > 7.6
+    assert past_partition.any(), f"FBE never got past room B's partition: positions {xys.round(2).tolist()}"
+    # ... and saw behind it: the layout cells of the corner it hides are covered.
+    base = env.unwrapped
+    gt = base._env_ground_truths[0]
+    centres = gt.cell_centre(np.argwhere(gt.layout))
+    hidden = np.argwhere(gt.layout)[(centres[:, 0] > 7.6) & (centres[:, 1] < 3.4)]
+    assert len(hidden) > 20 and base.covered[0].cpu().numpy()[hidden[:, 0], hidden[:, 1]].all()
     assert not bool(info["collision"][0])
     assert float(info["coverage"][0]) > 0.9
 

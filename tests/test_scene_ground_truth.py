@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import torch
 import pytest
 
 from gleam_ms.scene import SceneGeometry
@@ -136,3 +137,20 @@ def test_mesh_scene_matches_boxes(tmp_path):
     assert msh["occupancy"][i0, j0]
     gtm = compute_ground_truth(gm, GroundTruthConfig(num_surface_points=5000, voxel_resolution=32))
     assert len(gtm.surface_points) == 5000 and len(gtm.surface_voxels) > 0
+
+
+def test_heterogeneous_batch_pads_collision_not_free():
+    """A smaller scene in a batch with a larger one: the padding is collision, never free space."""
+    from gleam_ms.scene_builders.procedural import generate_apartment
+    from gleam_ms.scene_tensors import stack_ground_truth
+
+    small, large = generate_apartment("4-room", 3), generate_apartment("12-room", 3)
+    gts = [compute_ground_truth(g, GroundTruthConfig(num_surface_points=1000, voxel_resolution=16))
+           for g in (small, large)]
+    assert gts[0].shape[0] < gts[1].shape[0] or gts[0].shape[1] < gts[1].shape[1]
+    batch = stack_ground_truth(gts, coverage_protocol="layout", drone_radius_m=0.1, device="cpu",
+                               geometries=[small, large])
+    h, w = gts[0].shape
+    pad = torch.ones(batch.shape, dtype=torch.bool)
+    pad[:h, :w] = False
+    assert batch.collision[0][pad].all() and not batch.layout[0][pad].any()

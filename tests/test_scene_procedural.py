@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, compute_maps_2d, largest_component
+from gleam_ms.scene_builders.ground_truth import (GroundTruthConfig, MapFrame, compute_maps_2d, drone_centre_space,
+                                                  obstacle_proximity)
 from gleam_ms.scene_builders.procedural import PROGRAM_NUM_ROOMS, PROGRAMS, generate_apartment
 
 N_HOUSES = 50
@@ -59,14 +60,17 @@ def test_houses_connected_closed_and_sized(program):
         assert (furn_top > 1.6).any() and (furn_top < 1.4).any()  # some reach flight height, some stay below
 
         m = compute_maps_2d(g, CFG)
-        nav = m["navigable"]
+        nav = m["navigable"]  # the main component of the drone's space
         assert not nav[0].any() and not nav[-1].any() and not nav[:, 0].any() and not nav[:, -1].any()
-        main = largest_component(nav)
-        # every room is reachable from every other at flight height: each room's navigable cells lie in the
+        frame = MapFrame.around(g.bounds, CFG.cell_size_m)
+        near = obstacle_proximity(g, frame, CFG, np.zeros(frame.shape, bool))
+        drone_space = drone_centre_space(m["floor"], m["occupancy"], near)
+        assert (nav <= drone_space).all()
+        # every room is reachable from every other at flight height: each room's drone space lies in the
         # single main component (a few pockets behind tall furniture are allowed)
         for room in meta["rooms"]:
             rm = _room_mask(room["rects"], m["origin_xy"], nav.shape, CFG.cell_size_m)
-            a, b = int((nav & rm).sum()), int((nav & rm & main).sum())
+            a, b = int((drone_space & rm).sum()), int((nav & rm).sum())
             assert b > 0 and b >= 0.85 * a, (program, seed, room["id"], room["type"], a, b)
         # closed exterior: free space connected to the grid border never reaches navigable space
         free = ~m["occupancy"]
@@ -75,7 +79,7 @@ def test_houses_connected_closed_and_sized(program):
         outside = np.isin(lab, border[border > 0])
         assert not (outside & nav).any(), (program, seed)
         assert m["start_area"].any()
-        nav_fracs.append(nav.sum() / m["inside"].sum())
+        nav_fracs.append(nav.sum() / m["floor"].sum())
     nav_fracs = np.array(nav_fracs)
     assert 0.6 < nav_fracs.min() and nav_fracs.max() < 0.92, nav_fracs
 

@@ -75,7 +75,9 @@ def test_import_geometry_and_maps(tmp_path):
     closed = compute_maps_2d(house_to_geometry(tiny_house(door=False), name="t2", asset_sizes=SIZES), CFG)
     from scipy import ndimage
 
-    assert ndimage.label(closed["navigable"])[1] == 2
+    # without the door the rooms are two components; only the larger one is navigable
+    assert ndimage.label(closed["floor"] & ~closed["occupancy"])[1] == 2
+    assert ndimage.label(closed["navigable"])[1] == 1 and closed["navigable"].sum() < 0.8 * nav.sum()
     # the tall shelf is an obstacle at flight height, the bed is not
     shelf_xy = np.array([7.6, 3.0]) - np.array([4.0, 3.0])  # centring offset of the footprint [0, 8] x [0, 6]
     i, j = np.floor((shelf_xy - m["origin_xy"]) / 0.1).astype(int)

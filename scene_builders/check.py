@@ -1,0 +1,189 @@
+"""Scene check for users: does a scene load, where can the drone fly, and can its coverage target be reached?
+
+``python -m gleam_ms.scene_builders.check SPEC [--json FILE] [--png FILE] [--spacing 1.0]``
+
+For each scene of ``SPEC`` (any scene spec the task accepts) it reports the bounds, the areas of ``inside``,
+``navigable`` and ``start_area`` (m^2), the number of layout cells, ``observable_share`` (the share of the
+naive outline, occupied cells next to any free cell over the floor, that the drone can see from where it can
+fly: the rest are outer faces, sealed pockets, gaps narrower than the drone) and ``oracle_coverage``.
+
+``oracle_coverage`` is the coverage of the map fused from depth rendered by the task itself at viewpoints
+spread over the whole navigable area: in every ``spacing`` x ``spacing`` block of the map that holds
+navigable cells, the navigable cell nearest the block centre (the four cameras already look along four
+headings). It is the upper bound a policy can reach, and a check that the ground truth agrees with the
+renderer: a scene whose oracle coverage is far below 1 has targets the cameras cannot see.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from gleam_ms.atomic import atomic_path
+from gleam_ms.scene_builders.catalog import resolve_scenes
+from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, compute_maps_2d
+
+__all__ = ["sweep_viewpoints", "oracle_coverage", "check_scene", "main"]
+
+
+def sweep_viewpoints(navigable: np.ndarray, cell_size_m: float, spacing_m: float = 1.0) -> np.ndarray:
+    """(N, 2) long cells: per ``spacing_m`` block holding navigable cells, the one nearest the block centre."""
+    block = max(1, int(round(spacing_m / cell_size_m)))
+    cells = np.argwhere(navigable)
+    if not len(cells):
+        return np.zeros((0, 2), np.int64)
+    keys = cells // block
+    centre = (keys + 0.5) * block - 0.5
+    distance = np.hypot(*(cells - centre).T)
+    # Sort by block, then by distance: the first row of each block is its viewpoint.
+    order = np.lexsort((distance, keys[:, 1], keys[:, 0]))
+    keys, cells = keys[order], cells[order]
+    first = np.ones(len(keys), bool)
+    first[1:] = np.any(keys[1:] != keys[:-1], axis=1)
+    return cells[first]
+
+
+def oracle_coverage(env, spacing_m: float = 1.0) -> dict:
+    """Sweep the viewpoints of env 0's scene with a reset ``GLEAM-Explore-v0`` env (num_envs=1).
+
+    Returns ``oracle_coverage`` (0..1), ``oracle_coverage_exact`` (tolerance 0), the number of viewpoints and
+    the (H, W) bool maps ``layout`` and ``covered``.
+    """
+    import torch
+
+    from gleam_ms.constants import OCCUPIED
+    from gleam_ms.metrics import layout_coverage
+
+    task = env.unwrapped
+    scene = task._scene(task.scene_idxs[0])
+    gt = scene.ground_truth
+    views = sweep_viewpoints(gt.navigable, gt.cell_size_m, spacing_m)
+    ever_occupied = torch.zeros(1, *task.gt.shape, dtype=torch.bool, device=task.device)
+    for cell in views:
+        xy = torch.as_tensor(gt.cell_centre(cell), dtype=torch.float32)[None]
+        task.observe_from(xy, torch.zeros(1))
+        ever_occupied |= task.map_state() == OCCUPIED
+    layout = task.gt.layout
+    return {
+        "oracle_coverage": float(task.coverage[0]),
+        "oracle_coverage_exact": float(layout_coverage(ever_occupied, layout, tolerance_cells=0)[0]),
+        "viewpoints": int(len(views)),
+        "layout": layout[0].cpu().numpy(),
+        "covered": task.covered[0].cpu().numpy(),
+    }
+
+
+def _observable_share(maps: dict) -> float:
+    from gleam_ms.scene_builders.ground_truth import observable_layout
+
+    naive = observable_layout(maps["occupancy"], maps["floor"] & ~maps["occupancy"])
+    return float(maps["layout"].sum() / max(int(naive.sum()), 1))
+
+
+def check_scene(source, env_kwargs: Optional[dict] = None, spacing_m: float = 1.0) -> dict:
+    """Load one scene source, report its maps and run the oracle sweep (see the module doc)."""
+    import gymnasium as gym
+
+    import gleam_ms  # noqa: F401  (registers the task)
+    from gleam_ms.registration import ENV_ID
+
+    kwargs = dict(camera_width=128, camera_height=128, obs_mode="none", render_backend="cpu")
+    kwargs.update(env_kwargs or {})
+    env = gym.make(ENV_ID, scenes=[source], num_envs=1, **kwargs)
+    try:
+        env.reset(seed=0)
+        task = env.unwrapped
+        scene = task._scene(task.scene_idxs[0])
+        cfg = task.gt_config
+        maps = compute_maps_2d(scene.geometry, cfg)
+        cell_area = cfg.cell_size_m ** 2
+        sweep = oracle_coverage(env, spacing_m)
+    finally:
+        env.close()
+    report = {
+        "name": scene.name,
+        "bounds": np.round(np.asarray(scene.geometry.bounds, np.float64), 3).tolist(),
+        "inside_m2": round(float(maps["inside"].sum() * cell_area), 2),
+        "navigable_m2": round(float(maps["navigable"].sum() * cell_area), 2),
+        "start_area_m2": round(float(maps["start_area"].sum() * cell_area), 2),
+        "layout_cells": int(maps["layout"].sum()),
+        "observable_share": round(_observable_share(maps), 4),
+        "oracle_coverage": round(sweep["oracle_coverage"], 4),
+        "oracle_coverage_exact": round(sweep["oracle_coverage_exact"], 4),
+        "viewpoints": sweep["viewpoints"],
+    }
+    return {"report": report, "maps": maps, "sweep": sweep, "cell_size_m": cfg.cell_size_m}
+
+
+def draw_check(result: dict, path: Path) -> None:
+    """Top-down PNG: navigable and start area, covered and missed layout cells, the sweep's viewpoints."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    maps, sweep = result["maps"], result["sweep"]
+    h, w = maps["occupancy"].shape
+    rgb = np.ones((h, w, 3))
+    rgb[maps["inside"]] = (0.93, 0.93, 0.88)
+    rgb[maps["navigable"]] = (0.80, 0.90, 0.80)
+    rgb[maps["start_area"]] = (0.65, 0.85, 0.65)
+    rgb[maps["occupancy"]] = (0.55, 0.55, 0.55)
+    layout, covered = sweep["layout"][:h, :w], sweep["covered"][:h, :w]
+    rgb[layout & covered] = (0.10, 0.35, 0.85)
+    rgb[layout & ~covered] = (0.90, 0.15, 0.10)
+    report = result["report"]
+    fig, ax = plt.subplots(figsize=(8, 8 * h / max(w, 1) + 0.6))
+    ax.imshow(rgb, origin="lower", interpolation="nearest")
+    views = sweep_viewpoints(maps["navigable"], result["cell_size_m"])
+    ax.plot(views[:, 1], views[:, 0], "k.", ms=3)
+    ax.set_title(f"{report['name']}: oracle coverage {report['oracle_coverage']:.3f}, "
+                 f"{report['layout_cells']} layout cells (red = missed)", fontsize=9)
+    ax.set_xlabel("j (+y)")
+    ax.set_ylabel("i (+x)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
+    plt.close(fig)
+
+
+def _png_path(base: Path, name: str, many: bool) -> Path:
+    return base.with_name(f"{base.stem}-{name}{base.suffix or '.png'}") if many else base
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m gleam_ms.scene_builders.check", description=__doc__.split("\n")[0])
+    parser.add_argument("spec", help="scene spec: 'procthor-4-room:test:2', a mesh file or folder, a ProcTHOR .json ...")
+    parser.add_argument("--json", type=Path, help="write the reports (a list, one per scene) to this file")
+    parser.add_argument("--png", type=Path, help="write a top-down picture (one per scene: NAME is appended)")
+    parser.add_argument("--spacing", type=float, default=1.0, help="distance between sweep viewpoints, metres")
+    parser.add_argument("--camera-size", type=int, default=128, help="depth image size of the sweep's cameras")
+    parser.add_argument("--max-scenes", type=int, default=None, help="check only the first N scenes")
+    parser.add_argument("--debug", action="store_true", help="show full tracebacks")
+    args = parser.parse_args(argv)
+    if args.spacing <= 0:
+        raise ValueError(f"--spacing must be > 0 metres, got {args.spacing}")
+    sources = resolve_scenes(args.spec)[: args.max_scenes]
+    reports = []
+    for source in sources:
+        result = check_scene(source, dict(camera_width=args.camera_size, camera_height=args.camera_size),
+                             spacing_m=args.spacing)
+        report = result["report"]
+        reports.append(report)
+        print(json.dumps(report))
+        if args.png:
+            draw_check(result, _png_path(args.png, report["name"], len(sources) > 1))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_path(args.json) as tmp:
+            Path(tmp).write_text(json.dumps(reports, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
