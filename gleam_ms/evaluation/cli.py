@@ -12,6 +12,7 @@ from gleam_ms.evaluation.result_files import _write_text_atomic
 from gleam_ms.evaluation.runner import evaluate
 from gleam_ms.evaluation.settings import EvalSettings
 from gleam_ms.evaluation.tables import compare_table
+from gleam_ms.ray_cluster import INSTALL_HINT, ray_installed
 
 DESCRIPTION = ("The benchmark evaluation: fixed shared start poses, "
                "per-episode metrics, result files, the paper's tables.")
@@ -30,6 +31,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--out", default=d.out, help="result folder")
     p.add_argument("--num-envs", type=int, default=d.num_envs, help="parallel envs (CPU: 1)")
+    p.add_argument("--workers", type=int, default=d.workers,
+                   help="worker processes, each with its own env taking whole scenes (Ray, the 'ray' extra, when > 1)")
+    p.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="run the workers on this Ray cluster (e.g. auto or HOST:PORT); default: a local, "
+                        "loopback-only Ray instance")
     p.add_argument("--device", choices=("auto", "cpu", "gpu"), default=d.device)
     p.add_argument("--starts", default=None, help="reuse the start poses of this starts.json")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/episodes.csv")
@@ -99,6 +105,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         return 0
     if args.policy is None:
         build_parser().error("--policy is required (random, vacuum, fbe or an SB3 .zip), unless --compare is given")
+    if (args.workers > 1 or args.ray_address) and not ray_installed():
+        print(INSTALL_HINT, file=sys.stderr)
+        return 2
     settings = EvalSettings(policy=args.policy, scenes=args.scenes, episodes_per_scene=args.episodes_per_scene,
                             budget=args.budget, max_scenes=args.max_scenes, seed=args.seed, out=args.out,
                             num_envs=args.num_envs, starts=args.starts, resume=args.resume,
@@ -106,7 +115,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             depth_noise=args.depth_noise, stagnation=args.stagnation,
                             control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
                             config=_parse_overrides(args.set), progress=not args.no_progress,
-                            skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic)
+                            skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic,
+                            workers=args.workers, ray_address=args.ray_address)
     summary = evaluate(settings)
     print((Path(settings.out) / "table.md").read_text())
     if summary.get("failed_scenes"):

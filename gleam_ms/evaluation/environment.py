@@ -66,13 +66,10 @@ def _make_env_skipping_broken(settings: EvalSettings, sources: Sequence[Any], fa
     try:
         return make_eval_env(settings, scenes=pool), pool
     except Exception as error:
-        from gleam_ms.scene_builders.ground_truth import GroundTruthConfig
-
         from gleam_ms.config import ExploreConfig
+        from gleam_ms.scene_builders.cache import env_ground_truth_config
 
-        cfg = ExploreConfig.from_kwargs(settings.env_config(), {})
-        probe = GroundTruthConfig(cell_size_m=cfg.map_cell_size_m, flight_height_m=cfg.flight_height_m,
-                                  drone_radius_m=cfg.drone_radius_m, start_margin_m=cfg.start_margin_m)  # the env's
+        probe = env_ground_truth_config(ExploreConfig.from_kwargs(settings.env_config(), {}))  # the env's
         bad = _find_failing_scenes(probe, range(len(pool)), pool, failed, error)
         if not bad:
             raise

@@ -55,6 +55,12 @@ class EvalSettings:
     skip_failed_episodes: bool = True
     """An episode whose env step raises is reported (stderr, ``summary.json["failed_episodes"]``) and left
     out instead of ending the run; ``--resume`` retries it. False: the exception propagates."""
+    workers: int = 1
+    """Worker processes, each with its own env, taking whole scenes (Ray, the ``ray`` extra, when > 1 or with
+    ``ray_address``). Not part of the protocol: per-episode results are the same for every value."""
+    ray_address: Optional[str] = None
+    """An existing Ray cluster to run the workers on (``ray.init(address=...)``); None: a local, loopback-only
+    Ray instance when ``workers > 1``."""
 
     def validate(self) -> None:
         if self.episodes_per_scene < 1:
@@ -65,12 +71,18 @@ class EvalSettings:
             raise ValueError(f"max_scenes must be >= 1, got {self.max_scenes}")
         if self.num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
         if self.pose_noise < 0 or self.depth_noise < 0:
             raise ValueError("noise standard deviations must be >= 0")
         if self.pose_noise_mode not in ("cumulative", "per-step"):
             raise ValueError(f"pose_noise_mode must be 'cumulative' or 'per-step', got {self.pose_noise_mode!r}")
         if self.device not in ("auto", "cpu", "gpu"):
             raise ValueError(f"device must be 'auto', 'cpu' or 'gpu', got {self.device!r}")
+
+    def uses_ray(self) -> bool:
+        """Whether the episodes run in Ray workers (else in this process, with no Ray involved)."""
+        return self.workers > 1 or self.ray_address is not None
 
     def resolved_device(self) -> str:
         if self.device == "auto":

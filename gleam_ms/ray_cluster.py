@@ -1,0 +1,80 @@
+"""Ray for the parallel commands (``--workers N``): a loopback-only local instance, or joining a cluster.
+
+Ray is the optional extra ``pip install 'gleam-ms[ray]'``; nothing here imports it before it is asked for.
+
+A plain ``ray.init()`` on Linux binds its GCS, raylet and workers to the machine's network address and listens
+on all interfaces (even ``_node_ip_address="127.0.0.1"`` is replaced by that address). With
+``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` in the environment *before ray is imported*, Ray takes the node address
+as 127.0.0.1 and every process stays on loopback. :func:`connect` sets it (and turns usage stats off) for a local
+instance, starts Ray without its dashboard, and checks the node address it got.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import ipaddress
+import os
+from types import ModuleType
+from typing import Optional
+
+INSTALL_HINT = "--workers > 1 and --ray-address run on Ray, which is not installed: pip install 'gleam-ms[ray]'"
+"""The one line printed when Ray is asked for and missing."""
+
+LOCAL_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
+"""Environment of a local instance: node address 127.0.0.1, no usage statistics sent."""
+
+
+class RayNotInstalled(ImportError):
+    """Ray was asked for (``workers > 1`` or a cluster address) but the ``ray`` extra is not installed."""
+
+    def __init__(self) -> None:
+        super().__init__(INSTALL_HINT)
+
+
+def ray_installed() -> bool:
+    return importlib.util.find_spec("ray") is not None
+
+
+def is_loopback(address: str) -> bool:
+    """Whether an IP address (IPv4, IPv6 or IPv4-mapped IPv6) is a loopback address."""
+    ip = ipaddress.ip_address(address.split("%", 1)[0])
+    mapped = getattr(ip, "ipv4_mapped", None)
+    return (mapped or ip).is_loopback
+
+
+def connect(address: Optional[str], num_cpus: int) -> tuple[ModuleType, bool]:
+    """Ray, ready to take actors: joined to the cluster at ``address``, or a local loopback-only instance.
+
+    An instance this process already started (``ray.is_initialized()``) is used as it is.
+
+    Args:
+        address: a cluster address for ``ray.init(address=...)`` ("auto", "HOST:PORT", "ray://HOST:PORT"), or
+            None for a local instance.
+        num_cpus: CPUs a local instance offers (one per worker: each worker actor asks for one).
+
+    Returns:
+        The ``ray`` module and whether this call started it (then the caller shuts it down).
+
+    Raises:
+        RayNotInstalled: the extra is missing.
+        RuntimeError: a local instance did not come up on loopback (ray was imported before this call
+            with the cluster mode on).
+    """
+    if not ray_installed():
+        raise RayNotInstalled()
+    if address is None:
+        os.environ.update(LOCAL_ENV)  # read when ray is imported, and inherited by its processes
+    import ray
+
+    if ray.is_initialized():
+        return ray, False
+    if address is not None:
+        ray.init(address=address, log_to_driver=True)
+        return ray, True
+    ray.init(num_cpus=num_cpus, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=True)
+    node_ips = [n["NodeManagerAddress"] for n in ray.nodes()]
+    if not all(is_loopback(ip) for ip in node_ips):
+        ray.shutdown()
+        raise RuntimeError(f"the local Ray instance came up on {node_ips}, not on loopback: ray was imported before "
+                           "gleam_ms started it; set RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 in the environment first")
+    return ray, True
