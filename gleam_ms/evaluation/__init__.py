@@ -9,7 +9,9 @@
 * ``summary`` -- means and std per metric, overall and per scene group (``summary.json``).
 * ``tables`` -- the paper-layout Markdown tables (``table.md``, ``--compare``).
 * ``machine`` -- the machine description recorded with the results.
-* ``runner`` -- :func:`evaluate`, the loop that ties them together.
+* ``episode_runner`` -- one batch of episodes on one env: scene builds, start poses, seeds, rows.
+* ``workers`` -- the Ray workers of ``--workers N`` and the driver loop that hands them whole scenes.
+* ``runner`` -- :func:`evaluate`: resume, the in-process loop or the workers, the one result writer.
 * ``cli`` -- ``python -m gleam_ms.evaluate``'s flags and ``main``.
 
 Nothing is imported here, so ``import gleam_ms.evaluation.<module>`` loads only what that module needs.
