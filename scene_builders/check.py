@@ -25,6 +25,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from gleam_ms.atomic import atomic_path
+from gleam_ms.cli_errors import run_cli
 from gleam_ms.scene_builders.catalog import resolve_scenes
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, compute_maps_2d
 
@@ -186,4 +187,4 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_cli(main))
