@@ -1,11 +1,21 @@
-"""A one-line description of the machine and software versions, recorded with the results."""
+"""What a result was computed on: a one-line description of the machine and software versions, and the code
+version (git commit, uncommitted changes) recorded with the results."""
 
 from __future__ import annotations
 
 import os
 import platform
+import subprocess
+from pathlib import Path
+from typing import Optional
 
 import torch
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+"""The checkout this package was imported from (the git work tree when it is one)."""
+
+CODE_PATHS = ("gleam_ms", "tasks", "scene_builders", "configs", "pyproject.toml")
+"""The tracked paths whose uncommitted edits change results; docs, tests and other files don't count as dirty."""
 
 
 def machine_description() -> str:
@@ -21,3 +31,39 @@ def machine_description() -> str:
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
     return (f"{cpu}, {os.cpu_count()} logical cores, {gpu}, torch {torch.__version__}, "
             f"python {platform.python_version()}")
+
+
+def _git(*args: str) -> Optional[str]:
+    """Output of ``git args`` in :data:`REPO_ROOT`, or None without git or outside a work tree."""
+    try:
+        done = subprocess.run(["git", "-C", str(REPO_ROOT), *args], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+def read_code_version() -> dict:
+    """The code version of the checkout now.
+
+    Returns ``{"git_commit": sha or None, "git_commit_date": "YYYY-MM-DD" or None, "git_dirty": bool or None,
+    "git_dirty_files": [path, ...]}``: ``git_dirty`` is true when tracked files under :data:`CODE_PATHS` differ
+    from the commit (an installed package outside a git work tree gives Nones).
+    """
+    commit = _git("rev-parse", "HEAD")
+    if commit is None:
+        return {"git_commit": None, "git_commit_date": None, "git_dirty": None, "git_dirty_files": []}
+    changed = _git("diff", "--name-only", "HEAD", "--", *CODE_PATHS) or ""  # staged or not
+    dirty_files = sorted(changed.splitlines())
+    return {"git_commit": commit, "git_commit_date": _git("show", "-s", "--format=%cs", commit),
+            "git_dirty": bool(dirty_files), "git_dirty_files": dirty_files}
+
+
+_AT_IMPORT = read_code_version()
+# Read once when the evaluator is imported: the modules in memory are those of this moment, and the shared work
+# tree may move on (commits, edits) during an hour-long run.
+
+
+def code_version() -> dict:
+    """The code version this process runs (read when this module was first imported): see
+    :func:`read_code_version`."""
+    return dict(_AT_IMPORT, git_dirty_files=list(_AT_IMPORT["git_dirty_files"]))

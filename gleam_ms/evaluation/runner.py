@@ -11,7 +11,7 @@ from typing import Any
 
 from gleam_ms.evaluation.environment import _check_env_matches, _make_env_skipping_broken
 from gleam_ms.evaluation.episode_runner import BatchOutcome, EpisodeRunner, EvalEpisode
-from gleam_ms.evaluation.machine import machine_description
+from gleam_ms.evaluation.machine import code_version, machine_description
 from gleam_ms.evaluation.result_files import (EPISODE_FIELDS, _AppendCsv, _format_number, _rewrite_clean,
                                               _write_json_atomic, _write_text_atomic, read_curves, read_episodes)
 from gleam_ms.evaluation.settings import _PROTOCOL_ADDED_LATER, EvalSettings
@@ -223,7 +223,7 @@ class _ResultSink:
                        settings=settings.describe(), failed_scenes=self.failed_scenes,
                        failed_episodes=self.failed_episodes, machine=self.machine,
                        scenes_requested=self.scenes_requested,
-                       complete=self.remaining <= 0 and not self.failed_episodes)
+                       complete=self.remaining <= 0 and not self.failed_episodes, **code_version())
         _write_json_atomic(self.out / "summary.json", summary)
         if rows:
             label = _policy_label(settings.policy, settings.stochastic)
