@@ -56,7 +56,7 @@ def main() -> int:
             timings.append(run(n, args, out))
             outputs.append(results(out))
         episodes = len(outputs[0][0])
-        print(f"\n| workers | wall s | episodes/s | time / first run |\n|---:|---:|---:|---:|")
+        print("\n| workers | wall s | episodes/s | time / first run |\n|---:|---:|---:|---:|")
         for n, t in zip(args.workers, timings):
             print(f"| {n} | {t:.1f} | {episodes / t:.3f} | {t / timings[0]:.2f} |")
     same = all(o == outputs[0] for o in outputs[1:])
