@@ -77,6 +77,16 @@ class ExploreConfig:
     """If set (the paper uses 10): end the episode when coverage gained over that many keyframes
     is below ``stagnation_min_gain``. Off by default, as in the reference evaluation."""
     stagnation_min_gain: float = 0.01
+    stagnation_min_keyframes: Optional[int] = None
+    """Moves before the stagnation rule applies (None: ``stagnation_keyframes``). The reference code's
+    training rule compares 9 keyframes and starts at move 11."""
+    success_strictly_above: bool = False
+    """Success needs coverage > ``success_coverage`` instead of >= (the reference code: CR > 0.98)."""
+    goal_viability: str = "stay"
+    """What a rejected goal does. "stay": the agent stays, gets ``collision_penalty``, the episode goes on;
+    "terminate": the same, and the episode ends (the paper's goal-viability termination); "reference": a goal
+    on a known obstacle is a free stay, any other rejected goal ends the episode with the penalty (the
+    reference code: stay silently, or an unreachable target counts as a collision)."""
     coverage_protocol: str = "layout"
     """"layout": observable obstacle outline at flight height (default); "reference": the GLEAM
     code's hollow layout map, for comparison with published numbers."""
@@ -84,18 +94,43 @@ class ExploreConfig:
     """A layout cell counts as covered when a cell observed as occupied lies within this distance
     (Chebyshev, in whole cells: 0.1 m = the 8-neighbourhood at 0.1 m cells). 0 is the reference
     code's exact matching. Wall faces off the cell grid are often mapped into the neighbouring cell."""
+    coverage_target: str = "layout"
+    """The coverage of ``info["coverage"]``, the reward, success and stagnation: "layout" (2D layout cells,
+    ``coverage_protocol``) or "surface" (ground-truth surface voxels, ``info["coverage_3d"]``: the paper's
+    3D points)."""
+
+    # --- counting (what the metrics count) ------------------------------------------------------
+    count_start_keyframe: bool = False
+    """The start observation is keyframe 1: ``info["keyframes"]`` counts it, a budget of B keyframes is
+    B - 1 moves (``gleam_ms.protocol.episode_steps``) and AUC averages coverage from the start (paper,
+    reference). False: keyframes are moves, the start observation is free."""
+    auc_definition: str = "budget"
+    """"budget": mean coverage over the budget's keyframes, held after the episode ends; "reference": the
+    same with a colliding step's coverage gain dropped (the reference code's AUC)."""
+    trajectory_length_mode: str = "path"
+    """``info["trajectory_length"]``: "path" = length of the flown (planned) paths; "straight" = sum of the
+    straight-line distances between keyframe poses (the reference code)."""
 
     # --- scenes and starts ---------------------------------------------------------------------
     scene_update_prob: float = 1.0
     """Paper's p: probability that a reset (on CPU) loads another scene from the pool."""
     start_margin_m: float = 0.3
     """Random starts keep this distance from obstacles (on top of the drone radius)."""
+    interior_point_xy: Optional[tuple] = None
+    """For odd scenes: (x, y) in the scene's frame; the navigable space is the component holding it
+    (default: the largest). Applies to every scene of the pool."""
+    interior_region_xy: Optional[tuple] = None
+    """For odd scenes: (x0, y0, x1, y1) in the scene's frame; only this rectangle is navigable."""
 
     # --- sensor noise (evaluation of robustness) ---------------------------------------------
     depth_noise_std_m: float = 0.0
     pose_noise_std_m: float = 0.0
     pose_noise_mode: str = "cumulative"
-    """"cumulative" (drift that persists) or "per-step" (fresh each keyframe)."""
+    """"cumulative" (the error is a random walk over the episode) or "per-step" (fresh each keyframe)."""
+    pose_noise_model: str = "belief-drift"
+    """Where the pose error goes. "belief-drift": the mapper fuses the images at a believed pose that is
+    off by the error (the drone flies where it means to). "actuation": the drone arrives off its goal by the
+    error and knows where it is (maps use the true pose; the extra flight is collision-checked)."""
 
     def __post_init__(self) -> None:
         self.validate()
@@ -125,6 +160,14 @@ class ExploreConfig:
             raise ValueError(f"coverage_tolerance_m must be >= 0 (0 = exact matching), got {self.coverage_tolerance_m}")
         if self.pose_noise_mode not in ("cumulative", "per-step"):
             raise ValueError(f"pose_noise_mode must be 'cumulative' or 'per-step', got {self.pose_noise_mode!r}")
+        choices = dict(pose_noise_model=("belief-drift", "actuation"), coverage_target=("layout", "surface"),
+                       auc_definition=("budget", "reference"), trajectory_length_mode=("path", "straight"),
+                       goal_viability=("stay", "terminate", "reference"))
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {list(allowed)}, got {getattr(self, name)!r}")
+        if self.stagnation_min_keyframes is not None and self.stagnation_min_keyframes < 1:
+            raise ValueError("stagnation_min_keyframes must be None or >= 1")
         if not 0.0 <= self.scene_update_prob <= 1.0:
             raise ValueError(f"scene_update_prob must be in [0, 1], got {self.scene_update_prob}")
         if self.depth_noise_std_m < 0 or self.pose_noise_std_m < 0:
@@ -151,8 +194,16 @@ class ExploreConfig:
     def from_kwargs(cls, config: "ExploreConfig | dict | None", kwargs: dict[str, Any]) -> "ExploreConfig":
         """Build a config from an optional base plus the keyword arguments that name config fields.
 
-        Matching keys are removed from ``kwargs`` (the rest goes to ManiSkill's BaseEnv).
+        Matching keys are removed from ``kwargs`` (the rest goes to ManiSkill's BaseEnv), and so is
+        ``protocol``: the name of a preset (:mod:`gleam_ms.protocol`) whose values come first; a ``config``
+        dict and single fields override them.
         """
+        from gleam_ms.protocol import protocol_env_values
+
+        protocol = kwargs.pop("protocol", None)
+        if protocol is not None and isinstance(config, ExploreConfig):
+            raise ValueError("pass either protocol=... or a complete ExploreConfig (which sets every field), not "
+                             "both; a config dict of overrides goes with a protocol")
         if config is None:
             base: dict[str, Any] = {}
         elif isinstance(config, ExploreConfig):
@@ -167,4 +218,6 @@ class ExploreConfig:
         for name in list(kwargs):
             if name in cls.field_names():
                 base[name] = kwargs.pop(name)
+        if protocol is not None:
+            base = {**protocol_env_values(protocol), **base}
         return cls(**base)

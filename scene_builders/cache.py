@@ -22,16 +22,9 @@ from typing import Iterator, Optional, Sequence
 
 from gleam_ms.config import ExploreConfig
 from gleam_ms.scene_builders.catalog import SceneSource, default_cache_dir, resolve_scenes
-from gleam_ms.scene_builders.ground_truth import GroundTruthConfig
+from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, env_ground_truth_config
 
 __all__ = ["env_ground_truth_config", "cache_scene", "fill_cache", "main"]
-
-
-def env_ground_truth_config(cfg: ExploreConfig) -> GroundTruthConfig:
-    """The ground-truth settings ``GLEAM-Explore-v0`` computes its scenes with, from its config."""
-    return GroundTruthConfig(cell_size_m=cfg.map_cell_size_m, flight_height_m=cfg.flight_height_m,
-                             drone_radius_m=cfg.drone_radius_m, height_band_m=cfg.height_band_m,
-                             start_margin_m=cfg.start_margin_m)
 
 
 def cache_scene(source: SceneSource, gt_config: GroundTruthConfig, cache_dir: Optional[str]) -> dict:

@@ -59,7 +59,7 @@ from scipy import ndimage
 from gleam_ms.scene import SceneGeometry, SceneGroundTruth
 from gleam_ms.scene_builders.surfaces import SceneSurfaces, box_minmax
 
-__all__ = ["GroundTruthConfig", "MapFrame", "compute_ground_truth", "compute_maps_2d", "config_hash", "GT_VERSION",
+__all__ = ["GroundTruthConfig", "MapFrame", "env_ground_truth_config", "compute_ground_truth", "compute_maps_2d", "config_hash", "GT_VERSION",
            "band_occupancy", "floor_support", "drone_centre_space", "navigable_space", "reachable_free_space",
            "interior", "observable_layout", "reference_layout", "start_area", "largest_component"]
 
@@ -95,6 +95,18 @@ class GroundTruthConfig:
     """Optional (x0, y0, x1, y1) in the scene's frame: only drone space inside this rectangle is navigable."""
     seed: int = 0
     """Seed of the surface-point sampler."""
+
+
+def env_ground_truth_config(cfg) -> GroundTruthConfig:
+    """The ground-truth settings ``GLEAM-Explore-v0`` computes its scenes with, from its
+    :class:`~gleam_ms.config.ExploreConfig` (one place, so the task, the evaluator and the cache agree)."""
+    def as_tuple(values):  # the config is frozen and hashed: tuples of floats
+        return None if values is None else tuple(float(v) for v in values)
+
+    return GroundTruthConfig(cell_size_m=cfg.map_cell_size_m, flight_height_m=cfg.flight_height_m,
+                             drone_radius_m=cfg.drone_radius_m, height_band_m=cfg.height_band_m,
+                             start_margin_m=cfg.start_margin_m, interior_point_xy=as_tuple(cfg.interior_point_xy),
+                             interior_region_xy=as_tuple(cfg.interior_region_xy))
 
 
 def config_hash(config: GroundTruthConfig) -> str:

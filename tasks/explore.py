@@ -26,6 +26,7 @@ from gleam_ms.egocentric import egocentric_map
 from gleam_ms.mapping import OccupancyGrid
 from gleam_ms.metrics import SurfaceCoverage3D, layout_coverage, near_cells
 from gleam_ms.navigation import (
+    REJECT_OBSTACLE,
     decode_goal_cell,
     decode_goal_se2,
     first_collision,
@@ -36,11 +37,12 @@ from gleam_ms.navigation import (
 from gleam_ms.registration import ENV_ID
 from gleam_ms.scene import Scene
 from gleam_ms.scene_builders.catalog import SceneSource, resolve_scenes
-from gleam_ms.scene_builders.ground_truth import GroundTruthConfig
+from gleam_ms.scene_builders.ground_truth import env_ground_truth_config
 from gleam_ms.scene_builders.sapien_builder import GleamSceneBuilder
 from gleam_ms.scene_tensors import EnvGroundTruth, stack_ground_truth
 from gleam_ms.tasks.batching import batch_action, rig_pose_rows
 from gleam_ms.tasks.crazyflie import build_crazyflie
+from gleam_ms.tasks.depth_shader import depth_only_shader_config
 from gleam_ms.tasks.rendering import ExploreRenderingMixin
 
 CONTROL_MODES = ("goal_se2", "goal_cell")
@@ -106,11 +108,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.scene_sources: list[SceneSource] = resolve_scenes(scenes)
         if not self.scene_sources:
             raise ValueError(f"scene spec {scenes!r} resolved to no scenes")
-        self.gt_config = GroundTruthConfig(cell_size_m=self.cfg.map_cell_size_m,
-                                           flight_height_m=self.cfg.flight_height_m,
-                                           drone_radius_m=self.cfg.drone_radius_m,
-                                           height_band_m=self.cfg.height_band_m,
-                                           start_margin_m=self.cfg.start_margin_m)
+        self.gt_config = env_ground_truth_config(self.cfg)
         self.drone_visual_scale = drone_visual_scale
         self.episode_budget: Optional[int] = self._budget_from_gym_make()
         """Steps after which the episode is truncated (set from ``gym.make``; set it yourself when
@@ -133,10 +131,11 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     @property
     def _default_sensor_configs(self):
         cfg = self.cfg
+        shader = depth_only_shader_config()  # the task reads depth only; same depth as the "minimal" pack
         return [
             CameraConfig(name, sapien.Pose(q=euler2quat(0, 0, i * math.pi / 2)), cfg.camera_width, cfg.camera_height,
                          fov=cfg.camera_vfov_rad, near=cfg.camera_near_m, far=cfg.camera_far_m, mount=self.rig,
-                         shader_pack="minimal")
+                         shader_config=shader)
             for i, name in enumerate(self.CAMERA_NAMES)
         ]
 
@@ -210,7 +209,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         gts = [self._scene(i).ground_truth for i in self.scene_idxs]
         self._env_ground_truths = gts
         self.surface_coverage = SurfaceCoverage3D(b, SurfaceCoverage3D.grid_shape_for(gts), device=device)
-        self.pose_noise = PoseNoise(b, std_xy_m=cfg.pose_noise_std_m, mode=cfg.pose_noise_mode, device=device)
+        self.pose_noise = PoseNoise(b, std_xy_m=cfg.pose_noise_std_m, mode=cfg.pose_noise_mode, device=device,
+                                    model=cfg.pose_noise_model)
         self.agent_xy = torch.zeros(b, 2, device=device)
         self.agent_yaw = torch.zeros(b, device=device)
         self.goal_xy = torch.zeros(b, 2, device=device)
@@ -343,7 +343,13 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         new_xy = torch.where(moved[:, None], goal_xy, torch.where(collided[:, None], crash_xy, self.agent_xy))
         new_yaw = torch.where(moved, goal_yaw, self.agent_yaw)
         flown_cells = torch.where(collided, safe_idx.float(), plan.path_cost_cells)
-        self.trajectory_length += torch.where(plan.accepted, flown_cells * cfg.map_cell_size_m, torch.zeros_like(flown_cells))
+        flown_m = torch.where(plan.accepted, flown_cells * cfg.map_cell_size_m, torch.zeros_like(flown_cells))
+        if cfg.pose_noise_std_m > 0 and cfg.pose_noise_model == "actuation":
+            new_xy, drift_hit, drift_m = self._actuation_arrival(new_xy, moved)
+            collided, flown_m = collided | drift_hit, flown_m + drift_m
+        if cfg.trajectory_length_mode == "straight":  # the reference code: keyframe to keyframe, as a teleport
+            flown_m = torch.linalg.vector_norm(new_xy - self.agent_xy, dim=-1)
+        self.trajectory_length += flown_m
 
         self._push_pose_history()
         self.agent_xy, self.agent_yaw = new_xy, new_yaw
@@ -360,6 +366,32 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self._dirty[:] = True
         self._after_control_step()
         return action
+
+    def _actuation_arrival(self, goal_xy: torch.Tensor, moved: torch.Tensor
+                           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Actuation noise: envs that flew to ``goal_xy`` (B, 2) (``moved`` (B,) bool) arrive off it by the pose
+        error. The extra straight flight is checked against the real geometry (half-cell samples) and ends at
+        the last safe sample before an obstacle, as a collision.
+
+        Returns the arrival xy (B, 2), whether that flight collided (B,) and its length in metres (B,).
+        """
+        cell = self.cfg.map_cell_size_m
+        target = self.pose_noise.arrive(goal_xy, moved)
+        size = torch.tensor(self.gt.shape, device=self.device, dtype=torch.float32)
+        target = torch.minimum(torch.maximum(target, self.gt.origin_xy + 0.5 * cell),
+                               self.gt.origin_xy + (size - 0.5) * cell)
+        delta = target - goal_xy
+        samples = int(math.ceil(float(torch.linalg.vector_norm(delta, dim=-1).max()) / (0.5 * cell))) + 2
+        t = torch.linspace(0.0, 1.0, samples, device=self.device)
+        points = goal_xy[:, None] + t[None, :, None] * delta[:, None]
+        cells = torch.floor((points - self.gt.origin_xy[:, None]) / cell).long()
+        lengths = torch.where(moved, samples, 0)
+        hit_at = first_collision(cells, lengths, self.gt.collision)
+        collided = hit_at >= 0
+        env = torch.arange(self.num_envs, device=self.device)
+        stop = torch.where(collided[:, None], points[env, (hit_at - 1).clamp(min=0)], target)
+        stop = torch.where(moved[:, None], stop, goal_xy)
+        return stop, collided, torch.linalg.vector_norm(stop - goal_xy, dim=-1)
 
     def _planning_inflation_cells(self) -> int:
         clearance = self.cfg.drone_radius_m + self.cfg.planning_margin_m
@@ -436,17 +468,26 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self._dirty[:] = False
 
     def evaluate(self) -> dict:
-        if self._dirty.any():
-            self._integrate_keyframe()
         cfg = self.cfg
-        success = self.coverage >= cfg.success_coverage
+        if self._dirty.any():
+            dirty, first, previous = self._dirty.clone(), self._first_keyframe & self._dirty, self.coverage.clone()
+            self._integrate_keyframe()
+            if cfg.coverage_target == "surface":
+                self._use_surface_coverage(dirty, first, previous)
+        if cfg.success_strictly_above:
+            success = self.coverage > cfg.success_coverage
+        else:
+            success = self.coverage >= cfg.success_coverage
         fail = self.collision & cfg.terminate_on_collision
         stagnated = torch.zeros_like(success)
         if cfg.stagnation_keyframes:
-            window_full = self.keyframes >= cfg.stagnation_keyframes
+            window_full = self.keyframes >= (cfg.stagnation_min_keyframes or cfg.stagnation_keyframes)
             gain = self.coverage_window[:, -1] - self.coverage_window[:, 0]
             stagnated = window_full & (gain < cfg.stagnation_min_gain)
             fail = fail | stagnated
+        rejected = self.rejected_goal != 0
+        goal_penalty, unviable_goal = self._goal_viability(rejected)
+        fail = fail | unviable_goal
         return dict(
             success=success,
             fail=fail,
@@ -454,11 +495,29 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             coverage_3d=self.coverage_3d.clone(),
             coverage_gain=self.coverage_gain.clone(),
             collision=self.collision.clone(),
-            rejected_goal=self.rejected_goal != 0,
+            rejected_goal=rejected,
+            goal_penalty=goal_penalty,
+            unviable_goal=unviable_goal,
             stagnated=stagnated,
-            keyframes=self.keyframes.clone(),
+            keyframes=self.keyframes + int(cfg.count_start_keyframe),
             trajectory_length=self.trajectory_length.clone(),
         )
+
+    def _goal_viability(self, rejected: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B,) bool pair for this step's rejected goals: (earns the penalty, ends the episode), per ``goal_viability``."""
+        mode = self.cfg.goal_viability
+        if mode == "reference":  # a known-obstacle target is a silent stay; an unreachable one a collision
+            unviable = rejected & (self.rejected_goal != REJECT_OBSTACLE)
+            return unviable, unviable
+        return rejected, rejected if mode == "terminate" else torch.zeros_like(rejected)
+
+    def _use_surface_coverage(self, dirty: torch.Tensor, first: torch.Tensor, previous: torch.Tensor) -> None:
+        """``coverage_target="surface"``: the keyframe just fused (envs ``dirty``, ``first`` = their start
+        keyframe) counts 3D surface coverage, not layout coverage, as the task's coverage, gain and stagnation
+        window (``previous`` = the task's coverage before it)."""
+        self.coverage = torch.where(dirty, self.coverage_3d, self.coverage)
+        self.coverage_gain = torch.where(dirty & ~first, self.coverage - previous, torch.zeros_like(self.coverage))
+        self.coverage_window[:, -1] = torch.where(dirty, self.coverage, self.coverage_window[:, -1])
 
     # ------------------------------------------------------------------ observations
     def _get_obs_agent(self):
@@ -498,7 +557,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         cfg = self.cfg
         # As in the reference code, a colliding step earns no coverage reward for what it saw.
         reward = cfg.coverage_reward_scale * info["coverage_gain"] * (~info["collision"]).float()
-        penalised = info["collision"] | info["rejected_goal"]
+        penalised = info["collision"] | info["goal_penalty"]
         reward = reward + cfg.collision_penalty * penalised.float()
         ends = info["success"] | info["fail"] | self._at_budget()
         bonus = ends & (info["coverage"] > cfg.termination_bonus_coverage)

@@ -132,3 +132,37 @@ def test_user_interior_point_picks_the_component(mesh_dir):
     assert picked["navigable"].any() and not (picked["navigable"] & default["navigable"]).any()
     with pytest.raises(ValueError, match="interior_point_xy"):
         compute_maps_2d(geometry, GroundTruthConfig(interior_point_xy=(1e3, 1e3)))
+
+
+def test_env_interior_point_and_check_cli(mesh_dir, tmp_path):
+    """``gym.make(..., interior_point_xy=...)`` starts the drone in that component; the check CLI writes JSON/PNG."""
+    import json
+
+    import gymnasium as gym
+
+    import gleam_ms  # noqa: F401
+    from gleam_ms.scene_builders.check import main
+
+    source = resolve_scenes(mesh_dir["office_pockets"])[0]
+    default = compute_maps_2d(source.geometry(), GroundTruthConfig())
+    labels, _ = ndimage.label(default["floor"] & ~default["occupancy"])
+    main_label = np.bincount(labels[default["navigable"]]).argmax()
+    sizes = np.bincount(labels.ravel())
+    sizes[[0, main_label]] = 0
+    depth = ndimage.distance_transform_edt(labels == sizes.argmax())
+    centre = np.asarray(np.unravel_index(depth.argmax(), depth.shape))
+    xy = default["origin_xy"] + (centre + 0.5) * 0.1
+    env = gym.make("GLEAM-Explore-v0", scenes=[source], num_envs=1, obs_mode="none", render_backend="cpu",
+                   interior_point_xy=tuple(float(v) for v in xy), **SWEEP_CAMERA)
+    try:
+        env.reset(seed=0)
+        cell = np.floor((env.unwrapped.agent_xy[0].numpy() - default["origin_xy"]) / 0.1).astype(int)
+        assert labels[cell[0], cell[1]] == sizes.argmax()  # inside the sealed room, not on the main floor
+    finally:
+        env.close()
+
+    out_json, out_png = tmp_path / "check.json", tmp_path / "check.png"
+    assert main([mesh_dir["outward_box_room"], "--json", str(out_json), "--png", str(out_png),
+                 "--camera-size", "64"]) == 0
+    report = json.loads(out_json.read_text())[0]
+    assert 0.97 <= report["oracle_coverage"] <= 1.0 and out_png.stat().st_size > 1000

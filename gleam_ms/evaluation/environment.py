@@ -67,7 +67,7 @@ def _make_env_skipping_broken(settings: EvalSettings, sources: Sequence[Any], fa
         return make_eval_env(settings, scenes=pool), pool
     except Exception as error:
         from gleam_ms.config import ExploreConfig
-        from gleam_ms.scene_builders.cache import env_ground_truth_config
+        from gleam_ms.scene_builders.ground_truth import env_ground_truth_config
 
         probe = env_ground_truth_config(ExploreConfig.from_kwargs(settings.env_config(), {}))  # the env's
         bad = _find_failing_scenes(probe, range(len(pool)), pool, failed, error)
