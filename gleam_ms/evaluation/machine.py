@@ -33,34 +33,36 @@ def machine_description() -> str:
             f"python {platform.python_version()}")
 
 
-def _git(*args: str) -> Optional[str]:
-    """Output of ``git args`` in :data:`REPO_ROOT`, or None without git or outside a work tree."""
+def _git(root: Path, *args: str) -> Optional[str]:
+    """Output of ``git args`` in ``root``, or None without git or outside a work tree."""
     try:
-        done = subprocess.run(["git", "-C", str(REPO_ROOT), *args], capture_output=True, text=True, timeout=30)
+        done = subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True, timeout=30)
     except (OSError, subprocess.TimeoutExpired):
         return None
     return done.stdout.strip() if done.returncode == 0 else None
 
 
-def read_code_version() -> dict:
-    """The code version of the checkout now.
+def read_code_version(root: Path = REPO_ROOT) -> dict:
+    """The code version of the checkout ``root`` now.
 
     Returns ``{"git_commit": sha or None, "git_commit_date": "YYYY-MM-DD" or None, "git_dirty": bool or None,
     "git_dirty_files": [path, ...]}``: ``git_dirty`` is true when tracked files under :data:`CODE_PATHS` differ
-    from the commit (an installed package outside a git work tree gives Nones).
+    from the commit (outside a git work tree, e.g. an installed package, the values are None).
     """
-    commit = _git("rev-parse", "HEAD")
+    top = _git(root, "rev-parse", "--show-toplevel")
+    # an installed copy inside some other repository (a venv in a checkout) is not that repository's code
+    commit = _git(root, "rev-parse", "HEAD") if top and Path(top).resolve() == Path(root).resolve() else None
     if commit is None:
         return {"git_commit": None, "git_commit_date": None, "git_dirty": None, "git_dirty_files": []}
-    changed = _git("diff", "--name-only", "HEAD", "--", *CODE_PATHS) or ""  # staged or not
+    changed = _git(root, "diff", "--name-only", "HEAD", "--", *CODE_PATHS) or ""  # staged or not
     dirty_files = sorted(changed.splitlines())
-    return {"git_commit": commit, "git_commit_date": _git("show", "-s", "--format=%cs", commit),
+    return {"git_commit": commit, "git_commit_date": _git(root, "show", "-s", "--format=%cs", commit),
             "git_dirty": bool(dirty_files), "git_dirty_files": dirty_files}
 
 
 _AT_IMPORT = read_code_version()
-# Read once when the evaluator is imported: the modules in memory are those of this moment, and the shared work
-# tree may move on (commits, edits) during an hour-long run.
+# Read once when the evaluator is imported: the modules in memory are those of this moment, and the work tree may
+# move on (commits, edits) during an hour-long run.
 
 
 def code_version() -> dict:

@@ -28,12 +28,9 @@ def _plain(stat: dict, digits: int = 2) -> str:
     return "-" if not math.isfinite(stat["mean"]) else f"{stat['mean']:.{digits}f}"
 
 
-def format_table(summaries: Sequence[tuple[str, dict]]) -> str:
-    """Markdown tables laid out like the paper's main table (and its keyframes table) for named summaries.
-
-    Columns: Overall, then each scene group (in the order the scene spec lists them), each with Cov. / AUC / CD (2D Chamfer, metres). A
-    second table adds 3D coverage, 3D Chamfer, keyframes, trajectory length, collisions and wall time.
-    """
+def main_table(summaries: Sequence[tuple[str, dict]]) -> str:
+    """The paper's main table for named summaries: Overall, then each scene group (in the order the summaries
+    first list them), each with Cov. / AUC / CD (2D Chamfer, metres)."""
     groups = list(dict.fromkeys(g for _, s in summaries for g in s.get("groups", {})))  # order of first appearance
     blocks = [("Overall", None)] + [(g, g) for g in groups]
     head = ["Exploration policy"]
@@ -49,10 +46,15 @@ def format_table(summaries: Sequence[tuple[str, dict]]) -> str:
             else:
                 cells += [_pct(part["coverage"]), _pct(part["auc"]), _metres(part["chamfer"])]
         lines.append("| " + " | ".join(cells) + " |")
-    lines.append("")
-    head2 = ["Exploration policy", "Episodes", "Cov. ↑", "Cov. 3D ↑", "CD 3D ↓", "#Keyframes", "Traj. length",
-             "Collisions / ep.", "Success", "Wall time / ep."]
-    lines += ["| " + " | ".join(head2) + " |", "|" + "---|" * len(head2)]
+    return "\n".join(lines) + "\n"
+
+
+def details_table(summaries: Sequence[tuple[str, dict]]) -> str:
+    """The second table (the paper's keyframes table and more): episodes, 2D and 3D coverage, 3D Chamfer,
+    keyframes, trajectory length, collisions, success and wall time per episode."""
+    head = ["Exploration policy", "Episodes", "Cov. ↑", "Cov. 3D ↑", "CD 3D ↓", "#Keyframes", "Traj. length",
+            "Collisions / ep.", "Success", "Wall time / ep."]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, s in summaries:
         o = s["overall"]
         lines.append("| " + " | ".join([
@@ -61,6 +63,12 @@ def format_table(summaries: Sequence[tuple[str, dict]]) -> str:
             _plain(o["keyframes"]), _metres(o["trajectory_length"]), _plain(o["collisions"]), _pct(o["success"]),
             f"{_plain(o['wall_time_s'], 1)} s"]) + " |")
     return "\n".join(lines) + "\n"
+
+
+def format_table(summaries: Sequence[tuple[str, dict]]) -> str:
+    """Markdown tables laid out like the paper's main table (:func:`main_table`) and its keyframes table
+    (:func:`details_table`) for named summaries, one blank line apart."""
+    return main_table(summaries) + "\n" + details_table(summaries)
 
 
 def _settings_line(settings: dict) -> str:
