@@ -91,6 +91,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     SUPPORTED_ROBOTS = ["none"]
     SUPPORTED_OBS_MODES = ("state_dict", "depth", "none")
     SUPPORTED_REWARD_MODES = ("dense", "none")
+    metadata = {**BaseEnv.metadata, "render_fps": 4}  # one frame per keyframe, as the videos (docs/video.md)
     CAMERA_NAMES = tuple(f"depth_cam_{i}" for i in range(4))
 
     def __init__(self, *args, robot_uids: str = "none", scenes: Union[str, Sequence[str]] = "default",
