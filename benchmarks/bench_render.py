@@ -1,7 +1,12 @@
 """What recording a video adds to a step of GLEAM-Explore-v0 on this machine (CPU backend).
 
     python benchmarks/bench_render.py [--steps 30] [--scenes procthor-4-room:test:1] [--size 512]
-                                      [--shaders minimal,default] [--threads 1]
+                                      [--shaders minimal,default] [--threads 1] [--depth-packs] [--no-video]
+
+``--depth-packs`` first compares the depth cameras' shader packs: ManiSkill's ``minimal`` (what the task
+used before, selected with ``sensor_configs=dict(shader_pack="minimal")``) against the task's depth-only
+pack, two envs in one process, interleaved step by step on the same actions: the four depth captures alone
+and the full ``env.step``, with a check that both give the same depth at every step.
 
 Prints one table of median milliseconds per step: a plain ``env.step`` (``render_mode=None``), a step of
 the ``render_mode="rgb_array"`` env without rendering (the trajectory bookkeeping), ``env.render()``
@@ -89,6 +94,39 @@ def bench(args, shader: str) -> tuple[dict, dict]:
     return out, cpu
 
 
+def bench_depth_packs(args) -> list[tuple]:
+    """Rows (name, minimal ms, depth-only ms) of wall and CPU time; raises if the depth differs."""
+    envs = {}
+    for name, extra in (("minimal", dict(sensor_configs=dict(shader_pack="minimal"))), ("depth-only", {})):
+        envs[name] = gym.make(gleam_ms.ENV_ID, scenes=args.scenes, render_backend="cpu", max_episode_steps=10_000,
+                              **extra)
+        envs[name].reset(seed=args.seed)
+    times = {(n, k, c): [] for n in envs for k in ("capture", "step") for c in (0, 1)}
+    clock = lambda: (time.perf_counter(), time.process_time())  # noqa: E731
+    for i, a in enumerate(_actions(args.steps + 2, args.seed)):
+        depth = {}
+        for name in (("minimal", "depth-only") if i % 2 else ("depth-only", "minimal")):  # alternate the order
+            env = envs[name]
+            t0 = clock()
+            _, _, term, trunc, _ = env.step(a)
+            t1 = clock()
+            data = env.unwrapped._capture_depth()
+            t2 = clock()
+            depth[name] = torch.stack([d["depth"] for d in data.values()])
+            if i >= 2:
+                for c in (0, 1):
+                    times[(name, "step", c)].append(t1[c] - t0[c])
+                    times[(name, "capture", c)].append(t2[c] - t1[c])
+            if bool((term | trunc).any()):
+                env.reset()
+        if not torch.equal(depth["minimal"], depth["depth-only"]):
+            raise SystemExit(f"step {i}: the depth-only pack's depth differs from the minimal pack's")
+    for env in envs.values():
+        env.close()
+    return [(label, *[_ms(times[(n, key, c)]) for c in (0, 1) for n in ("minimal", "depth-only")])
+            for label, key in (("4 depth captures", "capture"), ("full env.step", "step"))]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--steps", type=int, default=30)
@@ -98,8 +136,20 @@ def main() -> None:
     p.add_argument("--flythrough", type=int, default=4, help="also time N fly-through frames every 5th step")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--depth-packs", action="store_true", help="compare the depth cameras' shader packs first")
+    p.add_argument("--no-video", action="store_true", help="skip the video-recording table")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
+    if args.depth_packs:
+        rows = bench_depth_packs(args)
+        print(f"\ndepth cameras' shader pack, {args.scenes}, 4 x 256^2, {args.steps} steps interleaved, "
+              f"load average {os.getloadavg()[0]:.1f}, {os.cpu_count()} cpus; median ms; depth identical at every step")
+        print(f"{'stage':<20}{'wall minimal':>14}{'depth-only':>12}{'ratio':>7}{'CPU minimal':>13}{'depth-only':>12}"
+              f"{'ratio':>7}")
+        for name, wm, wd, cm, cd in rows:
+            print(f"{name:<20}{wm:>14.1f}{wd:>12.1f}{wm / wd:>7.2f}{cm:>13.1f}{cd:>12.1f}{cm / cd:>7.2f}")
+    if args.no_video:
+        return
 
     rows = []
     for shader in [s.strip() for s in args.shaders.split(",") if s.strip()]:
