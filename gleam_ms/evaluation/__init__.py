@@ -8,7 +8,8 @@
 * ``result_files`` -- ``episodes.csv`` / ``curves.csv`` read, append and repair; atomic JSON / text writes.
 * ``summary`` -- means and std per metric, overall and per scene group (``summary.json``).
 * ``tables`` -- the paper-layout Markdown tables (``table.md``, ``--compare``).
-* ``machine`` -- the machine description recorded with the results.
+* ``machine`` -- the machine description and code version (git commit) recorded with the results.
+* ``publish`` -- the published tables: marker blocks of Markdown pages rebuilt or checked from result folders.
 * ``episode_runner`` -- one batch of episodes on one env: scene builds, start poses, seeds, rows.
 * ``workers`` -- the Ray workers of ``--workers N`` and the driver loop that hands them whole scenes.
 * ``runner`` -- :func:`evaluate`: resume, the in-process loop or the workers, the one result writer.
