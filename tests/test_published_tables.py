@@ -8,6 +8,7 @@ import json
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -275,6 +276,15 @@ def test_page_level_marker_errors():
     assert render_page("no markers\n", "page.md", Path("/nonexistent")) == "no markers\n"
 
 
+def test_markers_shown_as_code_are_not_blocks():
+    page = ("Write `<!-- table:main results/x -->` ... `<!-- /table -->` and `<!-- code-version -->`.\n\n"
+            "```markdown\n<!-- table:short results/x -->\n| a |\n<!-- /table -->\n```\n\n"
+            "~~~\n<!-- code-version --><!-- /code-version -->\n~~~\n")
+    assert table_specs(page, "page.md") == [] and render_page(page, "page.md", Path("/nonexistent")) == page
+    block = "<!-- table:short results/x -->\n| a |\n<!-- /table -->\n"
+    assert [spec.folders for _, spec in table_specs(page + block, "page.md")] == [("results/x",)]
+
+
 def test_the_command_reports_bad_input_in_one_line(tmp_path):
     done = subprocess.run([sys.executable, "-m", "gleam_ms.evaluation.publish", str(tmp_path / "missing.md")],
                           capture_output=True, text=True, cwd=REPO)
@@ -292,6 +302,19 @@ def test_stamp_records_the_code_version_of_the_tree_a_run_came_from(root, tmp_pa
         main(["--stamp", str(folder)])
     with pytest.raises(ValueError, match="not the root of a git work tree"):
         main(["--stamp", str(folder), "--tree", str(tmp_path)])
+    config = json.loads((folder / "config.json").read_text())
+
+    def run_from(program: str, started: str) -> None:
+        (folder / "config.json").write_text(json.dumps(dict(config, command=f"{program} --policy fbe",
+                                                            started=started)))
+
+    run_from("/elsewhere/gleam_ms/evaluate.py", time.strftime("%Y-%m-%d %H:%M:%S"))
+    with pytest.raises(ValueError, match="run by /elsewhere/gleam_ms/evaluate.py, which is not in"):
+        main(["--stamp", str(folder), "--tree", str(REPO)])
+    run_from(str(REPO / "gleam_ms" / "evaluate.py"), "2000-01-01 00:00:00")
+    with pytest.raises(ValueError, match="made after the run .* started"):
+        main(["--stamp", str(folder), "--tree", str(REPO)])
+    run_from(str(REPO / "gleam_ms" / "evaluate.py"), time.strftime("%Y-%m-%d %H:%M:%S"))
     before = json.loads((folder / "summary.json").read_text())
     assert main(["--stamp", str(folder), "--tree", str(REPO)]) == 0
     after = json.loads((folder / "summary.json").read_text())

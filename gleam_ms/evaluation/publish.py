@@ -25,7 +25,9 @@ import json
 import math
 import re
 import shlex
+import subprocess
 import sys
+import time
 from collections import Counter
 from pathlib import Path
 from typing import Callable, Optional, Sequence
@@ -44,9 +46,13 @@ DEFAULT_DOCS = ("README.md", "docs/results.md")
 
 COMMAND = "python -m gleam_ms.evaluation.publish"
 
-_TABLE_BLOCK = re.compile(r"(<!-- table:(?P<spec>.*?) -->)(?P<body>.*?)(<!-- /table -->)", re.DOTALL)
-_VERSION_BLOCK = re.compile(r"(<!-- code-version(?P<options>[^>]*?) -->)(?P<body>.*?)(<!-- /code-version -->)",
-                            re.DOTALL)
+# A marker is not in a fenced code block and not right after a backtick (docs that show a marker as code); a table
+# marker starts a line.
+_TABLE_BLOCK = re.compile(r"^(<!-- table:(?P<spec>[^\n]*?) -->)(?P<body>.*?)((?<!`)<!-- /table -->)",
+                          re.DOTALL | re.MULTILINE)
+_VERSION_BLOCK = re.compile(r"((?<!`)<!-- code-version(?P<options>[^>\n]*?) -->)(?P<body>.*?)"
+                            r"((?<!`)<!-- /code-version -->)", re.DOTALL)
+_FENCE = re.compile(r"^ {0,3}(`{3,}|~{3,})[^\n]*\n.*?(?:^ {0,3}\1[`~]* *$|\Z)", re.DOTALL | re.MULTILINE)
 _VERSION_OPTIONS = ("allow-mixed", "allow-dirty")
 _SHA_DIGITS = 10
 
@@ -86,8 +92,9 @@ def load_folder(root: Path, name: str) -> ResultFolder:
     with open(folder / "summary.json") as f:
         summary = json.load(f)
     if not summary.get("complete", False):
-        raise ValueError(f"{name} is an incomplete run (summary.json complete=false: failed episodes "
-                         f"{sorted(summary.get('failed_episodes', {}))} or episodes still to run); finish it with "
+        failed = sorted(summary.get("failed_episodes", {}))
+        why = f"episodes {', '.join(failed)} raised" if failed else "episodes still to run"
+        raise ValueError(f"{name} is an incomplete run (summary.json complete=false: {why}); finish it with "
                          "gleam_ms.evaluate --resume before publishing it")
     episodes = sorted(read_episodes(folder / "episodes.csv"), key=lambda r: (r["scene_index"], r["episode"]))
     _check_summary_matches(name, summary, episodes)
@@ -265,6 +272,22 @@ def parse_table_spec(spec: str, where: str) -> TableSpec:
     return TableSpec(tokens[0], tuple(folders), tuple(labels), head)
 
 
+def _blocks_of(pattern: re.Pattern, text: str) -> list[re.Match]:
+    """The marker blocks of ``pattern`` in ``text``, outside fenced code blocks (matched on a copy with the fences
+    blanked out, which is ``text`` itself wherever a block lies)."""
+    masked = _FENCE.sub(lambda m: re.sub(r"[^\n]", " ", m.group(0)), text)
+    return list(pattern.finditer(masked))
+
+
+def _substitute(pattern: re.Pattern, text: str, replace: Callable[[re.Match], str]) -> str:
+    """``text`` with each block of :func:`_blocks_of` replaced by ``replace(match)``."""
+    out, end = [], 0
+    for match in _blocks_of(pattern, text):
+        out += [text[end:match.start()], replace(match)]
+        end = match.end()
+    return "".join(out) + text[end:]
+
+
 def _line_of(text: str, offset: int) -> int:
     return text.count("\n", 0, offset) + 1
 
@@ -272,7 +295,7 @@ def _line_of(text: str, offset: int) -> int:
 def table_specs(text: str, doc: str) -> list[tuple[int, TableSpec]]:
     """The (line, spec) of every table block of a page."""
     return [(_line_of(text, m.start()), parse_table_spec(m.group("spec"), f"{doc}:{_line_of(text, m.start())}"))
-            for m in _TABLE_BLOCK.finditer(text)]
+            for m in _blocks_of(_TABLE_BLOCK, text)]
 
 
 def _version_line(folders: Sequence[ResultFolder], options: set[str], where: str) -> str:
@@ -349,7 +372,7 @@ def render_page(text: str, doc: str, root: Path, options: frozenset[str] = froze
                 for label, f in zip(spec.labels, folders)]
         return match.group(1) + "\n" + TABLE_KINDS[spec.kind](rows, spec.head) + match.group(4)
 
-    tables, versions = len(_TABLE_BLOCK.findall(text)), len(_VERSION_BLOCK.findall(text))
+    tables, versions = len(_blocks_of(_TABLE_BLOCK, text)), len(_blocks_of(_VERSION_BLOCK, text))
     if not tables:
         if versions:
             raise ValueError(f"{doc}: a <!-- code-version --> block but no <!-- table:... --> block to state it for")
@@ -357,7 +380,7 @@ def render_page(text: str, doc: str, root: Path, options: frozenset[str] = froze
     if versions != 1:
         raise ValueError(f"{doc}: has {versions} <!-- code-version --> blocks; a page with generated tables "
                          "needs exactly one, e.g. a line <!-- code-version --><!-- /code-version --> below its title")
-    page = _TABLE_BLOCK.sub(table, text)
+    page = _substitute(_TABLE_BLOCK, text, table)
 
     def version(match: re.Match) -> str:
         marked = set(match.group("options").split())
@@ -370,7 +393,7 @@ def render_page(text: str, doc: str, root: Path, options: frozenset[str] = froze
         line = _version_line(list(cache.values()), marked, f"{doc}:{_line_of(page, match.start())}")
         return opening + line + match.group(4)
 
-    return _VERSION_BLOCK.sub(version, page)
+    return _substitute(_VERSION_BLOCK, page, version)
 
 
 def page_differences(doc: Path, root: Path) -> list[str]:
@@ -391,8 +414,8 @@ def page_differences(doc: Path, root: Path) -> list[str]:
 
 
 def _blocks(text: str) -> list[tuple[int, str]]:
-    blocks = [(m.start(), m.group(0)) for m in _TABLE_BLOCK.finditer(text)]
-    blocks += [(m.start(), m.group(0)) for m in _VERSION_BLOCK.finditer(text)]
+    blocks = [(m.start(), m.group(0)) for m in _blocks_of(_TABLE_BLOCK, text)]
+    blocks += [(m.start(), m.group(0)) for m in _blocks_of(_VERSION_BLOCK, text)]
     return [(_line_of(text, start), body) for start, body in sorted(blocks)]
 
 
@@ -429,9 +452,27 @@ def stamp_code_version(folder: Path, tree: Path) -> dict:
     version = read_code_version(tree)
     if version["git_commit"] is None:
         raise ValueError(f"{tree} is not the root of a git work tree: name the checkout the run was started from")
+    _check_run_came_from(folder, tree, version["git_commit"])
     version["code_version_stamped"] = True
     _write_json_atomic(path, {**summary, **version})
     return version
+
+
+def _check_run_came_from(folder: Path, tree: Path, commit: str) -> None:
+    """The run of ``folder`` was started from ``tree`` (its recorded command line), and ``tree`` was already at
+    ``commit`` when the run started."""
+    with open(folder / "config.json") as f:
+        config = json.load(f)
+    program = Path((config.get("command") or " ").split()[0])
+    if program.is_absolute() and not program.resolve().is_relative_to(tree.resolve()):
+        raise ValueError(f"{folder} was run by {program}, which is not in {tree}: name the checkout it was started "
+                         "from")
+    committed = subprocess.run(["git", "-C", str(tree), "show", "-s", "--format=%ct", commit], capture_output=True,
+                               text=True).stdout.strip()
+    started = config.get("started")
+    if committed and started and int(committed) > time.mktime(time.strptime(started, "%Y-%m-%d %H:%M:%S")):
+        raise ValueError(f"{tree} is at commit {commit[:_SHA_DIGITS]}, made after the run of {folder} started "
+                         f"({started}): the checkout has moved on since, its version is not the run's")
 
 
 # ---------------------------------------------------------------------------------------------------------------
