@@ -154,7 +154,10 @@ def test_a_page_is_rebuilt_from_its_folders_keeping_its_prose(root):
     assert page.startswith("# Results\n\n<!-- code-version -->") and page.endswith("<!-- /table -->\n\nThe end.\n")
     assert "Prose stays as it is.\n\n<!-- table:main results/random results/fbe=FBE -->\n| Exploration policy |" in page
     assert "| stale |" not in page
-    assert "commit `aaaaaaaaaa` (2026-01-02)" in page and "uncommitted" not in page
+    assert "<!-- code-version -->\nEvery row of the generated tables on this page comes from commit `aaaaaaaaaa` " \
+           "(2026-01-02) (" in page and "uncommitted" not in page
+    inline = render_page(PAGE.replace("<!-- code-version -->", "Version: <!-- code-version -->"), "page.md", root)
+    assert "Version: <!-- code-version -->Every row" in inline  # inside a paragraph it stays inline
     # numbers from the CSV rows themselves (means of the episodes)
     for folder, label in (("random", r"Random \| uniform"), ("fbe", "FBE")):
         cov, auc, chamfer = (_column(root / "results" / folder, c) for c in ("coverage", "auc", "chamfer"))
@@ -181,7 +184,8 @@ def test_check_mode_reports_a_table_that_differs_and_the_command_rewrites_it(roo
     capsys.readouterr()
     assert main([str(doc), "--root", str(root), "--check"]) == 1
     err = capsys.readouterr().err
-    assert "page.md:7: this block differs" in err and "-| FBE | 99.99% |" in err and f"+{right}" in err
+    # the block's line in the built page (the version sentence takes two lines above it)
+    assert "page.md:9: this block differs" in err and "-| FBE | 99.99% |" in err and f"+{right}" in err
     assert "1 block(s) differ" in err
     assert doc.read_text() != built  # --check wrote nothing
     # a folder whose numbers changed is caught the same way
@@ -198,7 +202,7 @@ def test_rows_from_several_commits_or_a_dirty_tree_need_the_page_to_allow_them(r
     with pytest.raises(ValueError, match="2 code versions .*aaaaaaaaaa.*results/random.*bbbbbbbbbb.*results/fbe"):
         render_page(PAGE, "page.md", root)
     page = render_page(PAGE, "page.md", root, frozenset({"allow-mixed"}))
-    assert "<!-- code-version allow-mixed -->The rows of the generated tables on this page come from 2 code " \
+    assert "<!-- code-version allow-mixed -->\nThe rows of the generated tables on this page come from 2 code " \
            "versions" in page
     assert render_page(page, "page.md", root) == page  # the page records what it allows: --check passes
 

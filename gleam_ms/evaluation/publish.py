@@ -7,9 +7,11 @@ result folders (paths from the repository root, each with an optional row label)
     | Exploration policy | Overall Cov. ↑ | ...
     <!-- /table -->
 
-and one code-version line states the commit the rows come from::
+and one code-version block states the commit the rows come from::
 
-    <!-- code-version -->Tables generated from ... commit `0123abcd45` (2026-01-31) ...<!-- /code-version -->
+    <!-- code-version -->
+    Every row of the generated tables on this page comes from commit `0123abcd45` (2026-01-31) (...).
+    <!-- /code-version -->
 
 The command rewrites what lies between the markers from the folders (atomic write); ``--check`` only compares
 and exits 1 when a page differs from its folders. Marker grammar, kinds and checks: docs/evaluation.md,
@@ -185,15 +187,19 @@ _NOISE_COLUMNS = (
 _END_REASONS = ("budget", "collision", "success", "stagnation")
 
 
-def _column_table(columns: Sequence[_Column], default_head: str) -> Callable[[Sequence[tuple[str, ResultFolder]], str], str]:
-    def table(rows: Sequence[tuple[str, ResultFolder]], head: str = "") -> str:
+_Rows = Sequence[tuple[str, ResultFolder]]
+"""(row label, folder) of a table, in order."""
+
+
+def _column_table(columns: Sequence[_Column], default_head: str) -> Callable[[_Rows, str], str]:
+    def table(rows: _Rows, head: str = "") -> str:
         lines = [_row([head or default_head] + [c.header for c in columns]), "|" + "---|" * (len(columns) + 1)]
         lines += [_row([label] + [c.cell(folder) for c in columns]) for label, folder in rows]
         return "\n".join(lines) + "\n"
     return table
 
 
-def _endings_table(rows: Sequence[tuple[str, ResultFolder]], head: str = "") -> str:
+def _endings_table(rows: _Rows, head: str = "") -> str:
     """How the episodes ended (counts per ``end_reason``), rejected goals and episodes without a move."""
     lines = [_row([head or "policy", "episodes", *_END_REASONS, "rejected goals / ep.", "no move"]),
              "|" + "---|" * (len(_END_REASONS) + 4)]
@@ -206,7 +212,7 @@ def _endings_table(rows: Sequence[tuple[str, ResultFolder]], head: str = "") -> 
 
 
 def _summary_table(render: Callable[[Sequence[tuple[str, dict]]], str]) -> Callable[..., str]:
-    def table(rows: Sequence[tuple[str, ResultFolder]], head: str = "") -> str:
+    def table(rows: _Rows, head: str = "") -> str:
         text = render([(label, folder.summary) for label, folder in rows])
         return text.replace("Exploration policy", head, 1) if head else text
     return table
@@ -391,6 +397,9 @@ def render_page(text: str, doc: str, root: Path, options: frozenset[str] = froze
         marked |= set(options)
         opening = "<!-- code-version" + "".join(f" {o}" for o in _VERSION_OPTIONS if o in marked) + " -->"
         line = _version_line(list(cache.values()), marked, f"{doc}:{_line_of(page, match.start())}")
+        if match.start() == 0 or page[match.start() - 1] == "\n":
+            # a comment that starts a line is an HTML block to its end: the sentence gets its own line (paragraph)
+            line = "\n" + line + "\n"
         return opening + line + match.group(4)
 
     return _substitute(_VERSION_BLOCK, page, version)
