@@ -11,7 +11,10 @@ Readable top to bottom: arguments, environments, model, callbacks, training, sav
     # continue an interrupted run exactly where its last checkpoint stopped
     python examples/train_ppo.py --resume runs/stage1/checkpoints --out runs/stage1
 
-Every hyperparameter is a flag (``--help``). Outputs under ``--out``: ``tb/`` (TensorBoard),
+Every hyperparameter is a flag (``--help``). The defaults follow the paper's hyper-parameter table (GAE 0.99,
+stagnation termination in training) except the CPU recipe's ``--num-envs`` and ``--total-timesteps``;
+``--protocol reference`` switches to the authors' code (500-keyframe episodes, GAE 0.95, 5 epochs, ...) and
+``--protocol`` also sets the task's values (gleam_ms.protocol). Outputs under ``--out``: ``tb/`` (TensorBoard),
 ``episodes.csv`` (one row per finished episode), ``checkpoints/`` (periodic, atomic, resumable),
 ``final.zip`` + ``final.json`` (also written on Ctrl-C).
 """
@@ -37,8 +40,13 @@ class Args:
     out: str = field(default="runs/ppo", metadata={"help": "output directory (TensorBoard, CSV, checkpoints)"})
     seed: int = field(default=1, metadata={"help": "seed of the policy init, the trainer RNG and the env resets"})
     total_timesteps: int = field(default=2_000_000, metadata={"help": "environment steps to train for (in total, "
-                                                                       "counting the steps of a resumed run)"})
-    num_envs: int = field(default=2, metadata={"help": "parallel envs (CPU: one process each; GPU: sub-scenes)"})
+                                                                       "counting the steps of a resumed run); the "
+                                                                       "paper's 2500 iterations x 32 envs x 512 "
+                                                                       "steps are 40.96 M: the CPU recipe keeps 2 M "
+                                                                       "on purpose"})
+    num_envs: int = field(default=2, metadata={"help": "parallel envs (CPU: one process each; GPU: sub-scenes); the "
+                                                       "paper trains 32 (GPU), the CPU recipe keeps 2 on purpose "
+                                                       "(two cores)"})
     device: str = field(default="cpu", metadata={"help": "simulation: 'cpu' (physx_cpu + lavapipe) or 'cuda'"})
     policy_device: str = field(default="auto", metadata={"help": "torch device of the policy ('auto', 'cpu', 'cuda')"})
     torch_threads: int = field(default=2, metadata={"help": "torch threads of the trainer process"})
@@ -55,12 +63,17 @@ class Args:
     progress_bar: bool = field(default=True, metadata={"help": "show a tqdm progress bar"})
     verbose: int = field(default=0, metadata={"help": "1: print SB3's table of training statistics every rollout"})
     # --- scenes and task ----------------------------------------------------------------------
+    protocol: str = field(default="gleam-ms", metadata={"help": "'gleam-ms', 'paper' or 'reference': the task's "
+                                                                "protocol preset (gleam_ms.protocol) and the "
+                                                                "defaults marked 'protocol' below"})
     scenes: str = field(default="procthor:train", metadata={"help": "scene spec(s), comma separated (grammar of "
                                                                     "gleam_ms.scene_builders.catalog.resolve_scenes)"})
     curriculum: Optional[str] = field(default=None, metadata={"help": "'stage1' or 'stage2': use that stage's scene "
                                                                       "split from configs/curriculum.json "
                                                                       "(overrides --scenes)"})
-    max_episode_steps: int = field(default=50, metadata={"help": "keyframe budget per episode (the paper: 50)"})
+    max_episode_steps: int = field(default=50, metadata={"help": "keyframes per training episode, counted as the "
+                                                                 "protocol counts them (protocol: 50; reference "
+                                                                 "code: 500)"})
     camera_size: int = field(default=256, metadata={"help": "width = height of each depth camera (paper: 256)"})
     action_space: str = field(default="long", metadata={"help": "'long': goal_se2 with translation_range_m 6.4 "
                                                                 "(the paper's long-term goals); 'short': the same "
@@ -81,9 +94,10 @@ class Args:
                                                                       "ExploreConfig field), e.g. "
                                                                       "'{\"pose_history_length\": 10}'"})
     terminate_on_collision: bool = field(default=True, metadata={"help": "end episodes on collision (paper)"})
-    stagnation_keyframes: Optional[int] = field(default=None, metadata={"help": "end episodes when coverage gains "
-                                                                               "< 1 point over this many keyframes "
-                                                                               "(paper training: 10; off by default)"})
+    stagnation_keyframes: Optional[int] = field(default=10, metadata={"help": "end training episodes when coverage "
+                                                                             "gains < 1 point over this many "
+                                                                             "keyframes; 0 = off (protocol: the "
+                                                                             "paper's 10; reference code: 9)"})
     # --- policy -------------------------------------------------------------------------------
     encoder: str = field(default="locotransformer", metadata={"help": "'locotransformer', 'unet' or 'cnn'"})
     map_input: str = field(default="semantic", metadata={"help": "'semantic' (4 states), 'probabilistic' "
@@ -98,18 +112,20 @@ class Args:
     learning_rate: float = field(default=1e-4, metadata={"help": "Adam learning rate (constant)"})
     n_steps: int = field(default=512, metadata={"help": "steps per env per rollout"})
     batch_size: int = field(default=128, metadata={"help": "minibatch size"})
-    n_epochs: int = field(default=4, metadata={"help": "epochs per rollout (paper table: 4; reference code: 5)"})
+    n_epochs: int = field(default=4, metadata={"help": "epochs per rollout (protocol: paper table 4; reference "
+                                                       "code 5)"})
     gamma: float = field(default=0.99, metadata={"help": "discount"})
-    gae_lambda: float = field(default=0.95, metadata={"help": "GAE lambda (the reference code uses 0.95; the "
-                                                              "paper's table says 'GAE tau 0.99')"})
+    gae_lambda: float = field(default=0.99, metadata={"help": "GAE lambda (protocol: the paper's table 'GAE tau "
+                                                              "0.99'; reference code 0.95)"})
     clip_range: float = field(default=0.2, metadata={"help": "PPO clip range"})
-    clip_range_vf: Optional[float] = field(default=None, metadata={"help": "value clip (reference: 0.2, which slows "
-                                                                          "the critic with returns of ~10-20; off)"})
+    clip_range_vf: Optional[float] = field(default=None, metadata={"help": "value clip (protocol: off; reference "
+                                                                          "code 0.2, which slows the critic with "
+                                                                          "returns of ~10-20)"})
     vf_coef: float = field(default=0.8, metadata={"help": "value loss coefficient"})
     ent_coef: float = field(default=0.01, metadata={"help": "entropy coefficient"})
     max_grad_norm: float = field(default=1.0, metadata={"help": "gradient clipping"})
     target_kl: Optional[float] = field(default=None, metadata={"help": "stop an update's epochs above this KL "
-                                                                      "(reference: 0.05; off)"})
+                                                                      "(protocol: off; reference code 0.05)"})
 
 
 QUICK = dict(num_envs=2, camera_size=64, n_steps=64, batch_size=64, n_epochs=2, total_timesteps=512,
@@ -136,7 +152,13 @@ def parse_args(argv: Optional[list[str]] = None) -> Args:
     given = {k: v for k, v in vars(parser.parse_args(argv)).items() if v is not None and k != "debug"}
     # On --resume, the checkpoint's own arguments are the defaults (flags given now still win).
     saved = _checkpoint_args(given["resume"], parser) if given.get("resume") else {}
-    values = {**(QUICK if given.get("quick") else {}), **saved, **given}
+    protocol = given.get("protocol", saved.get("protocol", Args.protocol))
+    from gleam_ms.protocol import PROTOCOLS, protocol_training_values
+
+    if protocol not in PROTOCOLS:
+        parser.error(f"--protocol must be one of {list(PROTOCOLS)}, got {protocol!r}")
+    # Precedence: the protocol's defaults < --quick < a resumed run's own arguments < flags given now.
+    values = {**protocol_training_values(protocol), **(QUICK if given.get("quick") else {}), **saved, **given}
     args = Args(**values)
     validate(args, parser)
     return args
@@ -193,15 +215,20 @@ def scene_specs(args: Args) -> list[str]:
 
 def env_kwargs(args: Args) -> dict:
     """gym.make keywords (ExploreConfig fields + ManiSkill options) for these arguments."""
-    kwargs = dict(max_episode_steps=args.max_episode_steps, camera_width=args.camera_size,
+    from gleam_ms.config import ExploreConfig
+    from gleam_ms.protocol import episode_steps
+
+    kwargs = dict(protocol=args.protocol, camera_width=args.camera_size,
                   camera_height=args.camera_size, scene_update_prob=args.scene_update_prob,
                   terminate_on_collision=args.terminate_on_collision,
+                  stagnation_keyframes=args.stagnation_keyframes or None,
                   control_mode="goal_cell" if args.action_space == "cell" else "goal_se2")
-    if args.stagnation_keyframes:
-        kwargs["stagnation_keyframes"] = args.stagnation_keyframes
     if args.action_space == "short":
         kwargs["translation_range_m"] = args.short_range_m
     kwargs.update(json.loads(args.env_kwargs) if args.env_kwargs else {})
+    # max_episode_steps counts steps: one fewer than keyframes where the protocol counts the start keyframe.
+    counts_start = ExploreConfig.from_kwargs(None, dict(kwargs)).count_start_keyframe
+    kwargs["max_episode_steps"] = episode_steps(args.max_episode_steps, counts_start)
     return kwargs
 
 

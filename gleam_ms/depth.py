@@ -7,7 +7,8 @@ looks along its -z, y up, x right). Pixel (u, v) is sampled at its centre (u + 0
 
 Outputs keep a fixed size with a validity mask, so the whole batch stays one tensor.
 Paper (Table "robustness"): Gaussian noise N(0, sigma^2), in metres, on depth and on pose, the pose
-noise either cumulative (drift) or fresh at every keyframe.
+noise either cumulative (drift) or fresh at every keyframe. The pose error has two models here
+(:class:`PoseNoise`): an error of the believed pose the mapper uses, or an error of where the drone arrives.
 """
 
 from __future__ import annotations
@@ -137,18 +138,23 @@ def add_depth_noise(
 
 
 class PoseNoise:
-    """Batched planar pose-estimation error (xy in metres, optionally yaw in radians).
+    """Batched planar pose error (xy in metres, optionally yaw in radians).
 
-    ``mode="cumulative"``: every keyframe adds a fresh N(0, std^2) increment to a per-env drift that
+    ``mode="cumulative"``: every draw adds a fresh N(0, std^2) increment to a per-env error that
     persists until :meth:`reset` (a random walk, as odometry drift).
-    ``mode="per-step"``: every keyframe draws a fresh, independent error (non-cumulative).
+    ``mode="per-step"``: every draw is a fresh, independent error (non-cumulative).
 
-    Usage per keyframe: ``noise.step(env_mask)`` draws the error, then either
-    ``noise.apply_to_pose(xy, yaw)`` (the believed pose) or ``noise.apply_to_cam2world(c2w, xy)``
-    (the cameras as the mapper believes them, so depth points land where the noisy pose puts them).
+    ``model="belief-drift"``: the error is in the pose the mapper believes. Per keyframe,
+    ``noise.step(env_mask)`` draws it, then ``noise.apply_to_pose(xy, yaw)`` (the believed pose) or
+    ``noise.apply_to_cam2world(c2w, xy)`` (the cameras as the mapper believes them, so depth points land
+    where the noisy pose puts them); :meth:`arrive` leaves goals alone.
+    ``model="actuation"``: the error is in where a flight ends, and the agent knows its pose.
+    ``noise.arrive(goal_xy, env_mask)`` draws it and returns the arrival points; :meth:`step` draws nothing
+    and ``apply_to_*`` return their inputs (the maps use the true pose).
     """
 
     MODES = ("cumulative", "per-step")
+    MODELS = ("belief-drift", "actuation")
 
     def __init__(
         self,
@@ -158,9 +164,13 @@ class PoseNoise:
         mode: str = "cumulative",
         device: Union[str, torch.device] = "cpu",
         generator: Optional[torch.Generator] = None,
+        model: str = "belief-drift",
     ) -> None:
         if mode not in self.MODES:
             raise ValueError(f"mode must be one of {self.MODES}, got {mode!r}")
+        if model not in self.MODELS:
+            raise ValueError(f"model must be one of {self.MODELS}, got {model!r}")
+        self.model = model
         if std_xy_m < 0 or std_yaw_rad < 0:
             raise ValueError("noise standard deviations must be non-negative")
         self.num_envs = num_envs
@@ -185,10 +195,27 @@ class PoseNoise:
             self.offset_yaw[env_idx] = 0.0
 
     def step(self, env_mask: Optional[torch.Tensor] = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """Draw this keyframe's error for the envs in ``env_mask`` ((B,) bool; all if None).
+        """A keyframe is fused: draw the believed-pose error for the envs in ``env_mask`` ((B,) bool; all if None).
 
-        Returns the current ``(offset_xy (B, 2), offset_yaw (B,))``.
+        Returns the current believed-pose error ``(offset_xy (B, 2), offset_yaw (B,))``: zeros under
+        ``model="actuation"``, which draws nothing here (see :meth:`arrive`).
         """
+        if self.model == "actuation":
+            return torch.zeros_like(self.offset_xy), torch.zeros_like(self.offset_yaw)
+        return self._draw(env_mask)
+
+    def arrive(self, goal_xy: torch.Tensor, env_mask: torch.Tensor) -> torch.Tensor:
+        """A flight to ``goal_xy`` (B, 2) ends for the envs in ``env_mask`` ((B,) bool): where does it end?
+
+        ``model="actuation"`` draws the error of those envs and returns ``goal_xy + offset_xy`` for them
+        (``goal_xy`` elsewhere); ``model="belief-drift"`` returns ``goal_xy`` (the drone flies true).
+        """
+        if self.model != "actuation":
+            return goal_xy
+        offset_xy, _ = self._draw(env_mask)
+        return torch.where(env_mask[:, None].to(goal_xy.device), goal_xy + offset_xy.to(goal_xy), goal_xy)
+
+    def _draw(self, env_mask: Optional[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         shape_xy, shape_yaw = (self.num_envs, 2), (self.num_envs,)
         draw_xy = torch.randn(shape_xy, generator=self.generator, device=self.device) * self.std_xy_m
         draw_yaw = torch.randn(shape_yaw, generator=self.generator, device=self.device) * self.std_yaw_rad
@@ -206,7 +233,9 @@ class PoseNoise:
         return self.offset_xy, self.offset_yaw
 
     def apply_to_pose(self, xy: torch.Tensor, yaw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Believed pose: ``(xy (B, 2) + offset_xy, yaw (B,) + offset_yaw)``."""
+        """Believed pose: ``(xy (B, 2) + offset_xy, yaw (B,) + offset_yaw)`` (the inputs under actuation)."""
+        if self.model == "actuation":
+            return xy, yaw
         return xy + self.offset_xy.to(xy), yaw + self.offset_yaw.to(yaw)
 
     def apply_to_cam2world(self, cam2world: torch.Tensor, agent_xy: torch.Tensor) -> torch.Tensor:
@@ -217,6 +246,8 @@ class PoseNoise:
         """
         if cam2world.dim() != 4 or cam2world.shape[0] != self.num_envs or cam2world.shape[-2:] != (4, 4):
             raise ValueError(f"cam2world must be ({self.num_envs}, C, 4, 4), got {tuple(cam2world.shape)}")
+        if self.model == "actuation":
+            return cam2world
         yaw = self.offset_yaw.to(cam2world)
         cos, sin = torch.cos(yaw), torch.sin(yaw)
         correction = torch.eye(4, dtype=cam2world.dtype, device=cam2world.device).repeat(self.num_envs, 1, 1)

@@ -12,6 +12,7 @@ from gleam_ms.evaluation.result_files import _write_text_atomic
 from gleam_ms.evaluation.runner import evaluate
 from gleam_ms.evaluation.settings import EvalSettings
 from gleam_ms.evaluation.tables import compare_table
+from gleam_ms.protocol import PROTOCOLS
 from gleam_ms.ray_cluster import INSTALL_HINT, ray_installed
 
 DESCRIPTION = ("The benchmark evaluation: fixed shared start poses, "
@@ -26,7 +27,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default=None, help="random, vacuum, fbe, or the path of an SB3 .zip (required)")
     p.add_argument("--scenes", default=d.scenes, help="scene spec (gleam_ms.scene_builders.catalog)")
     p.add_argument("--episodes-per-scene", type=int, default=d.episodes_per_scene)
-    p.add_argument("--budget", type=int, default=d.budget, help="keyframes per episode (max_episode_steps)")
+    p.add_argument("--protocol", choices=PROTOCOLS, default=d.protocol_preset,
+                   help="preset of every protocol choice (coverage target, counting, termination, noise model; "
+                        "docs/evaluation.md); the flags below and --set override it")
+    p.add_argument("--budget", type=int, default=d.budget,
+                   help="keyframes per episode, as the protocol counts them (gleam-ms: moves after a free start; "
+                        "paper, reference: including the start keyframe)")
     p.add_argument("--max-scenes", type=int, default=None, help="keep only the first N scenes of the spec")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--out", default=d.out, help="result folder")
@@ -43,9 +49,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pose noise standard deviation, metres (the paper's table labels its values sigma^2 yet gives "
                         "metres: see docs/evaluation.md)")
     p.add_argument("--pose-noise-mode", choices=("cumulative", "per-step"), default=d.pose_noise_mode)
+    p.add_argument("--pose-noise-model", choices=("belief-drift", "actuation"), default=None,
+                   help="belief-drift: the map is fused at a drifting believed pose; actuation: the drone arrives "
+                        "off its goal and knows where it is (default: the protocol's, belief-drift)")
     p.add_argument("--depth-noise", type=float, default=0.0, help="depth noise standard deviation, metres")
-    p.add_argument("--stagnation", action="store_true",
-                   help="end episodes after 10 keyframes with < 1 point of coverage gain (off in the reference eval)")
+    p.add_argument("--stagnation", action=argparse.BooleanOptionalAction, default=None,
+                   help="end episodes after 10 keyframes with < 1 point of coverage gain (default: the protocol's: "
+                        "on for paper, off for gleam-ms and reference)")
     p.add_argument("--control-mode", choices=("goal_se2", "goal_cell"), default=None,
                    help=f"the task's action space (default: the one an SB3 .zip was trained for, else "
                         f"{d.control_mode})")
@@ -113,6 +123,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             num_envs=args.num_envs, starts=args.starts, resume=args.resume,
                             pose_noise=args.pose_noise, pose_noise_mode=args.pose_noise_mode,
                             depth_noise=args.depth_noise, stagnation=args.stagnation,
+                            protocol_preset=args.protocol, pose_noise_model=args.pose_noise_model,
                             control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
                             config=_parse_overrides(args.set), progress=not args.no_progress,
                             skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic,

@@ -26,7 +26,7 @@ def make_eval_env(settings: EvalSettings, scenes: Any = None):
         dict(sim_backend="gpu", render_backend="gpu")
     return gym.make(gleam_ms.ENV_ID, num_envs=settings.num_envs, obs_mode="state_dict",
                     control_mode=settings.control_mode, scenes=settings.scenes if scenes is None else scenes,
-                    max_episode_steps=settings.budget,
+                    max_episode_steps=settings.episode_steps(),
                     config=settings.env_config(), **backend)
 
 

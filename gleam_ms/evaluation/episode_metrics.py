@@ -10,21 +10,39 @@ import torch
 from gleam_ms.metrics import auc as metrics_auc
 
 
-def area_under_curve(curve: Sequence[float], budget: int) -> float:
-    """AUC: mean coverage over the ``budget`` keyframes after the start, the curve held after it ends.
+def area_under_curve(curve: Sequence[float], budget: int, count_start_keyframe: bool = False,
+                     drop_last_gain: bool = False) -> float:
+    """AUC: mean coverage over the ``budget`` keyframes, the curve held after the episode ends.
 
-    ``curve[k]`` is the coverage after k steps (``curve[0]`` after the start keyframe). The mean runs over
-    ``curve[1 .. budget]``; a curve shorter than that (an episode that ended early) is extended with its last
-    value. This is the reference's ``(1/50) sum_k (50 - k) delta_k`` up to the index shift of its start
-    keyframe (ours is an extra, free observation: the budget counts steps). Uses ``gleam_ms.metrics.auc``
-    so the benchmark and the training monitor agree.
+    ``curve[k]`` is the coverage after k steps (``curve[0]`` after the start keyframe); a curve shorter than
+    the budget (an episode that ended early) is extended with its last value.
+
+    Args:
+        curve: coverage after 0, 1, ... steps.
+        budget: keyframes of the budget.
+        count_start_keyframe: False (gleam-ms): the start is free, the mean runs over ``curve[1 .. budget]``;
+            True (paper, reference): the start is the first of the budget's keyframes, the mean runs over
+            ``curve[0 .. budget - 1]`` (the reference's ``(1/50) sum_k (50 - k) delta_k``).
+        drop_last_gain: the last step's coverage gain does not count (the reference's AUC for an episode that
+            ended in a collision).
+
+    Uses ``gleam_ms.metrics.auc`` so the benchmark and the training monitor agree.
     """
     values = np.asarray(curve, np.float64)
     if values.size == 0:
         raise ValueError("empty coverage curve")
-    held = np.full(budget + 1, values[-1])
-    held[: min(len(values), budget + 1)] = values[: budget + 1]
-    return float(metrics_auc(torch.as_tensor(held[1:], dtype=torch.float64)[None], budget=budget)[0])
+    if drop_last_gain and values.size > 1:
+        values = np.concatenate([values[:-1], values[-2:-1]])
+    first = 0 if count_start_keyframe else 1
+    held = np.full(budget + first, values[-1])
+    held[: min(len(values), budget + first)] = values[: budget + first]
+    return float(metrics_auc(torch.as_tensor(held[first:], dtype=torch.float64)[None], budget=budget)[0])
+
+
+def episode_auc(curve: Sequence[float], budget: int, cfg: Any, end_reason: str) -> float:
+    """The AUC of one episode as the env's ``ExploreConfig`` (``count_start_keyframe``, ``auc_definition``) defines it."""
+    return area_under_curve(curve, budget, count_start_keyframe=cfg.count_start_keyframe,
+                            drop_last_gain=cfg.auc_definition == "reference" and end_reason == "collision")
 
 
 def _chamfer(reference: torch.Tensor, observed: torch.Tensor, kd_tree_above_pairs: int = 50_000_000) -> float:
@@ -76,6 +94,8 @@ def _final_metrics(env: Any, info: dict, i: int, curve: list[float], collisions:
     success = bool(info["success"][i])
     if bool(info["collision"][i]) and bool(info["fail"][i]):
         reason = "collision"
+    elif bool(info["unviable_goal"][i]):
+        reason = "unviable_goal"
     elif bool(info.get("stagnated", torch.zeros(env.num_envs, dtype=torch.bool))[i]):
         reason = "stagnation"
     elif success:

@@ -17,7 +17,7 @@ from typing import Any, Optional
 import numpy as np
 
 from gleam_ms.evaluation.environment import _find_failing_scenes
-from gleam_ms.evaluation.episode_metrics import area_under_curve
+from gleam_ms.evaluation.episode_metrics import episode_auc
 from gleam_ms.evaluation.rollout import _run_batch
 from gleam_ms.evaluation.settings import EvalSettings
 from gleam_ms.evaluation.starts import StartPoses, episode_seed
@@ -148,7 +148,8 @@ class EpisodeRunner:
         settings = self.settings
         row = dict(policy=settings.policy, scene=ep.scene, group=ep.group, scene_index=ep.scene_index,
                    episode=ep.episode, episode_seed=seed, start_x=float(pose[0]), start_y=float(pose[1]),
-                   start_yaw=float(pose[2]), auc=area_under_curve(r["curve"], settings.budget), wall_time_s=wall,
+                   start_yaw=float(pose[2]), wall_time_s=wall,
+                   auc=episode_auc(r["curve"], settings.budget, self.base.cfg, r["end_reason"]),
                    **{k: r[k] for k in ("coverage", "coverage_3d", "chamfer", "chamfer_3d", "keyframes",
                                         "trajectory_length", "collisions", "rejected_goals", "success",
                                         "end_reason")})

@@ -11,8 +11,14 @@ from gleam_ms.evaluation.episode_metrics import _final_metrics
 
 
 def _run_batch(env: Any, policy: Any, poses: np.ndarray, seeds: Sequence[int], budget: int) -> list[dict]:
-    """Run one episode in each sub-env from ``poses`` (B, 3) until all end; per-env metrics at their end."""
+    """Run one episode in each sub-env from ``poses`` (B, 3) until all end; per-env metrics at their end.
+
+    ``budget`` counts keyframes as the env's protocol does (with ``count_start_keyframe`` one step fewer).
+    """
+    from gleam_ms.protocol import episode_steps
+
     base = env.unwrapped
+    steps = episode_steps(budget, base.cfg.count_start_keyframe)
     b = base.num_envs
     torch.manual_seed(int(seeds[0]))
     np.random.seed(int(seeds[0]) % (2 ** 32))
@@ -22,7 +28,7 @@ def _run_batch(env: Any, policy: Any, poses: np.ndarray, seeds: Sequence[int], b
     results: list[Optional[dict]] = [None] * b
     collisions = np.zeros(b, np.int64)
     rejected = np.zeros(b, np.int64)
-    for step in range(budget):
+    for step in range(steps):
         action = policy.act(obs, base)
         obs, _, terminated, truncated, info = env.step(action)
         ended = (torch.as_tensor(terminated) | torch.as_tensor(truncated)).cpu().numpy().reshape(-1)
@@ -33,7 +39,7 @@ def _run_batch(env: Any, policy: Any, poses: np.ndarray, seeds: Sequence[int], b
             if results[i] is not None:
                 continue
             curves[i].append(float(coverage[i]))
-            if ended[i] or step == budget - 1:
+            if ended[i] or step == steps - 1:
                 results[i] = _final_metrics(base, info, i, curves[i], collisions[i], rejected[i], bool(ended[i]))
         if all(r is not None for r in results):
             break

@@ -100,6 +100,7 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
             if p.exists():
                 p.unlink()
     config_record = {"protocol": settings.protocol(), "settings": dataclasses.asdict(settings),
+                     "resolved_config": settings.resolved_config(),
                      "machine": machine_description(), "started": time.strftime("%Y-%m-%d %H:%M:%S"),
                      "command": " ".join(sys.argv)}
     _write_json_atomic(out / "config.json", config_record)
@@ -220,7 +221,8 @@ class _ResultSink:
         ordered = sorted(rows, key=lambda r: (r["scene_index"], r["episode"]))
         summary = summarize(ordered) if rows else {"num_episodes": 0, "num_scenes": 0, "overall": {}, "groups": {}}
         summary.update(policy=settings.policy, policy_label=_policy_label(settings.policy, settings.stochastic),
-                       settings=settings.describe(), failed_scenes=self.failed_scenes,
+                       settings=settings.describe(), resolved_config=settings.resolved_config(),
+                       failed_scenes=self.failed_scenes,
                        failed_episodes=self.failed_episodes, machine=self.machine,
                        scenes_requested=self.scenes_requested,
                        complete=self.remaining <= 0 and not self.failed_episodes, **code_version())

@@ -9,10 +9,10 @@ from typing import Optional
 import torch
 
 PROTOCOL_KEYS = ("policy", "scenes", "budget", "seed", "pose_noise", "pose_noise_mode", "depth_noise", "stagnation",
-                 "stagnation_keyframes", "control_mode", "config", "stochastic")
+                 "stagnation_keyframes", "control_mode", "config", "stochastic", "protocol_preset", "pose_noise_model")
 """Settings that define the results; ``resume`` refuses a folder written with different ones (the number of
 scenes and episodes per scene may grow: the extra episodes are simply added)."""
-_PROTOCOL_ADDED_LATER = {"stochastic": False}
+_PROTOCOL_ADDED_LATER = {"stochastic": False, "protocol_preset": "gleam-ms", "pose_noise_model": "belief-drift"}
 """Keys that older result folders lack, with the value they were evaluated with."""
 
 
@@ -26,7 +26,8 @@ class EvalSettings:
     """Scene spec (see ``gleam_ms.scene_builders.catalog``)."""
     episodes_per_scene: int = 10
     budget: int = 50
-    """Keyframe budget per episode (``max_episode_steps``)."""
+    """Keyframe budget per episode, counted as the protocol counts keyframes: moves after a free start
+    (gleam-ms), or including the start keyframe (paper, reference: then ``max_episode_steps = budget - 1``)."""
     max_scenes: Optional[int] = None
     """Keep only the first N scenes of the spec."""
     seed: int = 0
@@ -40,10 +41,17 @@ class EvalSettings:
     pose_noise: float = 0.0
     """Standard deviation (m) of the Gaussian pose noise (ExploreConfig.pose_noise_std_m)."""
     pose_noise_mode: str = "cumulative"
+    pose_noise_model: Optional[str] = None
+    """"belief-drift" or "actuation" (ExploreConfig.pose_noise_model); None: the protocol's."""
     depth_noise: float = 0.0
     """Standard deviation (m) of the Gaussian depth noise (ExploreConfig.depth_noise_std_m)."""
-    stagnation: bool = False
-    stagnation_keyframes: int = 10
+    stagnation: Optional[bool] = None
+    """End episodes that stagnate; None: as the protocol does (on for "paper")."""
+    stagnation_keyframes: Optional[int] = None
+    """Keyframes of the stagnation window; None: the protocol's, else 10."""
+    protocol_preset: str = "gleam-ms"
+    """"gleam-ms", "paper" or "reference" (:mod:`gleam_ms.protocol`): the task values underneath ``config``
+    and the flags above."""
     control_mode: str = "goal_se2"
     device: str = "auto"
     """"cpu", "gpu" or "auto" (gpu when CUDA is available)."""
@@ -62,6 +70,18 @@ class EvalSettings:
     """An existing Ray cluster to run the workers on (``ray.init(address=...)``); None: a local, loopback-only
     Ray instance when ``workers > 1``."""
 
+    def __post_init__(self) -> None:
+        # Unset choices take the protocol's values, so the settings (and the result files) hold what was run.
+        from gleam_ms.protocol import protocol_env_values
+
+        preset = protocol_env_values(self.protocol_preset)
+        if self.stagnation is None:
+            self.stagnation = preset["stagnation_keyframes"] is not None
+        if self.stagnation_keyframes is None:
+            self.stagnation_keyframes = preset["stagnation_keyframes"] or 10
+        if self.pose_noise_model is None:
+            self.pose_noise_model = preset["pose_noise_model"]
+
     def validate(self) -> None:
         if self.episodes_per_scene < 1:
             raise ValueError(f"episodes_per_scene must be >= 1, got {self.episodes_per_scene}")
@@ -77,6 +97,8 @@ class EvalSettings:
             raise ValueError("noise standard deviations must be >= 0")
         if self.pose_noise_mode not in ("cumulative", "per-step"):
             raise ValueError(f"pose_noise_mode must be 'cumulative' or 'per-step', got {self.pose_noise_mode!r}")
+        if self.pose_noise_model not in ("belief-drift", "actuation"):
+            raise ValueError(f"pose_noise_model must be 'belief-drift' or 'actuation', got {self.pose_noise_model!r}")
         if self.device not in ("auto", "cpu", "gpu"):
             raise ValueError(f"device must be 'auto', 'cpu' or 'gpu', got {self.device!r}")
 
@@ -98,10 +120,28 @@ class EvalSettings:
         return dict(self.protocol(), episodes_per_scene=self.episodes_per_scene, max_scenes=self.max_scenes)
 
     def env_config(self) -> dict:
-        """ExploreConfig overrides for this evaluation."""
-        cfg = dict(self.config)
+        """ExploreConfig values for this evaluation: where the protocol departs from the defaults, then ``config``,
+        then the flags (so gleam-ms gives only the overrides, as a caller's env is checked against these)."""
+        from gleam_ms.config import ExploreConfig
+        from gleam_ms.protocol import protocol_env_values
+
+        default = ExploreConfig()
+        cfg = {k: v for k, v in protocol_env_values(self.protocol_preset).items() if getattr(default, k) != v}
+        cfg.update(self.config)
         cfg.update(pose_noise_std_m=float(self.pose_noise), pose_noise_mode=self.pose_noise_mode,
-                   depth_noise_std_m=float(self.depth_noise),
+                   pose_noise_model=self.pose_noise_model, depth_noise_std_m=float(self.depth_noise),
                    stagnation_keyframes=int(self.stagnation_keyframes) if self.stagnation else None,
                    scene_update_prob=0.0)  # the evaluator picks the scenes itself
         return cfg
+
+    def resolved_config(self) -> dict:
+        """Every ExploreConfig field as this evaluation's env gets it (written to config.json and the summary)."""
+        from gleam_ms.config import ExploreConfig
+
+        return dataclasses.asdict(ExploreConfig.from_kwargs(self.env_config(), {}))
+
+    def episode_steps(self) -> int:
+        """``max_episode_steps`` of the budget (one fewer than ``budget`` when the start keyframe counts)."""
+        from gleam_ms.protocol import episode_steps
+
+        return episode_steps(self.budget, bool(self.env_config().get("count_start_keyframe", False)))
