@@ -14,6 +14,11 @@ cannot invent unknown cells at its rim the way running the rule on the resampled
 is nearest-cell: each ego cell reads the global cell containing its centre; outside the global map
 reads UNKNOWN. A direct gather is used instead of ``grid_sample`` because it is exact (no half-cell
 rounding ambiguity) and cheaper.
+
+The frontier rule runs only on a window of the global map around the cells the crop reads (padded by the
+rule's reach, :data:`FRONTIER_REACH_CELLS`), so the cost follows the crop, not the scene: every sampled
+cell sees the same neighbours as on the whole map, and a window edge is either the map's own edge or
+farther than the reach from every sampled cell, so the codes are identical.
 """
 
 from __future__ import annotations
@@ -24,6 +29,10 @@ from gleam_ms.constants import FRONTIER, UNKNOWN
 from gleam_ms.frontier import frontier_mask
 
 __all__ = ["egocentric_map", "ego_cell_to_agent_offset", "ego_cell_to_world"]
+
+FRONTIER_REACH_CELLS = 2
+"""Farthest cell (Chebyshev) that the frontier rules of :func:`gleam_ms.frontier.frontier_mask` read:
+1 for ``yamauchi`` (4-neighbours), 2 for ``gleam_reference`` (a 3 x 3 pool, then its 4-neighbours)."""
 
 
 def ego_cell_to_agent_offset(
@@ -85,8 +94,6 @@ def egocentric_map(
     if size < 1:
         raise ValueError(f"size must be positive, got {size}")
     device = state.device
-    global_codes = torch.where(frontier_mask(state, frontier_variant), FRONTIER, state).to(torch.uint8)
-
     steps = torch.arange(size, device=device, dtype=torch.float32)
     r, c = torch.meshgrid(steps, steps, indexing="ij")
     world = ego_cell_to_world(
@@ -100,6 +107,28 @@ def egocentric_map(
     cell = torch.floor((world - origin_xy.to(device, torch.float32).view(B, 1, 1, 2)) / cell_size_m).long()
     i, j = cell[..., 0], cell[..., 1]
     inside = (i >= 0) & (i < H) & (j >= 0) & (j < W)
-    flat_index = (i.clamp(0, H - 1) * W + j.clamp(0, W - 1)).view(B, size * size)
-    sampled = torch.gather(global_codes.view(B, H * W), 1, flat_index).view(B, size, size)
+    i, j = i.clamp(0, H - 1).view(B, -1), j.clamp(0, W - 1).view(B, -1)
+    window, top, left = _window(state, i, j, FRONTIER_REACH_CELLS)
+    codes = torch.where(frontier_mask(window, frontier_variant), FRONTIER, window).to(torch.uint8)
+    h, w = codes.shape[1:]
+    flat_index = (i - top[:, None]) * w + (j - left[:, None])
+    sampled = torch.gather(codes.view(B, h * w), 1, flat_index).view(B, size, size)
     return torch.where(inside, sampled, torch.full_like(sampled, UNKNOWN))
+
+
+def _window(state: torch.Tensor, i: torch.Tensor, j: torch.Tensor, reach: int):
+    """One (B, h, w) window of ``state`` per env holding its cells (i, j) ((B, N) long, on the map) plus
+    ``reach`` cells around them (cut at the map's edges), all of one size; returns it and its (B,) corners."""
+    B, H, W = state.shape
+    low_i, low_j = i.min(1).values, j.min(1).values
+    h = min(H, int((i.max(1).values - low_i).max()) + 1 + 2 * reach)
+    w = min(W, int((j.max(1).values - low_j).max()) + 1 + 2 * reach)
+    if h == H and w == W:
+        zero = torch.zeros(B, dtype=torch.long, device=state.device)
+        return state, zero, zero
+    top = (low_i - reach).clamp(0, H - h)
+    left = (low_j - reach).clamp(0, W - w)
+    rows = top[:, None] + torch.arange(h, device=state.device)
+    cols = left[:, None] + torch.arange(w, device=state.device)
+    index = (rows[:, :, None] * W + cols[:, None, :]).view(B, h * w)
+    return torch.gather(state.view(B, H * W), 1, index).view(B, h, w), top, left
