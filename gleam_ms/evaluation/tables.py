@@ -74,10 +74,12 @@ def format_table(summaries: Sequence[tuple[str, dict]]) -> str:
 def _settings_line(settings: dict) -> str:
     noise = []
     if settings.get("pose_noise"):
-        noise.append(f"pose noise std {settings['pose_noise']} m ({settings.get('pose_noise_mode')})")
+        actuation = "actuation, " if settings.get("pose_noise_model") == "actuation" else ""
+        noise.append(f"pose noise std {settings['pose_noise']} m ({actuation}{settings.get('pose_noise_mode')})")
     if settings.get("depth_noise"):
         noise.append(f"depth noise std {settings['depth_noise']} m")
-    return (f"scenes `{settings.get('scenes')}`"
+    preset = settings.get("protocol_preset", "gleam-ms")
+    return ((f"protocol `{preset}`, " if preset != "gleam-ms" else "") + f"scenes `{settings.get('scenes')}`"
             + (f" (first {settings['max_scenes']})" if settings.get("max_scenes") else "")
             + f", {settings.get('episodes_per_scene')} episodes/scene, budget {settings.get('budget')} keyframes, "
             f"seed {settings.get('seed')}, stagnation {'on' if settings.get('stagnation') else 'off'}"
