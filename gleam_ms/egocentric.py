@@ -23,6 +23,8 @@ farther than the reach from every sampled cell, so the codes are identical.
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from gleam_ms.constants import FRONTIER, UNKNOWN
@@ -108,10 +110,15 @@ def egocentric_map(
     i, j = cell[..., 0], cell[..., 1]
     inside = (i >= 0) & (i < H) & (j >= 0) & (j < W)
     i, j = i.clamp(0, H - 1).view(B, -1), j.clamp(0, W - 1).view(B, -1)
-    window, top, left = _window(state, i, j, FRONTIER_REACH_CELLS)
-    codes = torch.where(frontier_mask(window, frontier_variant), FRONTIER, window).to(torch.uint8)
-    h, w = codes.shape[1:]
-    flat_index = (i - top[:, None]) * w + (j - left[:, None])
+    widest = math.ceil(size * ego_cell_size_m / cell_size_m * math.sqrt(2)) + 2 + 2 * FRONTIER_REACH_CELLS
+    if H <= widest and W <= widest:  # no window could be smaller than the map: skip looking for one
+        codes = torch.where(frontier_mask(state, frontier_variant), FRONTIER, state).to(torch.uint8)
+        h, w, flat_index = H, W, i * W + j
+    else:
+        window, top, left = _window(state, i, j, FRONTIER_REACH_CELLS)
+        codes = torch.where(frontier_mask(window, frontier_variant), FRONTIER, window).to(torch.uint8)
+        h, w = codes.shape[1:]
+        flat_index = (i - top[:, None]) * w + (j - left[:, None])
     sampled = torch.gather(codes.view(B, h * w), 1, flat_index).view(B, size, size)
     return torch.where(inside, sampled, torch.full_like(sampled, UNKNOWN))
 
@@ -120,9 +127,9 @@ def _window(state: torch.Tensor, i: torch.Tensor, j: torch.Tensor, reach: int):
     """One (B, h, w) window of ``state`` per env holding its cells (i, j) ((B, N) long, on the map) plus
     ``reach`` cells around them (cut at the map's edges), all of one size; returns it and its (B,) corners."""
     B, H, W = state.shape
-    low_i, low_j = i.min(1).values, j.min(1).values
-    h = min(H, int((i.max(1).values - low_i).max()) + 1 + 2 * reach)
-    w = min(W, int((j.max(1).values - low_j).max()) + 1 + 2 * reach)
+    low_i, low_j = i.amin(1), j.amin(1)  # amin / amax: no indices (a tenth of min(1) / max(1) on CPU)
+    h = min(H, int((i.amax(1) - low_i).amax()) + 1 + 2 * reach)
+    w = min(W, int((j.amax(1) - low_j).amax()) + 1 + 2 * reach)
     if h == H and w == W:
         zero = torch.zeros(B, dtype=torch.long, device=state.device)
         return state, zero, zero
