@@ -405,9 +405,10 @@ def write_report(rows, out: Path, header: str) -> None:
         ax.set_xlabel(name)
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("CPU ms per step (median)")
-    axes[0].legend(fontsize=8)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(STAGES), fontsize=9, frameon=False)
     fig.suptitle("GLEAM-Explore-v0 step stages vs scene size (one env, CPU, 4 x 256^2 depth)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     with atomic_path(out / "scaling.png") as tmp:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)
