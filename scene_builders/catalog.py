@@ -18,6 +18,15 @@ concatenation in order):
     continues, still disjoint from the other split). For ``procthor:<split>:<N>`` it is ``N`` per category.
 ``"procthor-<program>-<seed>"``
     One house (the scene's own name).
+``"diverse-<family>:<split>[:<N>]"``, ``"diverse:<split>[:<N>]"``, ``"diverse-<family>-<seed>"``
+    The diverse procedural families (:mod:`gleam_ms.scene_builders.diverse`: ``open-plan``, ``offices``,
+    ``institutional``, ``open-air``) with counts train 48/40/16/24, test 20/16/6/10, the same seed ranges as
+    ProcTHOR; ``diverse:<split>`` is all four (``N`` per family).
+``"gleambench-like:<split>[:<N>]"``
+    ``procthor:<split>`` then ``diverse:<split>``: 1,024 train and 128 test scenes, GLEAM-Bench's counts
+    (``N`` per category and family).
+``"awkward:test[:<N>]"``
+    The awkward-layout test set: the first ``N`` (default 3) test houses of each diverse family, 12 scenes.
 a mesh file path (``.obj .ply .glb .gltf .stl .dae .off``)
     One preprocessed mesh scene (see :mod:`gleam_ms.scene_builders.mesh_dataset`).
 a ``.json`` path
@@ -48,9 +57,11 @@ import numpy as np
 from gleam_ms.atomic import atomic_path
 from gleam_ms.scene import Scene, SceneGeometry, SceneGroundTruth
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, compute_ground_truth, config_hash
+from gleam_ms.scene_builders.diverse import DIVERSE_COUNTS, FAMILIES, diverse_name, generate_diverse
 from gleam_ms.scene_builders.procedural import PROGRAMS, generate_apartment, scene_name
 
 __all__ = [
+    "AWKWARD_PER_FAMILY",
     "BENCH_COUNTS",
     "MESH_EXTENSIONS",
     "SceneSource",
@@ -73,6 +84,8 @@ BENCH_COUNTS: dict[str, tuple[int, int]] = {
 """GLEAM-Bench ProcTHOR categories: (train, test) scene counts (paper appendix, data-source table)."""
 
 TEST_SEED_OFFSET = 1_000_000
+AWKWARD_PER_FAMILY = 3
+"""Test houses per diverse family in ``awkward:test``."""
 MESH_EXTENSIONS = (".obj", ".ply", ".glb", ".gltf", ".stl", ".dae", ".off")
 
 
@@ -81,12 +94,17 @@ def default_cache_dir() -> Path:
     return Path(env).expanduser() if env else Path.home() / ".cache" / "gleam_ms"
 
 
-def split_seeds(program: str, split: str, count: Optional[int] = None) -> list[int]:
-    if program not in BENCH_COUNTS:
-        raise ValueError(f"unknown ProcTHOR category {program!r}; valid: {list(BENCH_COUNTS)}")
+def split_seeds(program: str, split: str, count: Optional[int] = None,
+                counts: Optional[dict] = None) -> list[int]:
+    """Seeds of a split: train ``0 .. n-1``, test ``TEST_SEED_OFFSET + (0 .. n-1)``; ``counts`` defaults to
+    :data:`BENCH_COUNTS` (pass ``DIVERSE_COUNTS`` for the diverse families)."""
+    counts = BENCH_COUNTS if counts is None else counts
+    if program not in counts:
+        label = "ProcTHOR category" if counts is BENCH_COUNTS else "category"
+        raise ValueError(f"unknown {label} {program!r}; valid: {list(counts)}")
     if split not in ("train", "test"):
         raise ValueError(f"unknown split {split!r}; valid: 'train', 'test'")
-    n = BENCH_COUNTS[program][0 if split == "train" else 1] if count is None else int(count)
+    n = counts[program][0 if split == "train" else 1] if count is None else int(count)
     base = 0 if split == "train" else TEST_SEED_OFFSET
     return [base + k for k in range(n)]
 
@@ -153,7 +171,7 @@ class SceneSource:
     group: str
     """For per-group metrics: the procedural program (``procthor-4-room``) or the dataset/folder name."""
     kind: str
-    """"procedural", "mesh" or "procthor_json"."""
+    """"procedural", "diverse", "mesh" or "procthor_json"."""
     program: Optional[str] = None
     seed: Optional[int] = None
     path: Optional[str] = None
@@ -165,6 +183,8 @@ class SceneSource:
         opts = dict(self.options)
         if self.kind == "procedural":
             return generate_apartment(self.program, int(self.seed))
+        if self.kind == "diverse":
+            return generate_diverse(self.program, int(self.seed), cache_dir=cache)
         if self.kind == "mesh":
             from gleam_ms.scene_builders.mesh_dataset import load_mesh_geometry
 
@@ -213,12 +233,17 @@ _VALID_FORMS = (
     "valid scene specs: 'default'; 'procthor:train' / 'procthor:test' (all categories); "
     "'procthor-<program>:<train|test>' with program in " + ", ".join(PROGRAMS) + "; an optional count suffix "
     "':<N>' (first N scenes of the split, per category for 'procthor:<split>:<N>'); 'procthor-<program>-<seed>' "
-    "(one house); a mesh file (" + " ".join(MESH_EXTENSIONS) + "); a ProcTHOR house .json; a folder of meshes or "
+    "(one house); 'diverse-<family>:<train|test>[:<N>]', 'diverse:<train|test>[:<N>]' or 'diverse-<family>-<seed>' "
+    "with family in " + ", ".join(FAMILIES) + "; 'gleambench-like:<train|test>[:<N>]' (procthor plus diverse); "
+    "'awkward:test[:<N>]' (the awkward-layout test set); a mesh file (" + " ".join(MESH_EXTENSIONS) + "); a ProcTHOR house .json; a folder of meshes or "
     "in GLEAM-Bench layout (<split>/obj/*.obj); or a list of these"
 )
 
 _SPLIT_RE = re.compile(r"^procthor(?:-(?P<prog>[a-z0-9-]+?))?:(?P<split>[a-z]+)(?::(?P<n>\d+))?$")
 _SINGLE_RE = re.compile(r"^procthor-(?P<prog>[a-z0-9-]+)-(?P<seed>\d+)$")
+_DIVERSE_SPLIT_RE = re.compile(r"^(?P<set>diverse|gleambench-like|awkward)(?:-(?P<fam>[a-z-]+?))?:(?P<split>[a-z]+)"
+                               r"(?::(?P<n>\d+))?$")
+_DIVERSE_SINGLE_RE = re.compile(r"^diverse-(?P<fam>[a-z-]+?)-(?P<seed>\d+)$")
 
 
 def _natural_key(p: Path):
@@ -228,6 +253,36 @@ def _natural_key(p: Path):
 def _procedural(program: str, seed: int) -> SceneSource:
     return SceneSource(name=scene_name(program, seed), group=f"procthor-{program}", kind="procedural",
                        program=program, seed=int(seed))
+
+
+def _diverse(family: str, seed: int) -> SceneSource:
+    return SceneSource(name=diverse_name(family, seed), group=f"diverse-{family}", kind="diverse", program=family,
+                       seed=int(seed))
+
+
+def _diverse_set(s: str, match: re.Match) -> list[SceneSource]:
+    """``diverse[-<family>]:<split>[:N]``, ``gleambench-like:<split>[:N]`` and ``awkward:test[:N]``."""
+    which, fam, split, n = match.group("set"), match.group("fam"), match.group("split"), match.group("n")
+    count = None if n is None else int(n)
+    if split not in ("train", "test"):
+        raise ValueError(f"unknown split {split!r} in {s!r}; " + _VALID_FORMS)
+    if fam is not None and which != "diverse":
+        raise ValueError(f"{s!r}: '{which}' takes no family; for one family use 'diverse-<family>:{split}'")
+    if fam is not None and fam not in FAMILIES:
+        raise ValueError(f"unknown diverse family {fam!r} in {s!r}; " + _VALID_FORMS)
+    if which == "awkward":
+        if split != "test":
+            raise ValueError(f"{s!r}: the awkward-layout set is a test set; use 'awkward:test' (train on "
+                             f"'diverse:train' instead)")
+        count = AWKWARD_PER_FAMILY if count is None else count
+    out = []
+    if which == "gleambench-like":
+        out = [_procedural(p, sd) for p in BENCH_COUNTS for sd in split_seeds(p, split, count)]
+    for f in [fam] if fam else FAMILIES:
+        out += [_diverse(f, sd) for sd in split_seeds(f, split, count, DIVERSE_COUNTS)]
+    if not out:
+        raise ValueError(f"{s!r} is empty; ask for a count, e.g. '{s}:10'")
+    return out
 
 
 def _mesh_files(folder: Path) -> list[Path]:
@@ -326,6 +381,14 @@ def resolve_scenes(spec: Union[str, os.PathLike, Sequence], **options) -> list[S
     m = _SINGLE_RE.match(s)
     if m and m.group("prog") in PROGRAMS:
         return [_procedural(m.group("prog"), int(m.group("seed")))]
+    m = _DIVERSE_SPLIT_RE.match(s)
+    if m:
+        return _diverse_set(s, m)
+    m = _DIVERSE_SINGLE_RE.match(s)
+    if m:
+        if m.group("fam") not in FAMILIES:
+            raise ValueError(f"unknown diverse family {m.group('fam')!r} in {s!r}; " + _VALID_FORMS)
+        return [_diverse(m.group("fam"), int(m.group("seed")))]
     p = Path(s).expanduser()
     if p.is_dir():
         return _folder_sources(p, opts)

@@ -58,8 +58,11 @@ def _plan(family: str, rng: np.random.Generator) -> FloorPlan:
 
 
 def _exterior_gaps(plan: FloorPlan, count: int, rng: np.random.Generator) -> None:
-    """Door gaps in ``count`` different exterior walls (full height up to the door top, no lintel over the band)."""
-    exterior = [w for w in plan.walls if w.exterior and w.length > 2.0]
+    """Door gaps in ``count`` different exterior walls (full height up to the door top, no lintel over the band).
+
+    Only in the walls along the footprint's rectangle: the floor slab is that rectangle, so a gap in a cut
+    corner's wall would open onto the floor left outside the corner."""
+    exterior = [w for w in plan.walls if w.exterior and w.axis_aligned and w.length > 2.0]
     picks = rng.permutation(len(exterior))[:count]
     for k in sorted(int(p) for p in picks):
         wall = exterior[k]
