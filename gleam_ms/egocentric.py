@@ -110,31 +110,28 @@ def egocentric_map(
     i, j = cell[..., 0], cell[..., 1]
     inside = (i >= 0) & (i < H) & (j >= 0) & (j < W)
     i, j = i.clamp(0, H - 1).view(B, -1), j.clamp(0, W - 1).view(B, -1)
+    # Any crop's cells span at most this many map rows / columns (its diagonal, plus rounding), so one
+    # window of this static size holds them with the rule's reach: no host sync for a data-dependent shape.
     widest = math.ceil(size * ego_cell_size_m / cell_size_m * math.sqrt(2)) + 2 + 2 * FRONTIER_REACH_CELLS
-    if H <= widest and W <= widest:  # no window could be smaller than the map: skip looking for one
+    h, w = min(H, widest), min(W, widest)
+    if (h, w) == (H, W):
         codes = torch.where(frontier_mask(state, frontier_variant), FRONTIER, state).to(torch.uint8)
-        h, w, flat_index = H, W, i * W + j
+        flat_index = i * W + j
     else:
-        window, top, left = _window(state, i, j, FRONTIER_REACH_CELLS)
+        window, top, left = _window(state, i, j, h, w, FRONTIER_REACH_CELLS)
         codes = torch.where(frontier_mask(window, frontier_variant), FRONTIER, window).to(torch.uint8)
-        h, w = codes.shape[1:]
         flat_index = (i - top[:, None]) * w + (j - left[:, None])
     sampled = torch.gather(codes.view(B, h * w), 1, flat_index).view(B, size, size)
     return torch.where(inside, sampled, torch.full_like(sampled, UNKNOWN))
 
 
-def _window(state: torch.Tensor, i: torch.Tensor, j: torch.Tensor, reach: int):
-    """One (B, h, w) window of ``state`` per env holding its cells (i, j) ((B, N) long, on the map) plus
-    ``reach`` cells around them (cut at the map's edges), all of one size; returns it and its (B,) corners."""
+def _window(state: torch.Tensor, i: torch.Tensor, j: torch.Tensor, h: int, w: int, reach: int):
+    """One (B, h, w) window of ``state`` per env starting ``reach`` cells before its cells (i, j) ((B, N) long,
+    on the map; their span plus ``2 reach`` must fit in h x w), moved inside the map at its edges; returns the
+    windows and their (B,) top / left corners."""
     B, H, W = state.shape
-    low_i, low_j = i.amin(1), j.amin(1)  # amin / amax: no indices (a tenth of min(1) / max(1) on CPU)
-    h = min(H, int((i.amax(1) - low_i).amax()) + 1 + 2 * reach)
-    w = min(W, int((j.amax(1) - low_j).amax()) + 1 + 2 * reach)
-    if h == H and w == W:
-        zero = torch.zeros(B, dtype=torch.long, device=state.device)
-        return state, zero, zero
-    top = (low_i - reach).clamp(0, H - h)
-    left = (low_j - reach).clamp(0, W - w)
+    top = (i.amin(1) - reach).clamp(0, H - h)  # amin: no indices (a tenth of min(1) on CPU)
+    left = (j.amin(1) - reach).clamp(0, W - w)
     rows = top[:, None] + torch.arange(h, device=state.device)
     cols = left[:, None] + torch.arange(w, device=state.device)
     index = (rows[:, :, None] * W + cols[:, None, :]).view(B, h * w)

@@ -78,7 +78,7 @@ def test_egocentric_map_window_matches_whole_map(variant, shape, p_free):
     origin_xy = torch.tensor([[1.0, -2.0]] * 5)
     agent_cells = torch.tensor([[H / 2, W / 2], [0.3, W / 2], [H - 0.2, 0.1], [H / 3, W - 0.5], [-4.0, W + 3.0]])
     agent_xy = origin_xy + agent_cells * cell
-    agent_yaw = torch.tensor([0.3, -1.2, 2.9, math.pi / 2, -2.2])
+    agent_yaw = torch.tensor([math.pi / 4, -1.2, 2.9, math.pi / 2, -2.2])  # pi / 4: the widest crop
     got = egocentric_map(state, origin_xy, cell, agent_xy, agent_yaw, size=size, ego_cell_size_m=cell,
                          frontier_variant=variant)
     expected = _reference_ego(state, origin_xy, cell, agent_xy, agent_yaw, size, cell, variant)
@@ -87,16 +87,41 @@ def test_egocentric_map_window_matches_whole_map(variant, shape, p_free):
 
 
 @pytest.mark.parametrize("variant, reach", [("yamauchi", 1), ("gleam_reference", 2)])
-def test_egocentric_window_reaches_as_far_as_the_rule(variant, reach):
-    """An unknown row exactly ``reach`` cells past the crop's last row makes that row frontier; a window
-    that stops short of the row loses it."""
+@pytest.mark.parametrize("axis", [0, 1])
+def test_egocentric_window_reaches_as_far_as_the_rule(variant, reach, axis):
+    """An unknown line exactly ``reach`` cells before the crop's first row (or column) makes that row (column)
+    frontier; a window that starts short of the line loses it."""
     cell, size = 0.1, 32
     state = torch.full((1, 200, 200), FREE, dtype=torch.uint8)
     origin_xy = torch.zeros(1, 2)
     agent_xy = torch.tensor([[100.5, 100.5]]) * cell  # crop rows read map rows 84..115, columns 84..115
-    state[0, 115 + reach] = UNKNOWN
+    if axis == 0:
+        state[0, 84 - reach] = UNKNOWN
+    else:
+        state[0, :, 84 - reach] = UNKNOWN
     got = egocentric_map(state, origin_xy, cell, agent_xy, torch.zeros(1), size=size, ego_cell_size_m=cell,
                          frontier_variant=variant)
     expected = _reference_ego(state, origin_xy, cell, agent_xy, torch.zeros(1), size, cell, variant)
-    assert (expected[0, -1] == FRONTIER).all() and (expected[0, :-1] == FREE).all()
+    first = expected[0, 0] if axis == 0 else expected[0, :, 0]
+    rest = expected[0, 1:] if axis == 0 else expected[0, :, 1:]
+    assert (first == FRONTIER).all() and (rest == FREE).all()
+    np.testing.assert_array_equal(got.numpy(), expected)
+
+
+@pytest.mark.parametrize("variant, reach", [("yamauchi", 1), ("gleam_reference", 2)])
+def test_egocentric_window_holds_the_widest_crop(variant, reach):
+    """A diagonal crop spans the most map rows: an unknown row ``reach`` cells past its last row must still
+    make the cells of that last row frontier."""
+    cell, size, yaw = 0.1, 32, torch.tensor([math.pi / 4])
+    state = torch.full((1, 200, 200), FREE, dtype=torch.uint8)
+    origin_xy, agent_xy = torch.zeros(1, 2), torch.tensor([[10.05, 10.05]])
+    r, c = torch.meshgrid(torch.arange(size, dtype=torch.float32), torch.arange(size, dtype=torch.float32),
+                          indexing="ij")
+    world = ego_cell_to_world(r[None], c[None], agent_xy, yaw, size, cell)
+    last = int(torch.floor(world[..., 0] / cell).max())
+    state[0, last + reach] = UNKNOWN
+    got = egocentric_map(state, origin_xy, cell, agent_xy, yaw, size=size, ego_cell_size_m=cell,
+                         frontier_variant=variant)
+    expected = _reference_ego(state, origin_xy, cell, agent_xy, yaw, size, cell, variant)
+    assert (expected == FRONTIER).any()
     np.testing.assert_array_equal(got.numpy(), expected)
