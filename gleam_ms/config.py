@@ -221,3 +221,20 @@ class ExploreConfig:
         if protocol is not None:
             base = {**protocol_env_values(protocol), **base}
         return cls(**base)
+
+
+def parse_overrides(items) -> dict:
+    """``--set FIELD=VALUE`` strings -> {field: value}; values are JSON where they parse (numbers, lists,
+    true/false/null), else plain strings. Raises ValueError for an item without ``=``."""
+    import json
+
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--set expects FIELD=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        try:
+            out[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key.strip()] = value
+    return out

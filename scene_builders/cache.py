@@ -13,14 +13,13 @@ shared by the machines). Cache files are written atomically, so concurrent write
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 from pathlib import Path
 from typing import Iterator, Optional, Sequence
 
-from gleam_ms.config import ExploreConfig
+from gleam_ms.config import ExploreConfig, parse_overrides
 from gleam_ms.scene_builders.catalog import SceneSource, default_cache_dir, resolve_scenes
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, env_ground_truth_config
 
@@ -71,19 +70,6 @@ def fill_cache(sources: Sequence[SceneSource], gt_config: GroundTruthConfig, cac
             ray.shutdown()
 
 
-def _parse_set(items: Sequence[str]) -> dict:
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise SystemExit(f"--set expects FIELD=VALUE, got {item!r}")
-        key, value = item.split("=", 1)
-        try:
-            out[key.strip()] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key.strip()] = value
-    return out
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m gleam_ms.scene_builders.cache", description=__doc__.split("\n")[0])
     ap.add_argument("spec", help="scene spec (gleam_ms.scene_builders.catalog), e.g. procthor:train")
@@ -105,7 +91,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             print(INSTALL_HINT, file=sys.stderr)
             return 2
     sources = resolve_scenes(a.spec)
-    gt_config = env_ground_truth_config(ExploreConfig.from_kwargs(_parse_set(a.set), {}))
+    gt_config = env_ground_truth_config(ExploreConfig.from_kwargs(parse_overrides(a.set), {}))
     cache_dir = None if a.cache_dir is None else os.fspath(Path(a.cache_dir).expanduser())
     counts = {"cached": 0, "computed": 0, "failed": 0}
     t0 = time.perf_counter()

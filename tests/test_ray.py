@@ -112,8 +112,9 @@ def test_two_workers_give_the_rows_of_one_process_and_resume(ray_local, in_proce
     assert rows_by_episode(tmp_path) == expected
     assert curves_of(tmp_path) == curves_of(in_process)
     assert summary["complete"] is True and summary["num_episodes"] == 4
-    on_disk = (tmp_path / "starts.json").read_text()
-    assert on_disk == (in_process / "starts.json").read_text()
+    # The same poses; workers may finish scenes in another order, so compare the content, not the key order.
+    on_disk = json.loads((tmp_path / "starts.json").read_text())
+    assert on_disk == json.loads((in_process / "starts.json").read_text())
 
 
 @pytest.mark.render

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Optional, Sequence
@@ -11,6 +10,7 @@ from typing import Optional, Sequence
 from gleam_ms.evaluation.result_files import _write_text_atomic
 from gleam_ms.evaluation.runner import evaluate
 from gleam_ms.evaluation.settings import EvalSettings
+from gleam_ms.config import parse_overrides
 from gleam_ms.evaluation.tables import compare_table
 from gleam_ms.protocol import PROTOCOLS
 from gleam_ms.ray_cluster import INSTALL_HINT, ray_installed
@@ -72,19 +72,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _parse_overrides(items: Sequence[str]) -> dict:
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise SystemExit(f"--set expects FIELD=VALUE, got {item!r}")
-        key, value = item.split("=", 1)
-        try:
-            out[key.strip()] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key.strip()] = value
-    return out
-
-
 def control_mode_for(policy: str, default: str = EvalSettings.control_mode) -> str:
     """The control mode an SB3 checkpoint acts in (Discrete -> goal_cell, Box -> goal_se2); ``default``
     for the built-in baselines (they act in either) and for paths that are not readable SB3 zips (the
@@ -125,7 +112,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             depth_noise=args.depth_noise, stagnation=args.stagnation,
                             protocol_preset=args.protocol, pose_noise_model=args.pose_noise_model,
                             control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
-                            config=_parse_overrides(args.set), progress=not args.no_progress,
+                            config=parse_overrides(args.set), progress=not args.no_progress,
                             skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic,
                             workers=args.workers, ray_address=args.ray_address)
     summary = evaluate(settings)
