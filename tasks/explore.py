@@ -465,16 +465,15 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         window = torch.cat([self.coverage_window[:, 1:], self.coverage[:, None]], 1)
         self.coverage_window = torch.where(dirty[:, None], window, self.coverage_window)
         self.coverage_3d = torch.where(dirty, self.surface_coverage.coverage(), self.coverage_3d)
+        if self.cfg.coverage_target == "surface":
+            self._use_surface_coverage(dirty, first, previous)
         self._first_keyframe &= ~dirty
         self._dirty[:] = False
 
     def evaluate(self) -> dict:
         cfg = self.cfg
         if self._dirty.any():
-            dirty, first, previous = self._dirty.clone(), self._first_keyframe & self._dirty, self.coverage.clone()
             self._integrate_keyframe()
-            if cfg.coverage_target == "surface":
-                self._use_surface_coverage(dirty, first, previous)
         if cfg.success_strictly_above:
             success = self.coverage > cfg.success_coverage
         else:
