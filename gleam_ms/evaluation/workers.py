@@ -15,6 +15,7 @@ episodes with it (reported as failed episodes) and is replaced.
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 from collections import deque
 from pathlib import Path
@@ -38,6 +39,9 @@ class EvalWorker:
         from gleam_ms.evaluation.environment import _make_env_skipping_broken
         from gleam_ms.policies import load_policy
 
+        # Each actor holds one CPU: let lavapipe render on one thread too, instead of one per core of the
+        # machine (read when the Vulkan device is created, so it must be set before the env is made).
+        os.environ.setdefault("LP_NUM_THREADS", "1")
         self.failed_scenes: dict[str, str] = {}
         env, pool = _make_env_skipping_broken(settings, sources, self.failed_scenes)
         self.names = {src.name: k for k, src in enumerate(pool)}
