@@ -27,7 +27,7 @@ import numpy as np
 from gleam_ms.atomic import atomic_path
 from gleam_ms.cli_errors import run_cli
 from gleam_ms.scene_builders.catalog import resolve_scenes
-from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, compute_maps_2d
+from gleam_ms.scene_builders.ground_truth import compute_maps_2d, observable_layout
 
 __all__ = ["sweep_viewpoints", "oracle_coverage", "check_scene", "main"]
 
@@ -80,8 +80,6 @@ def oracle_coverage(env, spacing_m: float = 1.0) -> dict:
 
 
 def _observable_share(maps: dict) -> float:
-    from gleam_ms.scene_builders.ground_truth import observable_layout
-
     naive = observable_layout(maps["occupancy"], maps["floor"] & ~maps["occupancy"])
     return float(maps["layout"].sum() / max(int(naive.sum()), 1))
 

@@ -58,8 +58,10 @@ def double_sided(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
 
 
 def double_sided_file(path: str, mesh_dir: Path) -> str:
-    """A cached double-sided copy of the mesh file ``path`` (named by its content, as SAPIEN caches by name)."""
-    digest = hashlib.sha1(Path(path).read_bytes()).hexdigest()[:16]
+    """A cached double-sided copy of the mesh file ``path``, named by the file's path, size and modification
+    time (SAPIEN caches meshes by name; a stat instead of reading the file keeps rebuilds cheap)."""
+    stat = Path(path).stat()
+    digest = hashlib.sha1(f"{Path(path).resolve()}|{stat.st_size}|{stat.st_mtime_ns}".encode()).hexdigest()[:16]
     out = mesh_dir / f"{Path(path).stem}-2sided-{digest}.ply"
     if not out.exists():
         with atomic_path(out) as tmp:

@@ -311,6 +311,13 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.rig.set_pose(pose)
         self.drone.set_pose(pose)
 
+    def _move_rig(self) -> None:
+        """Put every env's rig and drone at the agent pose; on GPU, push the poses to PhysX's buffers now."""
+        self._set_rig_pose()
+        if self.gpu_sim_enabled:
+            self.scene.px.gpu_apply_rigid_dynamic_data()
+            self.scene.px.gpu_fetch_rigid_dynamic_data()
+
     # ------------------------------------------------------------------ step
     def _validate_action(self, action) -> torch.Tensor:
         return batch_action(action, self._control_mode_name, self.num_envs, self.cfg.ego_map_size ** 2,
@@ -360,10 +367,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.keyframes += 1
 
         self._before_control_step()
-        self._set_rig_pose()
-        if self.gpu_sim_enabled:
-            self.scene.px.gpu_apply_rigid_dynamic_data()
-            self.scene.px.gpu_fetch_rigid_dynamic_data()
+        self._move_rig()
         self._dirty[:] = True
         self._after_control_step()
         return action
@@ -605,10 +609,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         """
         self.agent_xy = torch.as_tensor(xy, dtype=torch.float32, device=self.device).reshape(self.num_envs, 2)
         self.agent_yaw = torch.as_tensor(yaw, dtype=torch.float32, device=self.device).reshape(self.num_envs)
-        self._set_rig_pose()
-        if self.gpu_sim_enabled:
-            self.scene.px.gpu_apply_rigid_dynamic_data()
-            self.scene.px.gpu_fetch_rigid_dynamic_data()
+        self._move_rig()
         self._dirty[:] = True
         self._integrate_keyframe()
 

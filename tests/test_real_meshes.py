@@ -166,3 +166,15 @@ def test_env_interior_point_and_check_cli(mesh_dir, tmp_path):
                  "--camera-size", "64"]) == 0
     report = json.loads(out_json.read_text())[0]
     assert 0.97 <= report["oracle_coverage"] <= 1.0 and out_png.stat().st_size > 1000
+
+
+def test_check_cli_and_config_reject_bad_input():
+    from gleam_ms.config import ExploreConfig
+    from gleam_ms.scene_builders.check import main
+
+    with pytest.raises(ValueError, match="--spacing"):
+        main(["procthor-4-room:test:1", "--spacing", "0"])
+    with pytest.raises(ValueError, match="scene spec|valid scene specs"):
+        main(["procthor-nonsense:test"])
+    with pytest.raises(ValueError, match="coverage_tolerance_m"):
+        ExploreConfig(coverage_tolerance_m=-0.1)
