@@ -16,9 +16,10 @@ import re
 import sys
 from typing import Callable, Optional, Sequence
 
-USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, KeyError, FileNotFoundError, NotADirectoryError,
-                                                IsADirectoryError)
-"""Exceptions that mean bad input (``KeyError``: a name missing from a user's spec or file)."""
+USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, KeyError, FileNotFoundError, FileExistsError,
+                                                NotADirectoryError, IsADirectoryError)
+"""Exceptions that mean bad input (``KeyError``: a name missing from a user's spec or file;
+``FileExistsError``: an output folder that already holds results the command would overwrite)."""
 
 DEBUG_ENV = "GLEAM_DEBUG"
 USAGE_ERROR = 2  # argparse's exit status for bad arguments, used for every bad input

@@ -47,6 +47,17 @@ def test_missing_result_folder_is_one_line(tmp_path):
     _assert_one_error_line(proc, f"error: {tmp_path / 'never-run' / 'summary.json'} does not exist")
 
 
+def test_result_folder_in_use_is_one_line(tmp_path):
+    out = tmp_path / "done"
+    out.mkdir()
+    (out / "episodes.csv").write_text((REPO / "results" / "random" / "episodes.csv").read_text())
+    proc = _run(["-m", "gleam_ms.evaluate", "--policy", "random", "--scenes", "procthor-4-room:test:1",
+                 "--out", str(out)], tmp_path)
+    _assert_one_error_line(proc, f"error: {out} already holds ")
+    assert "pass --resume" in proc.stderr
+    assert (out / "episodes.csv").read_text() == (REPO / "results" / "random" / "episodes.csv").read_text()
+
+
 @pytest.mark.parametrize("how", ["--debug", "GLEAM_DEBUG=1"])
 def test_debug_keeps_the_traceback(tmp_path, how):
     args = ["-m", "gleam_ms.scene_builders.stats", "nosuch:test"] + (["--debug"] if how == "--debug" else [])
