@@ -7,6 +7,7 @@ trainer (weights, Adam state, counters, RNG streams); the real env's own state i
 gleam_ms/rl/checkpoints.py).
 """
 
+import csv
 import json
 import subprocess
 import sys
@@ -28,6 +29,12 @@ from gleam_ms.rl.wrappers import flat_observation_space
 
 REPO = Path(__file__).resolve().parents[1]
 EPISODE = 4
+
+
+def _episode_rows(path):
+    """The CSV's rows without the wall-clock column: (timestep, env, return, length)."""
+    with open(path, newline="") as f:
+        return [(float(r["timestep"]), r["env"], r["r"], r["l"]) for r in csv.DictReader(f)]
 
 
 class StandInEnv(gym.Env):
@@ -99,9 +106,15 @@ def test_ppo_trains_logs_episodes_and_resumes_exactly(tmp_path):
     env = make_env()
     resumed, _ = load_checkpoint(zip_path, env=env, device="cpu")
     assert resumed.num_timesteps == 2 * steps_per_rollout
-    resumed.learn(total - resumed.num_timesteps, reset_num_timesteps=False)
+    continuous_episodes = _episode_rows(csv_path)
+    resumed.learn(total - resumed.num_timesteps, reset_num_timesteps=False,
+                  callback=EpisodeMetricsCallback(csv_path))
     env.close()
     assert resumed.num_timesteps == total
+    # The episodes logged after the checkpoint were set aside, not repeated: the log reads as one run.
+    assert _episode_rows(csv_path) == continuous_episodes
+    aside = _episode_rows(tmp_path / "episodes.superseded.csv")
+    assert aside == [r for r in continuous_episodes if r[0] > 2 * steps_per_rollout] and aside
     a, b = params(continuous), params(resumed)
     assert all(torch.equal(a[k], b[k]) for k in a), "resumed run differs from the continuous run"
     # Adam moments too.

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import os
 import signal
 import time
 from pathlib import Path
@@ -39,11 +40,39 @@ class EpisodeMetricsCallback(BaseCallback):
     def _on_training_start(self) -> None:
         if self.csv_path is not None:
             self.csv_path.parent.mkdir(parents=True, exist_ok=True)
+            self._set_aside_rows_after(self.num_timesteps)
             new = not self.csv_path.exists()
             self._csv_file = open(self.csv_path, "a", newline="")
             self._csv = csv.DictWriter(self._csv_file, fieldnames=_CSV_FIELDS, extrasaction="ignore")
             if new:
                 self._csv.writeheader()
+
+    def _set_aside_rows_after(self, timestep: int) -> None:
+        """Move the CSV's episodes that ended after ``timestep`` to ``<name>.superseded.csv``.
+
+        A resumed run restarts from its checkpoint's step, so the episodes a crashed or stopped run logged
+        after that checkpoint would otherwise appear twice; a fresh run (step 0) in an old folder sets the old
+        run's episodes aside. Nothing is deleted, and the CSV is replaced atomically.
+        """
+        if not self.csv_path.exists():
+            return
+        with open(self.csv_path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        kept = [r for r in rows if float(r["timestep"]) <= timestep]
+        later = [r for r in rows if float(r["timestep"]) > timestep]
+        if not later:
+            return
+        aside = self.csv_path.with_suffix(".superseded.csv")
+        for path, chunk, mode in ((aside, later, "a"), (self.csv_path.with_suffix(".tmp"), kept, "w")):
+            header = mode == "w" or not path.exists()
+            with open(path, mode, newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=_CSV_FIELDS, extrasaction="ignore")
+                if header:
+                    writer.writeheader()
+                writer.writerows(chunk)
+        os.replace(self.csv_path.with_suffix(".tmp"), self.csv_path)
+        print(f"[train] {self.csv_path}: {len(later)} episodes logged after step {timestep} (the resume point) "
+              f"moved to {aside}")
 
     def _on_rollout_start(self) -> None:
         self._steps_at_rollout_start = self.num_timesteps
