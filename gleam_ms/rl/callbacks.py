@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import os
 import signal
 import time
 from pathlib import Path
@@ -12,6 +11,7 @@ from typing import Optional, Union
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from gleam_ms.core.atomic import atomic_path
 from gleam_ms.rl.checkpoints import save_checkpoint
 
 __all__ = ["EpisodeMetricsCallback", "TqdmProgressCallback", "CheckpointCallback", "GracefulInterrupt",
@@ -63,14 +63,16 @@ class EpisodeMetricsCallback(BaseCallback):
         if not later:
             return
         aside = self.csv_path.with_suffix(".superseded.csv")
-        for path, chunk, mode in ((aside, later, "a"), (self.csv_path.with_suffix(".tmp"), kept, "w")):
-            header = mode == "w" or not path.exists()
-            with open(path, mode, newline="") as f:
-                writer = csv.DictWriter(f, fieldnames=_CSV_FIELDS, extrasaction="ignore")
-                if header:
-                    writer.writeheader()
-                writer.writerows(chunk)
-        os.replace(self.csv_path.with_suffix(".tmp"), self.csv_path)
+        new_aside = not aside.exists()
+        with open(aside, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=_CSV_FIELDS, extrasaction="ignore")
+            if new_aside:
+                writer.writeheader()
+            writer.writerows(later)
+        with atomic_path(self.csv_path) as tmp, open(tmp, "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=_CSV_FIELDS, extrasaction="ignore")
+            writer.writeheader()
+            writer.writerows(kept)
         print(f"[train] {self.csv_path}: {len(later)} episodes logged after step {timestep} (the resume point) "
               f"moved to {aside}")
 
