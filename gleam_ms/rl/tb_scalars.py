@@ -69,7 +69,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         raise ValueError(f"{args.run_dir} has no scalars under the tags {args.tags}")
     with atomic_path(args.out_csv) as tmp:
         tmp.write_text(scalars_csv(table))
-    print(f"{len(table)} steps x {len(next(iter(table.values())))}+ tags -> {args.out_csv}")
+    tags = {tag for row in table.values() for tag in row}
+    print(f"{len(table)} steps x {len(tags)} tags -> {args.out_csv}")
     return 0
 
 
