@@ -54,11 +54,13 @@ class Args:
     checkpoint_freq: int = field(default=1024, metadata={"help": "save a checkpoint every this many env steps"})
     progress_bar: bool = field(default=True, metadata={"help": "show a tqdm progress bar"})
     torch_threads: int = field(default=1, metadata={"help": "torch threads of the trainer process"})
-    learning_rate: float = field(default=2.5e-4, metadata={"help": "Adam learning rate"})
-    n_steps: int = field(default=64, metadata={"help": "steps per env per rollout"})
-    batch_size: int = field(default=64, metadata={"help": "minibatch size"})
+    # The 4096-way goal categorical barely moved at lr 2.5e-4 / gamma 0.99 (approx. KL ~1e-4 per update,
+    # entropy pinned at ln 4096) and 5e-4 / 0.9 (~1e-3); these are the shipped runs' settings.
+    learning_rate: float = field(default=1.5e-3, metadata={"help": "Adam learning rate"})
+    n_steps: int = field(default=128, metadata={"help": "steps per env per rollout"})
+    batch_size: int = field(default=128, metadata={"help": "minibatch size"})
     n_epochs: int = field(default=4, metadata={"help": "epochs per rollout"})
-    gamma: float = field(default=0.99, metadata={"help": "discount"})
+    gamma: float = field(default=0.9, metadata={"help": "discount (short: a goal's credit is its own gain)"})
     gae_lambda: float = field(default=0.95, metadata={"help": "GAE lambda"})
     ent_coef: float = field(default=0.01, metadata={"help": "entropy coefficient"})
     features_dim: int = field(default=256, metadata={"help": "pooled features of the critic / map context"})
