@@ -21,6 +21,17 @@ __all__ = ["EpisodeMetricsCallback", "TqdmProgressCallback", "CheckpointCallback
 _CSV_FIELDS = ("timestep", "wall_s", "env", "r", "l", "coverage", "auc", "success", "collision", "trajectory_length")
 
 
+def _open_episode_log(path: Path, mode: str) -> tuple:
+    """Open an episode CSV for writing (``"w"``) or appending (``"a"``); the header goes into a new or emptied
+    file. Returns the open file and its ``DictWriter``."""
+    needs_header = mode == "w" or not path.exists() or path.stat().st_size == 0
+    file = open(path, mode, newline="")
+    writer = csv.DictWriter(file, fieldnames=_CSV_FIELDS, extrasaction="ignore")
+    if needs_header:
+        writer.writeheader()
+    return file, writer
+
+
 class EpisodeMetricsCallback(BaseCallback):
     """Collect ``info["episode"]`` at episode ends; log means per rollout; append every episode to a CSV.
 
@@ -41,11 +52,7 @@ class EpisodeMetricsCallback(BaseCallback):
         if self.csv_path is not None:
             self.csv_path.parent.mkdir(parents=True, exist_ok=True)
             self._set_aside_rows_after(self.num_timesteps)
-            new = not self.csv_path.exists()
-            self._csv_file = open(self.csv_path, "a", newline="")
-            self._csv = csv.DictWriter(self._csv_file, fieldnames=_CSV_FIELDS, extrasaction="ignore")
-            if new:
-                self._csv.writeheader()
+            self._csv_file, self._csv = _open_episode_log(self.csv_path, "a")
 
     def _set_aside_rows_after(self, timestep: int) -> None:
         """Move the CSV's episodes that ended after ``timestep`` to ``<name>.superseded.csv``.
@@ -63,16 +70,13 @@ class EpisodeMetricsCallback(BaseCallback):
         if not later:
             return
         aside = self.csv_path.with_suffix(".superseded.csv")
-        new_aside = not aside.exists()
-        with open(aside, "a", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=_CSV_FIELDS, extrasaction="ignore")
-            if new_aside:
-                writer.writeheader()
+        file, writer = _open_episode_log(aside, "a")
+        with file:
             writer.writerows(later)
-        with atomic_path(self.csv_path) as tmp, open(tmp, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=_CSV_FIELDS, extrasaction="ignore")
-            writer.writeheader()
-            writer.writerows(kept)
+        with atomic_path(self.csv_path) as tmp:
+            file, writer = _open_episode_log(tmp, "w")
+            with file:
+                writer.writerows(kept)
         print(f"[train] {self.csv_path}: {len(later)} episodes logged after step {timestep} (the resume point) "
               f"moved to {aside}")
 

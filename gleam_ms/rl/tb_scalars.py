@@ -21,7 +21,8 @@ DEFAULT_TAG_PREFIXES = ("train/", "time/", "rollout/", "episode/")
 
 
 def event_files(run_dir: Path) -> list[Path]:
-    """The run's TensorBoard event files, oldest first (by their folder and name: SB3 numbers them)."""
+    """The run's TensorBoard event files, oldest first (by modification time, then path: a resumed run's
+    ``tb/PPO_<n>`` folder is written after the ones before it)."""
     files = sorted(run_dir.rglob("events.out.tfevents.*"), key=lambda p: (p.stat().st_mtime, str(p)))
     if not files:
         raise FileNotFoundError(f"no TensorBoard event files under {run_dir}; pass the run's --out folder "
