@@ -139,7 +139,7 @@ def geometry_hash(geometry: SceneGeometry) -> str:
     return h.hexdigest()
 
 
-_GT_ARRAYS = ("origin_xy", "occupancy", "layout", "layout_reference", "navigable", "start_area", "surface_points",
+_GT_ARRAYS = ("origin_xy", "occupancy", "layout", "layout_reference", "navigable", "start_area", "fence", "surface_points",
               "voxel_origin", "voxel_size_m", "surface_voxels", "bounds")
 
 

@@ -68,7 +68,7 @@ def oracle_coverage(env, spacing_m: float = 1.0) -> dict:
     for cell in views:
         xy = torch.as_tensor(gt.cell_centre(cell), dtype=torch.float32)[None]
         task.observe_from(xy, torch.zeros(1))
-        ever_occupied |= task.map_state() == OCCUPIED
+        ever_occupied |= task.observed_map_state() == OCCUPIED
     layout = task.gt.layout
     return {
         "oracle_coverage": float(task.coverage[0]),

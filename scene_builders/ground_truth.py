@@ -24,7 +24,11 @@ half height of the drone's band, ``r`` the drone radius.
     Free cells the drone's disc covers from some navigable centre: ``navigable`` grown by ``r``.
 ``inside`` (:func:`interior`)
     Free cells over the floor in the components that hold the navigable space (the building's interior as the
-    drone can fly it); reported by the scene check, not used by the task.
+    drone can fly it).
+``fence`` (:func:`navigation_fence`)
+    ``inside`` and ``navigable`` grown by ``fence_margin_m`` (a disc), with holes filled (furniture, thick walls,
+    courtyards): the building. The task fences navigation to it (``fence_to_interior``): a yard seen through a
+    window or an open side, which has no floor of the building under it, is out of bounds.
 ``layout`` (:func:`observable_layout`, the coverage target)
     Occupied cells with a 4-neighbour in ``reachable_free``: the outline the drone can see from where it can
     fly. Outer faces of exterior walls, walls of sealed pockets and faces in gaps narrower than the drone are not
@@ -61,11 +65,11 @@ from gleam_ms.scene_builders.surfaces import SceneSurfaces, box_minmax
 
 __all__ = ["GroundTruthConfig", "MapFrame", "env_ground_truth_config", "compute_ground_truth", "compute_maps_2d", "config_hash", "GT_VERSION",
            "band_occupancy", "floor_support", "drone_centre_space", "navigable_space", "reachable_free_space",
-           "interior", "observable_layout", "reference_layout", "start_area", "largest_component"]
+           "interior", "navigation_fence", "observable_layout", "reference_layout", "start_area", "largest_component"]
 
-GT_VERSION = 2
+GT_VERSION = 3
 """Bumped whenever the ground-truth definitions change (part of the cache key). 2: inside from the floor and
-the navigable component, layout from the reachable free space."""
+the navigable component, layout from the reachable free space. 3: the navigation fence."""
 
 
 @dataclass(frozen=True)
@@ -95,6 +99,9 @@ class GroundTruthConfig:
     """Optional (x0, y0, x1, y1) in the scene's frame: only drone space inside this rectangle is navigable."""
     seed: int = 0
     """Seed of the surface-point sampler."""
+    fence_margin_m: float = 0.2
+    """How far the navigation fence reaches beyond the interior: wall cells next to free floor are often seen as
+    free at grazing angles, and must not turn out of bounds (two cells: the coverage tolerance and one more)."""
 
 
 def env_ground_truth_config(cfg) -> GroundTruthConfig:
@@ -425,6 +432,16 @@ def interior(floor: np.ndarray, occupancy: np.ndarray, navigable: np.ndarray) ->
     return np.isin(labels, held[held > 0])
 
 
+def navigation_fence(inside: np.ndarray, navigable: np.ndarray, frame: MapFrame,
+                     cfg: GroundTruthConfig) -> np.ndarray:
+    """``fence``: the interior (and the navigable space) grown by the fence margin, holes filled."""
+    region = inside | navigable
+    if not region.any():
+        return region
+    grown = ndimage.binary_dilation(region, structure=_disk_offsets(cfg.fence_margin_m / frame.cell_size_m))
+    return ndimage.binary_fill_holes(grown)
+
+
 def observable_layout(occupancy: np.ndarray, reachable_free: np.ndarray) -> np.ndarray:
     """``layout``: occupied cells with a 4-neighbour the drone can reach."""
     return occupancy & _any_neighbour(reachable_free, _N4)
@@ -448,7 +465,8 @@ def compute_maps_2d(geometry: SceneGeometry, config: Optional[GroundTruthConfig]
                     surfaces: Optional[SceneSurfaces] = None) -> dict:
     """All 2D maps of the module doc (fast; what connectivity tests need).
 
-    Keys: origin_xy, occupancy, floor, inside, navigable, reachable_free, layout, layout_reference, start_area.
+    Keys: origin_xy, occupancy, floor, inside, fence, navigable, reachable_free, layout, layout_reference,
+    start_area.
     """
     cfg = config or GroundTruthConfig()
     frame = MapFrame.around(geometry.bounds, cfg.cell_size_m)
@@ -459,11 +477,13 @@ def compute_maps_2d(geometry: SceneGeometry, config: Optional[GroundTruthConfig]
     near = obstacle_proximity(geometry, frame, cfg, mesh_occupancy)
     navigable = navigable_space(drone_centre_space(floor, occupancy, near), frame, cfg)
     reachable = reachable_free_space(navigable, occupancy, frame, cfg)
+    inside = interior(floor, occupancy, navigable)
     return {
         "origin_xy": frame.origin_xy.astype(np.float32),
         "occupancy": occupancy,
         "floor": floor,
-        "inside": interior(floor, occupancy, navigable),
+        "inside": inside,
+        "fence": navigation_fence(inside, navigable, frame, cfg),
         "navigable": navigable,
         "reachable_free": reachable,
         "layout": observable_layout(occupancy, reachable),
@@ -523,6 +543,7 @@ def compute_ground_truth(geometry: SceneGeometry, config: Optional[GroundTruthCo
         layout_reference=maps["layout_reference"],
         navigable=maps["navigable"],
         start_area=maps["start_area"],
+        fence=maps["fence"],
         surface_points=pts,
         voxel_origin=vorigin.astype(np.float32),
         voxel_size_m=vs.astype(np.float32),

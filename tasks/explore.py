@@ -19,7 +19,7 @@ from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SimConfig
 
 from gleam_ms.core.config import ExploreConfig
-from gleam_ms.core.constants import OCCUPIED
+from gleam_ms.core.constants import OCCUPIED, UNKNOWN
 from gleam_ms.ops.depth import PoseNoise, add_depth_noise, depth_to_points
 from gleam_ms.ops.egocentric import egocentric_map
 from gleam_ms.ops.mapping import OccupancyGrid
@@ -29,7 +29,9 @@ from gleam_ms.ops.navigation import (
     decode_goal_cell,
     decode_goal_se2,
     first_collision,
+    narrow_inflation_cells,
     plan_moves,
+    planner_inflation_cells,
     traversable_cells,
     wrap_angle,
 )
@@ -239,7 +241,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
                                     model=cfg.pose_noise_model)
         self.episode = EpisodeState.allocate(b, self.gt.shape, cfg.pose_history_length, cfg.stagnation_keyframes,
                                              device)
-        self._state = self.map.state()
+        self._refresh_map_codes()
         self._depth_cache: Optional[dict] = None
         self._keyframe_rays: Optional[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = None
 
@@ -336,7 +338,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         plan = plan_moves(state, start_cell, self._cell_of(goal_xy, clip=False),
                           inflate_cells=self._planning_inflation_cells(),
                           max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m,
-                          connectivity=cfg.path_connectivity)
+                          connectivity=cfg.path_connectivity, narrow_inflate_cells=self.narrow_inflation_cells())
         hit_at = first_collision(plan.paths, plan.lengths, self.gt.collision)
         collided = plan.accepted & (hit_at >= 0)
         moved = plan.accepted & ~collided
@@ -397,8 +399,12 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         return stop, collided, torch.linalg.vector_norm(stop - goal_xy, dim=-1)
 
     def _planning_inflation_cells(self) -> int:
-        clearance = self.cfg.drone_radius_m + self.cfg.planning_margin_m
-        return int(math.ceil(clearance / self.cfg.map_cell_size_m - 1e-9))
+        return planner_inflation_cells(self.cfg)
+
+    def narrow_inflation_cells(self) -> Optional[int]:
+        """Obstacle inflation (cells) of the planner's second search, the drone radius alone; None when
+        ``narrow_passage_fallback`` is off (see :func:`gleam_ms.ops.navigation.plan_moves`)."""
+        return narrow_inflation_cells(self.cfg)
 
     def _cell_of(self, xy: torch.Tensor, clip: bool = True) -> torch.Tensor:
         cells = torch.floor((xy - self.gt.origin_xy) / self.cfg.map_cell_size_m).long()
@@ -456,7 +462,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=self.cfg.camera_far_m,
                                         stride=self.cfg.coverage_3d_pixel_stride)
         self.surface_coverage.update(points, valid, env_mask=dirty)
-        self._state = self.map.state()  # the maps only change here and on reset: cache the codes
+        self._refresh_map_codes()  # the maps only change here and on reset: cache the codes
         # Tolerant matching: a wall face off the cell grid is often mapped into the neighbouring cell.
         covered_now = near_cells(self._state == OCCUPIED, self.cfg.coverage_tolerance_cells) & self.gt.layout
         self.covered |= covered_now & dirty[:, None, None]
@@ -598,12 +604,30 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
 
     # ------------------------------------------------------------------ public helpers
     def map_state(self) -> torch.Tensor:
-        """(B, H, W) uint8 global map codes (UNKNOWN/FREE/OCCUPIED) after the latest keyframe."""
+        """(B, H, W) uint8 global map codes (UNKNOWN/FREE/OCCUPIED) after the latest keyframe, as every policy
+        and the planner see them: with ``fence_to_interior``, cells outside the building's fence that the map has
+        seen are OCCUPIED (out of bounds); unseen ones stay UNKNOWN."""
+        return self._policy_state
+
+    def observed_map_state(self) -> torch.Tensor:
+        """(B, H, W) uint8 codes of the map as the cameras built it, without the fence (what metrics score)."""
         return self._state
 
-    def planner_traversable(self) -> torch.Tensor:
-        """(B, H, W) bool: the cells the planner may route through (what policies should plan on)."""
-        return traversable_cells(self.map_state(), self.agent_cells(), self._planning_inflation_cells())
+    def _refresh_map_codes(self) -> None:
+        """Cache the map's codes (raw, and fenced for the policies); the maps change only at keyframes and resets."""
+        self._state = self.map.state()
+        self._policy_state = self._state
+        if self.cfg.fence_to_interior:
+            out_of_bounds = ~self.gt.fence & (self._state != UNKNOWN)
+            self._policy_state = torch.where(out_of_bounds, torch.full_like(self._state, OCCUPIED), self._state)
+
+    def planner_traversable(self, narrow: bool = False) -> torch.Tensor:
+        """(B, H, W) bool: the cells the planner may route through (what policies should plan on); with
+        ``narrow``, those of its second search at the drone radius alone (the first's when that is off)."""
+        inflate = self._planning_inflation_cells()
+        if narrow and self.narrow_inflation_cells() is not None:
+            inflate = self.narrow_inflation_cells()
+        return traversable_cells(self.map_state(), self.agent_cells(), inflate)
 
     def observe_from(self, xy: torch.Tensor, yaw: torch.Tensor) -> None:
         """Privileged: put every env's rig at world ``xy`` (B, 2) / ``yaw`` (B,) and fuse one keyframe there.

@@ -80,7 +80,11 @@ class ExploreRenderingMixin:
         raise NotImplementedError
 
     def map_state(self) -> torch.Tensor:
-        """(B, H, W) uint8 map codes (the host's)."""
+        """(B, H, W) uint8 map codes as the policies see them (the host's)."""
+        raise NotImplementedError
+
+    def observed_map_state(self) -> torch.Tensor:
+        """(B, H, W) uint8 map codes as the cameras built them (the host's)."""
         raise NotImplementedError
 
     def ego_map(self) -> torch.Tensor:

@@ -148,7 +148,7 @@ def test_path_through_wall_is_a_collision(env):
     base = env.unwrapped
     goal, _ = _wall_direction(base)
     base.map.log_odds[:] = base.map.clamp[0]  # the agent wrongly believes everything is free
-    base._state = base.map.state()  # the env caches the map codes between keyframes
+    base._refresh_map_codes()  # the env caches the map codes between keyframes
     start = base.agent_xy.clone()
     _, reward, terminated, _, info = env.step(se2_action_towards(base, goal))
     assert bool(info["collision"]) and bool(info["fail"]) and bool(terminated)

@@ -46,6 +46,14 @@ class ExploreConfig:
     the edge of what the map has seen (wall ends, grazing rays) are often wrongly free."""
     path_connectivity: int = 8
     """4 or 8: grid connectivity of the planner."""
+    narrow_passage_fallback: bool = True
+    """A goal the planner cannot reach while keeping ``planning_margin_m`` is planned again with the drone radius
+    alone: the margin is kept wherever a route keeps it, and a doorway that leaves the drone room but not the
+    margin stays passable."""
+    fence_to_interior: bool = True
+    """Navigation stays inside the building (the ground truth's ``fence``): map cells outside it that the cameras
+    have seen count as out of bounds (shown and planned as obstacles), so no goal, path or frontier lies there.
+    False allows flight outside, e.g. through the open side of a ceiling-less scan into its yard."""
 
     # --- maps --------------------------------------------------------------------------------
     map_cell_size_m: float = 0.1

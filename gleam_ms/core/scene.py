@@ -63,6 +63,9 @@ class SceneGroundTruth:
     """(H, W) bool: free cells inside the building, drone radius already taken off obstacles."""
     start_area: np.ndarray
     """(H, W) bool: ``navigable`` eroded by the start margin; random starts are drawn from here."""
+    fence: np.ndarray
+    """(H, W) bool: the building's interior grown by a small margin, holes filled: with ``fence_to_interior``
+    the task treats every cell outside it that its map has seen as out of bounds (no goal, no path, no frontier)."""
     surface_points: np.ndarray
     """(N, 3) float32 points sampled evenly on the scene's surfaces (for Chamfer distance)."""
     voxel_origin: np.ndarray

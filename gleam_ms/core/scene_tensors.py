@@ -28,6 +28,9 @@ class EnvGroundTruth:
     """(B,) long number of valid start cells."""
     layout_counts: torch.Tensor
     """(B,) float number of coverage-target cells."""
+    fence: torch.Tensor
+    """(B, H, W) bool the building the task fences navigation to (:func:`~gleam_ms.scene_builders.ground_truth.
+    navigation_fence`); False in a smaller scene's padding."""
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -113,4 +116,5 @@ def stack_ground_truth(per_env: Sequence[SceneGroundTruth], *, coverage_protocol
         start_cells=torch.as_tensor(start_cells, dtype=torch.long, device=device),
         start_counts=torch.as_tensor([len(s) for s in starts], dtype=torch.long, device=device),
         layout_counts=layout_t.flatten(1).sum(1).float(),
+        fence=torch.as_tensor(np.stack([_pad(gt.fence, shape) for gt in per_env]), device=device),
     )

@@ -76,7 +76,7 @@ def episode_chamfer(env: Any, b: int) -> tuple[float, float]:
     cell = env.cfg.map_cell_size_m
     origin = env.gt.origin_xy[b]
     layout = torch.nonzero(env.gt.layout[b]).float()
-    occupied = torch.nonzero(env.map_state()[b] == OCCUPIED).float()
+    occupied = torch.nonzero(env.observed_map_state()[b] == OCCUPIED).float()
     cd_2d = _chamfer(origin + (layout + 0.5) * cell, origin + (occupied + 0.5) * cell)
     coverage3d = env.surface_coverage
     try:

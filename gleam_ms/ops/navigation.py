@@ -7,6 +7,7 @@ unreachable or too far, and check the accepted path against the privileged colli
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -14,7 +15,7 @@ import torch.nn.functional as F
 
 from gleam_ms.core.constants import FREE, OCCUPIED
 from gleam_ms.ops.egocentric import ego_cell_to_agent_offset
-from gleam_ms.ops.planning import bounded_shortest_path, inflate_obstacles
+from gleam_ms.ops.planning import BoundedPaths, bounded_shortest_path, inflate_obstacles
 
 
 def wrap_angle(angle: torch.Tensor) -> torch.Tensor:
@@ -140,17 +141,41 @@ def _escape_cells(state: torch.Tensor, traversable: torch.Tensor, start_cell: to
     return escape
 
 
+def clearance_cells(clearance_m: float, cell_size_m: float) -> int:
+    """A clearance in metres as whole map cells of obstacle inflation (rounded up)."""
+    return int(math.ceil(clearance_m / cell_size_m - 1e-9))
+
+
+def planner_inflation_cells(cfg) -> int:
+    """Obstacle inflation (cells) of the task planner for an :class:`~gleam_ms.core.config.ExploreConfig`: the
+    drone radius plus the planning margin."""
+    return clearance_cells(cfg.drone_radius_m + cfg.planning_margin_m, cfg.map_cell_size_m)
+
+
+def narrow_inflation_cells(cfg) -> int | None:
+    """Obstacle inflation (cells) of the planner's second search, the drone radius alone; None when
+    ``cfg.narrow_passage_fallback`` is off (see :func:`plan_moves`)."""
+    if not cfg.narrow_passage_fallback:
+        return None
+    return clearance_cells(cfg.drone_radius_m, cfg.map_cell_size_m)
+
+
 REJECT_OUTSIDE, REJECT_OBSTACLE, REJECT_UNREACHABLE, REJECT_TOO_LONG = 1, 2, 3, 4
 
 
 def plan_moves(state: torch.Tensor, start_cell: torch.Tensor, goal_cell: torch.Tensor, *, inflate_cells: int,
-               max_path_cells: float, connectivity: int = 8, active: torch.Tensor | None = None) -> MovePlan:
+               max_path_cells: float, connectivity: int = 8, active: torch.Tensor | None = None,
+               narrow_inflate_cells: int | None = None) -> MovePlan:
     """Plan from ``start_cell`` to ``goal_cell`` (B, 2) on the map ``state`` (B, H, W) uint8 codes.
 
     Traversable cells: :func:`traversable_cells`. ``active`` (B,) bool limits which envs may move.
     The search stops at the path limit (:func:`gleam_ms.ops.planning.bounded_shortest_path`); a goal it
     does not reach is told apart as unreachable or too long by a connectivity check, run only then.
     Distances, paths and reasons equal those of planning on the whole distance field.
+
+    With ``narrow_inflate_cells`` (the drone radius alone, below ``inflate_cells``), a goal the search does not
+    reach within the limit is searched again on the cells of that smaller clearance (:func:`narrow_fallback`):
+    the margin is kept wherever some route keeps it and given up only where a doorway leaves no other way.
     """
     b, h, w = state.shape
     device = state.device
@@ -163,8 +188,12 @@ def plan_moves(state: torch.Tensor, start_cell: torch.Tensor, goal_cell: torch.T
     goal_state = state[env, goal_safe[:, 0], goal_safe[:, 1]]
 
     traversable = traversable_cells(state, start_cell, inflate_cells)
-    paths, lengths, cost, goal_distance, farther = bounded_shortest_path(traversable, start_cell, goal_safe,
-                                                                         max_path_cells, connectivity=connectivity)
+    found = bounded_shortest_path(traversable, start_cell, goal_safe, max_path_cells, connectivity=connectivity)
+    if narrow_inflate_cells is not None and narrow_inflate_cells < inflate_cells:
+        retry = inside & (goal_state != OCCUPIED) & torch.isinf(found.goal_distance)
+        found = narrow_fallback(found, retry, state, start_cell, goal_safe, narrow_inflate_cells, max_path_cells,
+                                connectivity)
+    paths, lengths, cost, goal_distance, farther = found
 
     reason = torch.zeros(b, dtype=torch.long, device=device)
     reason = torch.where(~inside, REJECT_OUTSIDE, reason)
@@ -178,6 +207,38 @@ def plan_moves(state: torch.Tensor, start_cell: torch.Tensor, goal_cell: torch.T
     cost = torch.where(accepted, cost, torch.zeros_like(cost))
     paths = torch.where(accepted[:, None, None], paths, -1)
     return MovePlan(accepted=accepted, reason=reason, paths=paths, lengths=lengths, path_cost_cells=cost)
+
+
+def narrow_fallback(found: BoundedPaths, retry: torch.Tensor, state: torch.Tensor, start_cell: torch.Tensor,
+                    goal_cell: torch.Tensor, narrow_inflate_cells: int, max_path_cells: float,
+                    connectivity: int) -> BoundedPaths:
+    """``found`` with the envs ``retry`` (B,) bool searched again at the clearance ``narrow_inflate_cells``.
+
+    An env whose goal that search reaches within the limit takes its path; every other env keeps ``found``'s
+    result, except that a goal reachable only beyond the limit at the narrow clearance counts as too long.
+    """
+    if not bool(retry.any()):  # the usual case: one host sync
+        return found
+    which = torch.nonzero(retry)[:, 0]
+    narrow = traversable_cells(state[which], start_cell[which], narrow_inflate_cells)
+    again = bounded_shortest_path(narrow, start_cell[which], goal_cell[which], max_path_cells,
+                                  connectivity=connectivity)
+    better = torch.zeros_like(retry)
+    better[which] = torch.isfinite(again.goal_distance)
+    steps = max(found.paths.shape[1], again.paths.shape[1])
+    paths = F.pad(found.paths, (0, 0, 0, steps - found.paths.shape[1]), value=-1)
+    paths[which] = torch.where(better[which, None, None],
+                               F.pad(again.paths, (0, 0, 0, steps - again.paths.shape[1]), value=-1), paths[which])
+
+    def merge(old: torch.Tensor, new: torch.Tensor) -> torch.Tensor:
+        out = old.clone()
+        out[which] = torch.where(better[which], new, old[which])
+        return out
+
+    farther = found.farther.clone()
+    farther[which] |= again.farther
+    return BoundedPaths(paths, merge(found.lengths, again.lengths), merge(found.cost, again.cost),
+                        merge(found.goal_distance, again.goal_distance), farther)
 
 
 def first_collision(paths: torch.Tensor, lengths: torch.Tensor, collision_map: torch.Tensor) -> torch.Tensor:

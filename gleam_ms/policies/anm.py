@@ -38,8 +38,8 @@ import torch
 from gleam_ms.implicit import (FieldSpec, ImplicitOccupancyField, OnlineFieldTrainer, RaySampleSpec, TrainerSpec,
                                keyframe_samples, perturbed_occupancy)
 from gleam_ms.ops.planning import shortest_path
-from gleam_ms.policies.base import (ExplorationPolicy, as_env_index, first_safe_goal, safe_reachable_cells,
-                                    world_goal_to_action)
+from gleam_ms.policies.base import (ExplorationPolicy, as_env_index, first_safe_goal, frontier_targets,
+                                    inflation_cells, safe_reachable_cells, world_goal_to_action)
 
 __all__ = ["GoalSpec", "ANMSettings", "ANMPolicy", "view_gain"]
 
@@ -233,7 +233,8 @@ class ANMPolicy(ExplorationPolicy):
     def select_goal(self, env: Any) -> torch.Tensor:
         """The action to the best viewpoint on the fields as they are (goal selection of one keyframe)."""
         self._blacklist_done_targets(env)
-        safe, distance = safe_reachable_cells(env, self.settings.goal.extra_clearance_m)
+        frontiers = frontier_targets(env, inflation_cells(env, self.settings.goal.extra_clearance_m) + 1)
+        safe, distance = safe_reachable_cells(env, self.settings.goal.extra_clearance_m, targets=frontiers)
         start = env.agent_cells()
         target, has_goal = self.choose_targets(env, distance)
         candidates, valid = self._path_waypoints(env, safe, distance, start, target)

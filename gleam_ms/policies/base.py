@@ -30,7 +30,7 @@ import torch
 from gleam_ms.ops.navigation import wrap_angle
 
 __all__ = ["ExplorationPolicy", "EnvIndex", "as_env_index", "world_goal_to_action", "policy_rng",
-           "safe_reachable_cells"]
+           "safe_reachable_cells", "approach_cells", "frontier_targets"]
 
 EnvIndex = Union[None, torch.Tensor, np.ndarray, Sequence[int]]
 """Which sub-envs a call concerns; ``None`` means all of them."""
@@ -144,8 +144,8 @@ def own_traversable(env: Any, extra_clearance_m: float = 0.0, unknown_is_obstacl
     return traversable
 
 
-def safe_reachable_cells(env: Any, extra_clearance_m: float, fall_back_to_planner: bool = False
-                         ) -> tuple[torch.Tensor, torch.Tensor]:
+def safe_reachable_cells(env: Any, extra_clearance_m: float, fall_back_to_planner: bool = False,
+                         targets: Optional[torch.Tensor] = None) -> tuple[torch.Tensor, torch.Tensor]:
     """The cells a baseline aims through, and the geodesic distance (cells) to them from each agent.
 
     The safe set keeps ``extra_clearance_m`` more than the planner from known obstacles *and* from unknown cells
@@ -154,27 +154,86 @@ def safe_reachable_cells(env: Any, extra_clearance_m: float, fall_back_to_planne
     with its defaults, or with ``fall_back_to_planner`` the task's ``planner_traversable()`` (which also lets a
     trapped agent out).
 
+    The extra clearance is a preference, never a wall: with ``targets`` (B, H, W) bool (the cells the policy
+    wants to reach, e.g. where its frontiers can be approached), an env whose safe set reaches none of them
+    takes the task planner's cells instead (:func:`planner_cells`), and where those reach none either, the
+    planner's narrow-passage cells (the drone radius alone). So a doorway the drone fits through, seen at
+    grazing angles and hemmed in by unknown cells, never hides what lies behind it.
+
     Returns:
         (B, H, W) bool safe cells and (B, H, W) float distance (inf where unreachable).
     """
     from gleam_ms.ops.planning import geodesic_distance
 
     start = env.agent_cells()
+    connectivity = env.cfg.path_connectivity
     safe = own_traversable(env, extra_clearance_m, unknown_is_obstacle=True)
-    distance = geodesic_distance(safe, start, connectivity=env.cfg.path_connectivity)
+    distance = geodesic_distance(safe, start, connectivity=connectivity)
     boxed = torch.isfinite(distance).flatten(1).sum(1) <= 1
     if bool(boxed.any()):
         loose = env.planner_traversable() if fall_back_to_planner else own_traversable(env)
         safe = torch.where(boxed[:, None, None], loose, safe)
-        distance = geodesic_distance(safe, start, connectivity=env.cfg.path_connectivity)
+        distance = geodesic_distance(safe, start, connectivity=connectivity)
+    if targets is None:
+        return safe, distance
+    for narrow in (False, True):
+        missed = _reaches_none(distance, targets)
+        if not bool(missed.any()):
+            break
+        which = torch.nonzero(missed)[:, 0]
+        loose = planner_cells(env, narrow)[which]
+        safe[which] = loose
+        distance[which] = geodesic_distance(loose, start[which], connectivity=connectivity)
     return safe, distance
+
+
+def approach_cells(frontier: torch.Tensor, radius_cells: int) -> torch.Tensor:
+    """(B, H, W) bool cells within ``radius_cells`` (Chebyshev) of a cell of ``frontier`` (B, H, W) bool: where
+    a frontier can be approached from (its cells border unknown space, so they are never safe themselves)."""
+    grown = torch.nn.functional.max_pool2d(frontier[:, None].float(), kernel_size=2 * radius_cells + 1, stride=1,
+                                           padding=radius_cells)
+    return grown[:, 0] > 0.5
+
+
+def frontier_targets(env: Any, radius_cells: int, min_cluster_cells: int = 3) -> torch.Tensor:
+    """(B, H, W) bool approach cells of the frontier clusters (at least ``min_cluster_cells``) of the agents' maps,
+    by the task's frontier rule: the ``targets`` of :func:`safe_reachable_cells` for baselines that explore."""
+    from gleam_ms.ops.frontier import frontier_clusters, frontier_mask
+
+    frontier = frontier_mask(env.map_state(), env.cfg.frontier_variant)
+    clusters = frontier_clusters(frontier, connectivity=8, min_size=min_cluster_cells)
+    return approach_cells(clusters.labels > 0, radius_cells)
+
+
+def _reaches_none(distance: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+    """(B,) bool: no cell of ``targets`` (B, H, W) has a finite ``distance``, while some target exists."""
+    reached = (torch.isfinite(distance) & targets).flatten(1).any(1)
+    return targets.flatten(1).any(1) & ~reached
 
 
 def planner_inflation_cells(env: Any) -> int:
     """Obstacle inflation (cells) of the task's planner: drone radius + planning margin, rounded up."""
-    cfg = env.cfg
-    clearance = cfg.drone_radius_m + float(getattr(cfg, "planning_margin_m", 0.0))
-    return int(np.ceil(clearance / cfg.map_cell_size_m - 1e-9))
+    from gleam_ms.ops.navigation import planner_inflation_cells as of_config
+
+    return of_config(env.cfg)
+
+
+def narrow_inflation_cells(env: Any) -> Optional[int]:
+    """Obstacle inflation (cells) of the planner's second search (the drone radius alone), or None when off."""
+    from gleam_ms.ops.navigation import narrow_inflation_cells as of_config
+
+    return of_config(env.cfg)
+
+
+def planner_cells(env: Any, narrow: bool = False) -> torch.Tensor:
+    """(B, H, W) bool the task planner's traversable cells on the agents' maps (with ``narrow``, those of its
+    second search; the first's when that is off), for any host of the policy interface."""
+    from gleam_ms.ops.navigation import traversable_cells
+
+    inflate = planner_inflation_cells(env)
+    if narrow and narrow_inflation_cells(env) is not None:
+        inflate = narrow_inflation_cells(env)
+    return traversable_cells(env.map_state(), env.agent_cells(), inflate)
 
 
 def inflation_cells(env: Any, extra_clearance_m: float = 0.0) -> int:
@@ -187,8 +246,9 @@ def task_paths(env: Any):
     """A function ``goal (B, 2) -> (paths, lengths, accepted)`` giving the task planner's path to a goal.
 
     It mirrors :func:`gleam_ms.ops.navigation.plan_moves` (same traversable cells, distance field and path
-    extraction, so the same tie-breaking), but computes the distance field from the agents once, so many
-    candidate goals can be checked cheaply. ``tests/test_policies.py`` checks that both agree.
+    extraction, so the same tie-breaking, and the same second search at the drone radius for goals the first
+    does not reach within the limit), but computes the distance fields from the agents once, so many candidate
+    goals can be checked cheaply. ``tests/test_policies.py`` checks that both agree.
     """
     from gleam_ms.core.constants import OCCUPIED
     from gleam_ms.ops.navigation import traversable_cells
@@ -197,22 +257,43 @@ def task_paths(env: Any):
     cfg = env.cfg
     state = env.map_state()
     start = env.agent_cells()
-    traversable = traversable_cells(state, start, planner_inflation_cells(env))
-    distance = geodesic_distance(traversable, start, connectivity=cfg.path_connectivity)
     max_cells = cfg.max_path_length_m / cfg.map_cell_size_m
+    tiers = [planner_inflation_cells(env)]
+    narrow = narrow_inflation_cells(env)
+    if narrow is not None and narrow < tiers[0]:
+        tiers.append(narrow)
+    fields = []
+    for inflate in tiers:
+        traversable = traversable_cells(state, start, inflate)
+        fields.append((traversable, geodesic_distance(traversable, start, connectivity=cfg.path_connectivity)))
     b, h, w = state.shape
     env_ix = torch.arange(b, device=state.device)
 
     def plan(goal: torch.Tensor):
         inside = (goal[:, 0] >= 0) & (goal[:, 0] < h) & (goal[:, 1] >= 0) & (goal[:, 1] < w)
         goal = torch.stack([goal[:, 0].clamp(0, h - 1), goal[:, 1].clamp(0, w - 1)], -1)
-        d = distance[env_ix, goal[:, 0], goal[:, 1]]
-        accepted = inside & (state[env_ix, goal[:, 0], goal[:, 1]] != OCCUPIED) & torch.isfinite(d) & (d <= max_cells)
-        paths, lengths, _ = shortest_path(traversable, start, goal, connectivity=cfg.path_connectivity,
-                                          distance=distance)
-        return paths, torch.where(accepted, lengths, torch.zeros_like(lengths)), accepted
+        free_goal = inside & (state[env_ix, goal[:, 0], goal[:, 1]] != OCCUPIED)
+        paths, lengths, accepted = None, None, torch.zeros(b, dtype=torch.bool, device=state.device)
+        for traversable, distance in fields:
+            d = distance[env_ix, goal[:, 0], goal[:, 1]]
+            ok = free_goal & ~accepted & torch.isfinite(d) & (d <= max_cells)
+            tier_paths, tier_lengths, _ = shortest_path(traversable, start, goal, connectivity=cfg.path_connectivity,
+                                                        distance=distance)
+            if paths is None:
+                paths, lengths = tier_paths, torch.where(ok, tier_lengths, torch.zeros_like(tier_lengths))
+            elif bool(ok.any()):
+                steps = max(paths.shape[1], tier_paths.shape[1])
+                paths = torch.where(ok[:, None, None], _pad_steps(tier_paths, steps), _pad_steps(paths, steps))
+                lengths = torch.where(ok, tier_lengths, lengths)
+            accepted |= ok
+        return paths, lengths, accepted
 
     return plan
+
+
+def _pad_steps(paths: torch.Tensor, steps: int) -> torch.Tensor:
+    """(B, L, 2) padded cell paths extended with -1 to ``steps`` cells."""
+    return torch.nn.functional.pad(paths, (0, 0, 0, steps - paths.shape[1]), value=-1)
 
 
 def first_safe_goal(env: Any, candidates: torch.Tensor, valid: torch.Tensor,

@@ -41,8 +41,8 @@ import torch.nn.functional as F
 
 from gleam_ms.ops.frontier import frontier_clusters, frontier_mask
 from gleam_ms.ops.planning import shortest_path
-from gleam_ms.policies.base import (ExplorationPolicy, as_env_index, first_safe_goal, safe_reachable_cells,
-                                    inflation_cells, world_goal_to_action)
+from gleam_ms.policies.base import (ExplorationPolicy, approach_cells, as_env_index, first_safe_goal,
+                                    inflation_cells, safe_reachable_cells, world_goal_to_action)
 
 __all__ = ["FrontierPolicy"]
 
@@ -108,8 +108,6 @@ class FrontierPolicy(ExplorationPolicy):
             self._blacklist_around(self.target_cell, rejected, cell_m)
 
         start = env.agent_cells()
-        safe, distance = safe_reachable_cells(env, self.extra_clearance_m)  # distance: (B, H, W) cells
-
         frontier = frontier_mask(state, self.frontier_variant)
         clusters = frontier_clusters(frontier, connectivity=8, min_size=self.min_cluster_cells)
         in_cluster = clusters.labels > 0
@@ -117,6 +115,8 @@ class FrontierPolicy(ExplorationPolicy):
         # to a safe cell within `radius` cells; its cost is the geodesic distance of that cell.
         radius = inflation_cells(env, self.extra_clearance_m) + 1
         self._approach_radius = radius
+        approach = approach_cells(in_cluster & ~self.blacklist, radius)
+        safe, distance = safe_reachable_cells(env, self.extra_clearance_m, targets=approach)  # distance: cells
         finite = distance.masked_fill(torch.isinf(distance), 1e9)[:, None]
         reach = -F.max_pool2d(-finite, kernel_size=2 * radius + 1, stride=1, padding=radius)[:, 0]
         reach = torch.where(reach >= 1e9, torch.full_like(reach, math.inf), reach)
