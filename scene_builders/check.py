@@ -3,7 +3,7 @@
 ``python -m gleam_ms.scene_builders.check SPEC [--json FILE] [--png FILE] [--spacing 1.0]``
 
 For each scene of ``SPEC`` (any scene spec the task accepts) it reports the bounds, the areas of ``inside``,
-``navigable`` and ``start_area`` (m^2), the number of layout cells, ``observable_share`` (the share of the
+``fence`` (the building the task keeps navigation in), ``navigable`` and ``start_area`` (m^2), the number of layout cells, ``observable_share`` (the share of the
 naive outline, occupied cells next to any free cell over the floor, that the drone can see from where it can
 fly: the rest are outer faces, sealed pockets, gaps narrower than the drone) and ``oracle_coverage``.
 
@@ -108,6 +108,8 @@ def check_scene(source, env_kwargs: Optional[dict] = None, spacing_m: float = 1.
         "name": scene.name,
         "bounds": np.round(np.asarray(scene.geometry.bounds, np.float64), 3).tolist(),
         "inside_m2": round(float(maps["inside"].sum() * cell_area), 2),
+        "fence_m2": round(float(maps["fence"].sum() * cell_area), 2),
+        "fenced": bool(task.cfg.fence_to_interior),
         "navigable_m2": round(float(maps["navigable"].sum() * cell_area), 2),
         "start_area_m2": round(float(maps["start_area"].sum() * cell_area), 2),
         "layout_cells": int(maps["layout"].sum()),
@@ -120,7 +122,8 @@ def check_scene(source, env_kwargs: Optional[dict] = None, spacing_m: float = 1.
 
 
 def draw_check(result: dict, path: Path) -> None:
-    """Top-down PNG: navigable and start area, covered and missed layout cells, the sweep's viewpoints."""
+    """Top-down PNG: navigable and start area, covered and missed layout cells, the sweep's viewpoints and the
+    outline of the navigation fence (dashed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -141,8 +144,9 @@ def draw_check(result: dict, path: Path) -> None:
     ax.imshow(rgb, origin="lower", interpolation="nearest")
     views = sweep_viewpoints(maps["navigable"], result["cell_size_m"])
     ax.plot(views[:, 1], views[:, 0], "k.", ms=3)
+    ax.contour(maps["fence"].astype(float), levels=[0.5], colors=["#b5651d"], linewidths=1.2, linestyles="--")
     ax.set_title(f"{report['name']}: oracle coverage {report['oracle_coverage']:.3f}, "
-                 f"{report['layout_cells']} layout cells (red = missed)", fontsize=9)
+                 f"{report['layout_cells']} layout cells (red = missed); dashed: fence", fontsize=9)
     ax.set_xlabel("j (+y)")
     ax.set_ylabel("i (+x)")
     path.parent.mkdir(parents=True, exist_ok=True)

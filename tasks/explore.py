@@ -624,10 +624,9 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def planner_traversable(self, narrow: bool = False) -> torch.Tensor:
         """(B, H, W) bool: the cells the planner may route through (what policies should plan on); with
         ``narrow``, those of its second search at the drone radius alone (the first's when that is off)."""
-        inflate = self._planning_inflation_cells()
         if narrow and self.narrow_inflation_cells() is not None:
-            inflate = self.narrow_inflation_cells()
-        return traversable_cells(self.map_state(), self.agent_cells(), inflate)
+            return traversable_cells(self.map_state(), self.agent_cells(), self.narrow_inflation_cells(), narrow=True)
+        return traversable_cells(self.map_state(), self.agent_cells(), self._planning_inflation_cells())
 
     def observe_from(self, xy: torch.Tensor, yaw: torch.Tensor) -> None:
         """Privileged: put every env's rig at world ``xy`` (B, 2) / ``yaw`` (B,) and fuse one keyframe there.

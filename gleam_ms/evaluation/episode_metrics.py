@@ -89,8 +89,14 @@ def episode_chamfer(env: Any, b: int) -> tuple[float, float]:
 
 
 def final_metrics(env: Any, info: dict, i: int, curve: list[float], collisions: int, rejected: int,
-                   ended: bool) -> dict:
+                   ended: bool, trajectory_lengths: Sequence[float] = ()) -> dict:
+    """Env ``i``'s ``episodes.csv`` metrics at its end; ``trajectory_lengths`` (cumulative metres after each
+    keyframe) tells a budget ending that parked with reachable frontiers left ("stalled",
+    :mod:`gleam_ms.evaluation.stall`)."""
+    from gleam_ms.evaluation.stall import reachable_frontier_cells, stall_reason
+
     cd_2d, cd_3d = episode_chamfer(env, i)
+    frontiers_left = reachable_frontier_cells(env, i)
     success = bool(info["success"][i])
     if bool(info["collision"][i]) and bool(info["fail"][i]):
         reason = "collision"
@@ -101,8 +107,9 @@ def final_metrics(env: Any, info: dict, i: int, curve: list[float], collisions: 
     elif success:
         reason = "success"
     else:
-        reason = "budget"
+        reason = stall_reason("budget", frontiers_left, trajectory_lengths)
     return dict(coverage=float(info["coverage"][i]), coverage_3d=float(info["coverage_3d"][i]), chamfer=cd_2d,
                 chamfer_3d=cd_3d, keyframes=int(info["keyframes"][i]),
                 trajectory_length=float(info["trajectory_length"][i]), collisions=int(collisions),
-                rejected_goals=int(rejected), success=success, end_reason=reason, curve=np.asarray(curve))
+                rejected_goals=int(rejected), success=success, end_reason=reason, frontiers_left=frontiers_left,
+                curve=np.asarray(curve))

@@ -184,7 +184,7 @@ _NOISE_COLUMNS = (
     _Column("AUC", "auc", _fmt_pct(1)), _Column("CD", "chamfer", _fmt_num(2, "m")),
     _Column("Cov. 3D", "coverage_3d", _fmt_pct(1)), _Column("collisions / ep.", "collisions", _fmt_num(2)),
     _Column("success", "success", _fmt_pct(0)))
-_END_REASONS = ("budget", "collision", "success", "stagnation")
+_END_REASONS = ("budget", "stalled", "collision", "success", "stagnation")
 
 
 _Rows = Sequence[tuple[str, ResultFolder]]

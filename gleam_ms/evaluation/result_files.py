@@ -17,7 +17,7 @@ from gleam_ms.core.atomic import atomic_path
 EPISODE_FIELDS = (
     "policy", "scene", "group", "scene_index", "episode", "episode_seed", "start_x", "start_y", "start_yaw",
     "coverage", "coverage_3d", "auc", "chamfer", "chamfer_3d", "keyframes", "trajectory_length", "collisions",
-    "rejected_goals", "success", "end_reason", "wall_time_s",
+    "rejected_goals", "success", "end_reason", "wall_time_s", "frontiers_left",
 )
 """Columns of ``episodes.csv``, in order (documented in docs/evaluation.md; append new ones at the end)."""
 
@@ -42,11 +42,16 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
+_OPTIONAL_FIELDS = ("end_reason", "frontiers_left")
+
+
 def _parse_row(row: dict) -> Optional[dict]:
     """A CSV row with numeric fields converted, or None when it is incomplete (a crash mid-write)."""
-    if row is None or any(row.get(k) in (None, "") and k not in ("end_reason",) for k in EPISODE_FIELDS):
+    if row is None or any(row.get(k) in (None, "") and k not in _OPTIONAL_FIELDS for k in EPISODE_FIELDS):
         return None
     out: dict[str, Any] = dict(row)
+    # Files written before a column existed lack it: empty, not an incomplete row.
+    out["frontiers_left"] = int(float(row["frontiers_left"])) if row.get("frontiers_left") not in (None, "") else ""
     try:
         for key in ("scene_index", "episode", "episode_seed", "keyframes", "collisions", "rejected_goals"):
             out[key] = int(float(row[key]))

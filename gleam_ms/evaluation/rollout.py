@@ -25,6 +25,7 @@ def run_episode_batch(env: Any, policy: Any, poses: np.ndarray, seeds: Sequence[
     obs, info = env.reset(seed=int(seeds[0]), options={"start_pose": poses})
     policy.reset(base, None, seed=int(seeds[0]))
     curves = [[float(info["coverage"][i])] for i in range(b)]
+    flights = [[float(info["trajectory_length"][i])] for i in range(b)]
     results: list[Optional[dict]] = [None] * b
     collisions = np.zeros(b, np.int64)
     rejected = np.zeros(b, np.int64)
@@ -33,14 +34,17 @@ def run_episode_batch(env: Any, policy: Any, poses: np.ndarray, seeds: Sequence[
         obs, _, terminated, truncated, info = env.step(action)
         ended = (torch.as_tensor(terminated) | torch.as_tensor(truncated)).cpu().numpy().reshape(-1)
         coverage = info["coverage"].cpu().numpy()
+        flown = info["trajectory_length"].cpu().numpy()
         collisions += info["collision"].cpu().numpy().astype(np.int64)
         rejected += info["rejected_goal"].cpu().numpy().astype(np.int64)
         for i in range(b):
             if results[i] is not None:
                 continue
             curves[i].append(float(coverage[i]))
+            flights[i].append(float(flown[i]))
             if ended[i] or step == steps - 1:
-                results[i] = final_metrics(base, info, i, curves[i], collisions[i], rejected[i], bool(ended[i]))
+                results[i] = final_metrics(base, info, i, curves[i], collisions[i], rejected[i], bool(ended[i]),
+                                           flights[i])
         if all(r is not None for r in results):
             break
     return results  # type: ignore[return-value]

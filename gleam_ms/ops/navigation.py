@@ -68,8 +68,15 @@ class MovePlan:
     """(B,) float planned path length in cells (0 where not accepted)."""
 
 
-def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cells: int) -> torch.Tensor:
+def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cells: int,
+                      narrow: bool = False) -> torch.Tensor:
     """(B, H, W) bool: known-free cells farther than ``inflate_cells`` from known obstacles.
+
+    Farther means outside the disc of ``inflate_cells`` around every obstacle cell (:func:`inflate_obstacles`).
+    The ``narrow`` rule of the planner's second search is stricter per cell of clearance: every cell of the
+    (2k+1)^2 square around the cell is known free. The drone's disc then lies in space the map has seen empty,
+    measured between cell squares as the ground truth's collision map measures it; at a doorway seen at a
+    grazing angle, an unseen door frame next to the path is never taken for free space.
 
     Each agent's own cell ``start_cell`` (B, 2) always counts as traversable (the agent is there). An
     agent whose cell has no traversable 4-neighbour (an obstacle seen only on arrival inflated all of
@@ -77,7 +84,11 @@ def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cel
     (:func:`_escape_cells`); every other env's cells are exactly the definition above.
     """
     occupied = state == OCCUPIED
-    blocked = inflate_obstacles(occupied, inflate_cells) if inflate_cells > 0 else occupied
+    if inflate_cells > 0 and narrow:
+        not_free = (state != FREE)[:, None].float()
+        blocked = F.max_pool2d(not_free, 2 * inflate_cells + 1, stride=1, padding=inflate_cells)[:, 0] > 0
+    else:
+        blocked = inflate_obstacles(occupied, inflate_cells) if inflate_cells > 0 else occupied
     traversable = (state == FREE) & ~blocked
     env = torch.arange(state.shape[0], device=state.device)
     traversable[env, start_cell[:, 0], start_cell[:, 1]] = True
@@ -174,7 +185,8 @@ def plan_moves(state: torch.Tensor, start_cell: torch.Tensor, goal_cell: torch.T
     Distances, paths and reasons equal those of planning on the whole distance field.
 
     With ``narrow_inflate_cells`` (the drone radius alone, below ``inflate_cells``), a goal the search does not
-    reach within the limit is searched again on the cells of that smaller clearance (:func:`narrow_fallback`):
+    reach within the limit is searched again on the cells of that smaller clearance, all of it known free
+    (``traversable_cells(..., narrow=True)``, :func:`narrow_fallback`):
     the margin is kept wherever some route keeps it and given up only where a doorway leaves no other way.
     """
     b, h, w = state.shape
@@ -220,7 +232,7 @@ def narrow_fallback(found: BoundedPaths, retry: torch.Tensor, state: torch.Tenso
     if not bool(retry.any()):  # the usual case: one host sync
         return found
     which = torch.nonzero(retry)[:, 0]
-    narrow = traversable_cells(state[which], start_cell[which], narrow_inflate_cells)
+    narrow = traversable_cells(state[which], start_cell[which], narrow_inflate_cells, narrow=True)
     again = bounded_shortest_path(narrow, start_cell[which], goal_cell[which], max_path_cells,
                                   connectivity=connectivity)
     better = torch.zeros_like(retry)

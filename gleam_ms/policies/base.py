@@ -230,10 +230,9 @@ def planner_cells(env: Any, narrow: bool = False) -> torch.Tensor:
     second search; the first's when that is off), for any host of the policy interface."""
     from gleam_ms.ops.navigation import traversable_cells
 
-    inflate = planner_inflation_cells(env)
     if narrow and narrow_inflation_cells(env) is not None:
-        inflate = narrow_inflation_cells(env)
-    return traversable_cells(env.map_state(), env.agent_cells(), inflate)
+        return traversable_cells(env.map_state(), env.agent_cells(), narrow_inflation_cells(env), narrow=True)
+    return traversable_cells(env.map_state(), env.agent_cells(), planner_inflation_cells(env))
 
 
 def inflation_cells(env: Any, extra_clearance_m: float = 0.0) -> int:
@@ -258,13 +257,13 @@ def task_paths(env: Any):
     state = env.map_state()
     start = env.agent_cells()
     max_cells = cfg.max_path_length_m / cfg.map_cell_size_m
-    tiers = [planner_inflation_cells(env)]
+    tiers = [(planner_inflation_cells(env), False)]
     narrow = narrow_inflation_cells(env)
-    if narrow is not None and narrow < tiers[0]:
-        tiers.append(narrow)
+    if narrow is not None and narrow < tiers[0][0]:
+        tiers.append((narrow, True))
     fields = []
-    for inflate in tiers:
-        traversable = traversable_cells(state, start, inflate)
+    for inflate, narrow_rule in tiers:
+        traversable = traversable_cells(state, start, inflate, narrow=narrow_rule)
         fields.append((traversable, geodesic_distance(traversable, start, connectivity=cfg.path_connectivity)))
     b, h, w = state.shape
     env_ix = torch.arange(b, device=state.device)

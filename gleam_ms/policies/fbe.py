@@ -28,6 +28,11 @@ Everything is computed on the agent's *own* global map, batched over envs:
 5. **Blacklist.** When the task rejects a goal, or no candidate is safe, a disc of ``blacklist_radius_m``
    (plus the approach radius) around the frontier cell aimed at is blacklisted for the episode.
 
+6. **Close approach.** A frontier these rules give up or cannot reach (and the close approach has not given up)
+   stays a candidate of its own kind: approached to a neighbour cell along the task planner's own cells (narrow passages
+   included), with a blacklist of its own, and chosen when it is the cheaper goal. A frontier seen only
+   through a doorway survives a keyframe taken in front of the door: what lies behind it is seen from inside.
+
 With no candidate left the agent stays where it is (exploration of its own map is complete).
 """
 
@@ -40,9 +45,9 @@ import torch
 import torch.nn.functional as F
 
 from gleam_ms.ops.frontier import frontier_clusters, frontier_mask
-from gleam_ms.ops.planning import shortest_path
+from gleam_ms.ops.planning import geodesic_distance, shortest_path
 from gleam_ms.policies.base import (ExplorationPolicy, approach_cells, as_env_index, first_safe_goal,
-                                    inflation_cells, safe_reachable_cells, world_goal_to_action)
+                                    inflation_cells, planner_cells, safe_reachable_cells, world_goal_to_action)
 
 __all__ = ["FrontierPolicy"]
 
@@ -73,7 +78,11 @@ class FrontierPolicy(ExplorationPolicy):
         self.commitment_slack_m = 1.0
         """The previous frontier is kept while its cost <= ratio * nearest cost + slack."""
         self.blacklist: Optional[torch.Tensor] = None
-        """(B, H, W) bool frontier cells never to aim at again in this episode."""
+        """(B, H, W) bool frontier cells never to aim at again in this episode (by the safe rule)."""
+        self.close_blacklist: Optional[torch.Tensor] = None
+        """(B, H, W) bool frontier cells never to approach closely again (step 6 of the module doc)."""
+        self.target_is_close: Optional[torch.Tensor] = None
+        """(B,) bool the last target came from the close approach (step 6)."""
         self.target_cell: Optional[torch.Tensor] = None
         """(B, 2) long frontier cell aimed at by the last action, -1 when none."""
         self.waypoint_cell: Optional[torch.Tensor] = None
@@ -85,11 +94,15 @@ class FrontierPolicy(ExplorationPolicy):
         b, (h, w), device = env.num_envs, env.gt.shape, env.device
         if self.blacklist is None or env_idx is None or self.blacklist.shape != (b, h, w):
             self.blacklist = torch.zeros(b, h, w, dtype=torch.bool, device=device)
+            self.close_blacklist = torch.zeros(b, h, w, dtype=torch.bool, device=device)
             self.target_cell = torch.full((b, 2), -1, dtype=torch.long, device=device)
+            self.target_is_close = torch.zeros(b, dtype=torch.bool, device=device)
             self.waypoint_cell = torch.full((b, 2), -1, dtype=torch.long, device=device)
             return
         idx = as_env_index(env_idx, b, device)
         self.blacklist[idx] = False
+        self.close_blacklist[idx] = False
+        self.target_is_close[idx] = False
         self.target_cell[idx] = -1
         self.waypoint_cell[idx] = -1
 
@@ -105,7 +118,9 @@ class FrontierPolicy(ExplorationPolicy):
         # A goal the task refused (unreachable / too long / obstacle): never aim at that frontier again.
         rejected = (env.rejected_goal != 0) & (self.target_cell[:, 0] >= 0)
         if rejected.any():
-            self._blacklist_around(self.target_cell, rejected, cell_m)
+            self._blacklist_around(self.target_cell, rejected & ~self.target_is_close, cell_m, self.blacklist,
+                                   self._approach_radius)
+            self._blacklist_around(self.target_cell, rejected & self.target_is_close, cell_m, self.close_blacklist, 1)
 
         start = env.agent_cells()
         frontier = frontier_mask(state, self.frontier_variant)
@@ -117,40 +132,46 @@ class FrontierPolicy(ExplorationPolicy):
         self._approach_radius = radius
         approach = approach_cells(in_cluster & ~self.blacklist, radius)
         safe, distance = safe_reachable_cells(env, self.extra_clearance_m, targets=approach)  # distance: cells
-        finite = distance.masked_fill(torch.isinf(distance), 1e9)[:, None]
-        reach = -F.max_pool2d(-finite, kernel_size=2 * radius + 1, stride=1, padding=radius)[:, 0]
-        reach = torch.where(reach >= 1e9, torch.full_like(reach, math.inf), reach)
+        cost = self._frontier_cost(env, in_cluster, start, distance, radius, self.blacklist,
+                                   self.min_goal_distance_m / cell_m)
+        close = torch.zeros(b, dtype=torch.bool, device=device)
+        given_up = in_cluster & ~torch.isfinite(cost.view(b, h, w)) & ~self.close_blacklist
+        if bool(given_up.any()):
+            # Step 6: frontiers the safe rule gave up or cannot reach, approached to a neighbour along the
+            # planner's own cells.
+            loose = planner_cells(env, narrow=True)
+            loose_distance = geodesic_distance(loose, start, connectivity=cfg.path_connectivity)
+            close_cost = self._frontier_cost(env, given_up, start, loose_distance, 1, self.close_blacklist, 1.0)
+            close = close_cost.min(1).values < cost.min(1).values
+            cost = torch.where(close[:, None], close_cost, cost)
+            safe = torch.where(close[:, None, None], loose, safe)
+            distance = torch.where(close[:, None, None], loose_distance, distance)
 
-        too_close = in_cluster & (reach < self.min_goal_distance_m / cell_m)
-        self.blacklist |= too_close  # survived the keyframe taken right next to it: unobservable
-        candidate = in_cluster & ~self.blacklist & torch.isfinite(reach)
-        # Ties (every frontier cell near one approach cell) go to the frontier cell nearest the agent.
-        ii = torch.arange(h, device=device, dtype=torch.float32)[None, :, None] - start[:, 0, None, None].float()
-        jj = torch.arange(w, device=device, dtype=torch.float32)[None, None, :] - start[:, 1, None, None].float()
-        tie_break = 1e-3 * torch.sqrt(ii ** 2 + jj ** 2) / (h + w)
-        cost = torch.where(candidate, reach + tie_break, torch.full_like(reach, math.inf)).view(b, -1)
-        best = cost.argmin(1)
         env_ix = torch.arange(b, device=device)
+        best = cost.argmin(1)
         best_cost = cost[env_ix, best]
         has_goal = torch.isfinite(best_cost)
         target = torch.stack([best // w, best % w], -1)
         # Commitment: keep flying to the previous frontier while it is still a candidate and not much
         # farther than the nearest one (without it the agent swings between two equally near frontiers).
         previous = self.target_cell
-        had = previous[:, 0] >= 0
+        had = (previous[:, 0] >= 0) & (self.target_is_close == close)
         previous_cost = cost.view(b, h, w)[env_ix, previous[:, 0].clamp(0, h - 1), previous[:, 1].clamp(0, w - 1)]
         keep = had & torch.isfinite(previous_cost) & \
             (previous_cost <= best_cost * self.commitment_ratio + self.commitment_slack_m / cell_m)
         target = torch.where(keep[:, None], previous, target)
 
-        goal_cell = self._nearest_reachable_around(target, distance, radius)
+        goal_cell = torch.where(close[:, None], self._nearest_reachable_around(target, distance, 1),
+                                self._nearest_reachable_around(target, distance, radius))
         goal_cell = torch.where(has_goal[:, None], goal_cell, start)
         candidates, valid = self._path_candidates(env, safe, distance, start, goal_cell)
         waypoint, found, _ = first_safe_goal(env, candidates, valid & has_goal[:, None], safe)
         unusable = has_goal & ~found  # no safe way even one cell towards it
         if bool(unusable.any()):
-            self._blacklist_around(target, unusable, cell_m)
+            self._blacklist_around(target, unusable & ~close, cell_m, self.blacklist, radius)
+            self._blacklist_around(target, unusable & close, cell_m, self.close_blacklist, 1)
         moving = has_goal & found
+        self.target_is_close = close & moving
         self.target_cell = torch.where(moving[:, None], target, torch.full_like(target, -1))
         self.waypoint_cell = torch.where(moving[:, None], waypoint, start)
 
@@ -158,17 +179,41 @@ class FrontierPolicy(ExplorationPolicy):
         goal_xy = torch.where(moving[:, None], goal_xy, env.agent_xy)  # nothing to do: stay exactly
         return world_goal_to_action(env, goal_xy)
 
+    def _frontier_cost(self, env: Any, frontier: torch.Tensor, start: torch.Tensor, distance: torch.Tensor,
+                       radius: int, blacklist: torch.Tensor, too_close_cells: float) -> torch.Tensor:
+        """(B, H * W) cost of aiming at each cell of ``frontier``: the geodesic ``distance`` of the nearest cell
+        within ``radius`` of it (inf for blacklisted or unreachable ones). Frontiers that survived a keyframe
+        taken closer than ``too_close_cells`` to that cell join ``blacklist`` (updated in place): the safe rule
+        gives up within ``min_goal_distance_m``, the close approach only once the agent stood at the frontier."""
+        b, h, w = distance.shape
+        device = distance.device
+        finite = distance.masked_fill(torch.isinf(distance), 1e9)[:, None]
+        reach = -F.max_pool2d(-finite, kernel_size=2 * radius + 1, stride=1, padding=radius)[:, 0]
+        reach = torch.where(reach >= 1e9, torch.full_like(reach, math.inf), reach)
+
+        too_close = frontier & (reach < too_close_cells)
+        blacklist |= too_close  # survived the keyframe taken right next to it: unobservable
+        candidate = frontier & ~blacklist & torch.isfinite(reach)
+        # Ties (every frontier cell near one approach cell) go to the frontier cell nearest the agent.
+        ii = torch.arange(h, device=device, dtype=torch.float32)[None, :, None] - start[:, 0, None, None].float()
+        jj = torch.arange(w, device=device, dtype=torch.float32)[None, None, :] - start[:, 1, None, None].float()
+        tie_break = 1e-3 * torch.sqrt(ii ** 2 + jj ** 2) / (h + w)
+        return torch.where(candidate, reach + tie_break, torch.full_like(reach, math.inf)).view(b, -1)
+
     # ------------------------------------------------------------------ helpers
-    def _blacklist_around(self, cells: torch.Tensor, which: torch.Tensor, cell_m: float) -> None:
-        b, h, w = self.blacklist.shape
+    def _blacklist_around(self, cells: torch.Tensor, which: torch.Tensor, cell_m: float, blacklist: torch.Tensor,
+                          approach_radius: int) -> None:
+        if not bool(which.any()):
+            return
+        b, h, w = blacklist.shape
         # The disc also covers the cells from which the frontier would be approached again.
-        r = max(int(round(self.blacklist_radius_m / cell_m)), 0) + self._approach_radius
+        r = max(int(round(self.blacklist_radius_m / cell_m)), 0) + approach_radius
         seeds = torch.zeros(b, 1, h, w, device=cells.device)
         ix = which.nonzero().flatten()
         seeds[ix, 0, cells[ix, 0].clamp(0, h - 1), cells[ix, 1].clamp(0, w - 1)] = 1.0
         if r > 0:
             seeds = F.conv2d(seeds, _disc(r, cells.device)[None, None], padding=r)
-        self.blacklist |= seeds[:, 0] > 0.5
+        blacklist |= seeds[:, 0] > 0.5
 
     @staticmethod
     def _nearest_reachable_around(target: torch.Tensor, distance: torch.Tensor, radius: int) -> torch.Tensor:

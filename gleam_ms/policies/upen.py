@@ -33,7 +33,8 @@ import torch.nn.functional as F
 from gleam_ms.core.constants import UNKNOWN
 from gleam_ms.predictors.egocentric_input import crop_grid, crop_window, local_map_input
 from gleam_ms.predictors.occupancy_net import OccupancyNet, load_predictors, predict_probabilities
-from gleam_ms.policies.base import ExplorationPolicy, first_safe_goal, own_traversable, world_goal_to_action
+from gleam_ms.policies.base import (ExplorationPolicy, first_safe_goal, own_traversable, planner_cells,
+                                    world_goal_to_action)
 
 __all__ = ["UPENPolicy", "grow_rrt", "leaf_paths", "path_gains", "segment_free"]
 
@@ -160,24 +161,27 @@ class UPENPolicy(ExplorationPolicy):
         b, size = env.num_envs, self.crop_size
         top_left = crop_window(env, size)
         self.uncertainty = self._uncertainty(env, top_left)
-        strict = own_traversable(env, self.extra_clearance_m, unknown_is_obstacle=True)
-        loose = own_traversable(env)  # the planner's own rule, for an agent hemmed in by unseen space
+        # Strict first; the planner's own rule for an agent hemmed in by unseen space; its narrow-passage cells
+        # where only a doorway the drone barely fits through leads on.
+        tiers = (own_traversable(env, self.extra_clearance_m, unknown_is_obstacle=True), own_traversable(env),
+                 planner_cells(env, narrow=True))
         in_range = self._in_action_range(env, top_left)
         candidates = torch.full((b, self.candidates, 2), -1, dtype=torch.long)
         valid = torch.zeros(b, self.candidates, dtype=torch.bool)
-        use_loose = torch.zeros(b, dtype=torch.bool)
+        tier_of = torch.zeros(b, dtype=torch.long)
         for e in range(b):
-            for k, free in enumerate((strict, loose)):
+            for k, free in enumerate(tiers):
                 free_crop = crop_grid(free[e:e + 1], top_left[e:e + 1], size, fill=False)[0]
                 cells, ok = self._ranked_ends(free_crop.cpu().numpy(), in_range[e].cpu().numpy(), self.uncertainty[e],
                                               cfg.map_cell_size_m)
                 if ok.any():
                     break
-            use_loose[e] = k == 1
+            tier_of[e] = k
             candidates[e, : len(cells)] = torch.as_tensor(cells) + top_left[e].cpu()
             valid[e, : len(cells)] = torch.as_tensor(ok)
         device = env.device
-        safe = torch.where(use_loose.to(device)[:, None, None], loose, strict)
+        tier_of = tier_of.to(device)[:, None, None]
+        safe = torch.where(tier_of == 0, tiers[0], torch.where(tier_of == 1, tiers[1], tiers[2]))
         goal, found, _ = first_safe_goal(env, candidates.to(device), valid.to(device), safe)
         goal = torch.where(found[:, None], goal, self._random_goal(env))
         self.goal_cell = goal

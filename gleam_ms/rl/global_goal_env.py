@@ -33,7 +33,8 @@ import numpy as np
 import torch
 
 from gleam_ms.ops.planning import shortest_path
-from gleam_ms.policies.base import first_safe_goal, safe_reachable_cells, world_goal_to_action
+from gleam_ms.policies.base import (first_safe_goal, frontier_targets, inflation_cells, safe_reachable_cells,
+                                    world_goal_to_action)
 from gleam_ms.rl.global_map import (CHANNELS, GlobalGrid, VisitedTrace, correct_area_m2, global_grid,
                                     global_map_observation, goal_cell_in_block, ground_truth_occupancy,
                                     known_area_m2)
@@ -116,11 +117,13 @@ def global_goal_action(env: Any, action: torch.Tensor, grid: GlobalGrid, extra_c
     Safety follows FBE's rule: goals and waypoints live on known-free cells kept the planner's clearance
     plus ``extra_clearance_m`` (FBE's 0.1 m) from known obstacles *and* unknown cells (an unknown cell next to free space is often a wall the cameras
     have not seen; the task checks collisions against the real scene), relaxed to the planner's own cells
-    where that leaves the agent boxed in. The goal is the reachable cell of the chosen block nearest its
+    where that leaves the agent boxed in, or where the safe cells reach no frontier (a doorway hemmed in by unknown
+    cells: then the planner's cells, :func:`~gleam_ms.policies.base.safe_reachable_cells`). The goal is the reachable cell of the chosen block nearest its
     centre, or the reachable cell nearest the block (:func:`~gleam_ms.rl.global_map.goal_cell_in_block`);
     the action is the farthest waypoint towards it whose path, as the task will plan it, stays safe.
     """
-    safe, distance = safe_reachable_cells(env, extra_clearance_m, fall_back_to_planner=True)
+    frontiers = frontier_targets(env, inflation_cells(env, extra_clearance_m) + 1)
+    safe, distance = safe_reachable_cells(env, extra_clearance_m, fall_back_to_planner=True, targets=frontiers)
     reachable = safe & torch.isfinite(distance)
     goal = goal_cell_in_block(torch.as_tensor(action, device=safe.device), reachable, grid)
     h, w = safe.shape[1:]
