@@ -26,7 +26,8 @@ Everything is computed on the agent's *own* global map, batched over envs:
    The policy keeps its target frontier while it stays a candidate no more than 25 % + 1 m farther than
    the nearest one (commitment, so that it does not swing between two frontiers).
 5. **Blacklist.** When the task rejects a goal, or no candidate is safe, a disc of ``blacklist_radius_m``
-   (plus the approach radius) around the frontier cell aimed at is blacklisted for the episode.
+   (plus the approach radius) around the frontier cell aimed at is blacklisted for the episode (a rejected goal
+   for the close approach of step 6 too).
 
 6. **Close approach.** A frontier these rules give up or cannot reach (and the close approach has not given up)
    stays a candidate of its own kind: approached to a neighbour cell along the task planner's own cells (narrow passages
@@ -115,12 +116,12 @@ class FrontierPolicy(ExplorationPolicy):
             self.reset(env)
         cell_m = cfg.map_cell_size_m
 
-        # A goal the task refused (unreachable / too long / obstacle): never aim at that frontier again.
+        # A goal the task refused (unreachable / too long / obstacle): never aim at that frontier again, by either
+        # approach.
         rejected = (env.rejected_goal != 0) & (self.target_cell[:, 0] >= 0)
         if rejected.any():
-            self._blacklist_around(self.target_cell, rejected & ~self.target_is_close, cell_m, self.blacklist,
-                                   self._approach_radius)
-            self._blacklist_around(self.target_cell, rejected & self.target_is_close, cell_m, self.close_blacklist, 1)
+            self._blacklist_around(self.target_cell, rejected, cell_m, self.blacklist, self._approach_radius)
+            self._blacklist_around(self.target_cell, rejected, cell_m, self.close_blacklist, self._approach_radius)
 
         start = env.agent_cells()
         frontier = frontier_mask(state, self.frontier_variant)
