@@ -140,7 +140,7 @@ def geometry_hash(geometry: SceneGeometry) -> str:
 
 
 _GT_ARRAYS = ("origin_xy", "occupancy", "layout", "layout_reference", "navigable", "start_area", "fence", "surface_points",
-              "voxel_origin", "voxel_size_m", "surface_voxels", "bounds")
+              "voxel_origin", "voxel_size_m", "surface_voxels", "observable_voxels", "bounds")
 
 
 def _save_gt(gt: SceneGroundTruth, path: Path) -> None:

@@ -27,26 +27,9 @@ import numpy as np
 from gleam_ms.core.atomic import atomic_path
 from gleam_ms.cli_errors import run_cli
 from gleam_ms.scene_builders.catalog import resolve_scenes
-from gleam_ms.scene_builders.ground_truth import compute_maps_2d, observable_layout
+from gleam_ms.scene_builders.ground_truth import compute_maps_2d, observable_layout, sweep_viewpoints
 
 __all__ = ["sweep_viewpoints", "oracle_coverage", "check_scene", "main"]
-
-
-def sweep_viewpoints(navigable: np.ndarray, cell_size_m: float, spacing_m: float = 1.0) -> np.ndarray:
-    """(N, 2) long cells: per ``spacing_m`` block holding navigable cells, the one nearest the block centre."""
-    block = max(1, int(round(spacing_m / cell_size_m)))
-    cells = np.argwhere(navigable)
-    if not len(cells):
-        return np.zeros((0, 2), np.int64)
-    keys = cells // block
-    centre = (keys + 0.5) * block - 0.5
-    distance = np.hypot(*(cells - centre).T)
-    # Sort by block, then by distance: the first row of each block is its viewpoint.
-    order = np.lexsort((distance, keys[:, 1], keys[:, 0]))
-    keys, cells = keys[order], cells[order]
-    first = np.ones(len(keys), bool)
-    first[1:] = np.any(keys[1:] != keys[:-1], axis=1)
-    return cells[first]
 
 
 def oracle_coverage(env, spacing_m: float = 1.0) -> dict:

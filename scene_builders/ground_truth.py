@@ -46,14 +46,19 @@ half height of the drone's band, ``r`` the drone radius.
     ``surface_include_floor`` / ``surface_include_ceiling`` is False (the GLEAM reference removes the floor).
 ``surface_voxels`` (:func:`surface_voxels_from_points`)
     Voxels containing surface points (boxes: an exact face voxelisation; meshes: a dense random point set), keeping
-    only voxels with at least one empty 6-neighbour. ``voxel_resolution`` voxels per axis over the bounds, or
-    cubes of ``voxel_size_m``.
+    only voxels with at least one empty 6-neighbour. Cubes of ``voxel_size_m`` (0.1 m) over the bounds, or
+    ``voxel_resolution`` voxels per axis.
+``observable_voxels`` (:func:`~gleam_ms.scene_builders.observable_surface.observable_voxels`)
+    The surface voxels the rig can see from the navigable space: the 3D coverage target. From a viewpoint at
+    flight height on a ``viewpoint_spacing_m`` lattice of ``navigable`` (:func:`sweep_viewpoints`), within the
+    cameras' range and vertical field of view, along a segment that crosses no other voxel holding surface.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 from dataclasses import asdict, dataclass
 from typing import Optional, Union
 
@@ -61,15 +66,17 @@ import numpy as np
 from scipy import ndimage
 
 from gleam_ms.core.scene import SceneGeometry, SceneGroundTruth
+from gleam_ms.scene_builders.observable_surface import RigVisibility, observable_voxels
 from gleam_ms.scene_builders.surfaces import SceneSurfaces, box_minmax
 
 __all__ = ["GroundTruthConfig", "MapFrame", "env_ground_truth_config", "compute_ground_truth", "compute_maps_2d", "config_hash", "GT_VERSION",
            "band_occupancy", "floor_support", "drone_centre_space", "navigable_space", "reachable_free_space",
            "interior", "navigation_fence", "observable_layout", "reference_layout", "start_area", "largest_component"]
 
-GT_VERSION = 3
+GT_VERSION = 4
 """Bumped whenever the ground-truth definitions change (part of the cache key). 2: inside from the floor and
-the navigable component, layout from the reachable free space. 3: the navigation fence."""
+the navigable component, layout from the reachable free space. 3: the navigation fence. 4: the observable 3D
+target, cubic voxels."""
 
 
 @dataclass(frozen=True)
@@ -86,8 +93,17 @@ class GroundTruthConfig:
     surface_exclude_exterior: bool = True
     """Box scenes with a known footprint only: drop surface points outside the building."""
     voxel_resolution: Union[int, tuple] = 128
-    voxel_size_m: Optional[float] = None
-    """If set, cubic voxels of this edge over the bounds (overrides ``voxel_resolution``)."""
+    """Voxels per axis over the bounds when ``voxel_size_m`` is None (the paper's grid of 128: anisotropic voxels,
+    e.g. 15 cm in x and 2 cm in z on a ceiling-high house)."""
+    voxel_size_m: Optional[float] = 0.1
+    """Cubic voxels of this edge over the bounds (overrides ``voxel_resolution``): 0.1 m, the 2D map's cell, about
+    the paper's 128 grid over a GLEAM-Bench house (8-15 cm) but the same in every direction and scene."""
+    camera_near_m: float = 0.05
+    camera_far_m: float = 20.0
+    camera_vfov_rad: float = math.pi / 2
+    """The rig's range and vertical field of view: what the observable 3D target can see."""
+    viewpoint_spacing_m: float = 0.5
+    """Lattice of the viewpoints the observable 3D target is seen from (:mod:`.observable_surface`)."""
     layout_protocol: str = "observable"
     """Informational: which map the task should use as the coverage target ("observable" = ``layout``,
     "reference" = ``layout_reference``). Both maps are always computed."""
@@ -112,6 +128,8 @@ def env_ground_truth_config(cfg) -> GroundTruthConfig:
 
     return GroundTruthConfig(cell_size_m=cfg.map_cell_size_m, flight_height_m=cfg.flight_height_m,
                              drone_radius_m=cfg.drone_radius_m, height_band_m=cfg.height_band_m,
+                             camera_near_m=cfg.camera_near_m, camera_far_m=cfg.camera_far_m,
+                             camera_vfov_rad=round(cfg.camera_vfov_rad, 9),
                              start_margin_m=cfg.start_margin_m, interior_point_xy=as_tuple(cfg.interior_point_xy),
                              interior_region_xy=as_tuple(cfg.interior_region_xy))
 
@@ -461,6 +479,23 @@ def start_area(navigable: np.ndarray, frame: MapFrame, cfg: GroundTruthConfig) -
     return navigable & (depth_m >= cfg.start_margin_m - 1e-9)
 
 
+def sweep_viewpoints(navigable: np.ndarray, cell_size_m: float, spacing_m: float = 1.0) -> np.ndarray:
+    """(N, 2) long cells: per ``spacing_m`` block holding navigable cells, the one nearest the block centre."""
+    block = max(1, int(round(spacing_m / cell_size_m)))
+    cells = np.argwhere(navigable)
+    if not len(cells):
+        return np.zeros((0, 2), np.int64)
+    keys = cells // block
+    centre = (keys + 0.5) * block - 0.5
+    distance = np.hypot(*(cells - centre).T)
+    # Sort by block, then by distance: the first row of each block is its viewpoint.
+    order = np.lexsort((distance, keys[:, 1], keys[:, 0]))
+    keys, cells = keys[order], cells[order]
+    first = np.ones(len(keys), bool)
+    first[1:] = np.any(keys[1:] != keys[:-1], axis=1)
+    return cells[first]
+
+
 def compute_maps_2d(geometry: SceneGeometry, config: Optional[GroundTruthConfig] = None,
                     surfaces: Optional[SceneSurfaces] = None) -> dict:
     """All 2D maps of the module doc (fast; what connectivity tests need).
@@ -511,11 +546,22 @@ def _voxel_frame(bounds: np.ndarray, cfg: GroundTruthConfig):
     return lo, vs, (int(shape[0]), int(shape[1]), int(shape[2]))
 
 
-def surface_voxels_from_points(P: np.ndarray, origin, vs, shape) -> np.ndarray:
+def occupied_voxels(P: np.ndarray, origin, vs, shape) -> np.ndarray:
+    """(X, Y, Z) bool voxels holding at least one of the surface points ``P`` (N, 3) (clipped into the grid)."""
     idx = np.floor((P - origin) / vs).astype(np.int64)
     idx = np.clip(idx, 0, np.array(shape) - 1)
     grid = np.zeros(shape, bool)
     grid[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    return grid
+
+
+def surface_voxels_from_points(P: np.ndarray, origin, vs, shape) -> np.ndarray:
+    """(M, 3) int32 voxels of :func:`occupied_voxels` with at least one empty 6-neighbour."""
+    return surface_voxels_of_grid(occupied_voxels(P, origin, vs, shape))
+
+
+def surface_voxels_of_grid(grid: np.ndarray) -> np.ndarray:
+    """(M, 3) int32 voxels of ``grid`` with at least one empty 6-neighbour (outside the grid counts as empty)."""
     pad = np.pad(grid, 1, constant_values=False)
     interior = pad[1:-1, 1:-1, 1:-1].copy()
     for ax in range(3):
@@ -533,7 +579,15 @@ def compute_ground_truth(geometry: SceneGeometry, config: Optional[GroundTruthCo
     pts = surfaces.random_points(int(cfg.num_surface_points), rng)
     vorigin, vs, vshape = _voxel_frame(geometry.bounds, cfg)
     dense = surfaces.dense_points(vs / 2.0, np.random.default_rng(cfg.seed + 1), voxel_frame=(vorigin, vs))
-    vox = surface_voxels_from_points(dense, vorigin, vs, vshape) if len(dense) else np.zeros((0, 3), np.int32)
+    grid = occupied_voxels(dense, vorigin, vs, vshape) if len(dense) else np.zeros(vshape, bool)
+    vox = surface_voxels_of_grid(grid)
+    rig = RigVisibility(cfg.flight_height_m, cfg.camera_near_m, cfg.camera_far_m, cfg.camera_vfov_rad / 2,
+                        cfg.viewpoint_spacing_m)
+    views = sweep_viewpoints(maps["navigable"], cfg.cell_size_m, cfg.viewpoint_spacing_m)
+    views_xy = maps["origin_xy"].astype(np.float64) + (views + 0.5) * cfg.cell_size_m
+    # Viewpoints spread over the house first: most visible voxels are found early and not tested again.
+    views_xy = views_xy[np.random.default_rng(cfg.seed + 2).permutation(len(views_xy))]
+    observable = observable_voxels(grid, vox, vorigin, vs, views_xy, rig)
     return SceneGroundTruth(
         cell_size_m=float(cfg.cell_size_m),
         origin_xy=maps["origin_xy"],
@@ -549,5 +603,6 @@ def compute_ground_truth(geometry: SceneGeometry, config: Optional[GroundTruthCo
         voxel_size_m=vs.astype(np.float32),
         voxel_shape=vshape,
         surface_voxels=vox,
+        observable_voxels=vox[observable],
         bounds=np.asarray(geometry.bounds, np.float32),
     )

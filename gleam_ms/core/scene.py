@@ -75,7 +75,9 @@ class SceneGroundTruth:
     voxel_shape: tuple[int, int, int]
     """Grid size (X, Y, Z)."""
     surface_voxels: np.ndarray
-    """(M, 3) int32 indices of surface voxels (interior voxels removed): the 3D coverage target."""
+    """(M, 3) int32 indices of surface voxels (interior voxels removed)."""
+    observable_voxels: np.ndarray
+    """(K, 3) int32 the surface voxels the rig can see from the navigable space: the 3D coverage target."""
     bounds: np.ndarray
     """(2, 3) float32 scene bounds (min, max)."""
 
