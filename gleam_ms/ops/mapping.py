@@ -297,6 +297,7 @@ class OccupancyGrid:
         carve_free_from_out_of_band: bool = True,
         carve_band_m: float = DEFAULT_CARVE_BAND_M,
         far_m: Optional[float] = None,
+        per_pixel: bool = False,
     ) -> torch.Tensor:
         """Fuse depth images straight into the maps; like ``integrate(*depth_to_points(...), ...)``, faster.
 
@@ -305,6 +306,8 @@ class OccupancyGrid:
         :meth:`integrate` (same floating-point operations, on the in-band pixels only). Clearing rays
         differ (module doc, "Clearing rays from depth images"): per image column only the out-of-band
         return whose pulled-back ray reaches farthest is a candidate, instead of every such return.
+        ``per_pixel=True`` back-projects every in-band pixel instead of the first of each run of equal depth down
+        a level camera's column; the maps are the same (it is the oracle of that reduction).
 
         Cost: about ten passes over the (B, C, H, W) images, into work planes kept between calls, then
         a few dozen ops on the few thousand chosen pixels (gathered from per-camera, per-column and
@@ -319,7 +322,7 @@ class OccupancyGrid:
         active_env, height, sensor_units, sensor_cell = self._check_update(sensor_xy, flight_height_m, env_mask)
         endpoints = depth_endpoints(self, self._depth_planes, depth_m, intrinsic, cam2world_gl, sensor_xy, height,
                                     band_m, None if env_mask is None else active_env,
-                                    carve_band_m if carve_free_from_out_of_band else None, far_m)
+                                    carve_band_m if carve_free_from_out_of_band else None, far_m, per_pixel)
 
         # Hit marks in the first copy of the padded grid, clearing endpoints in the second, and the
         # spare mark (-1) last.

@@ -8,6 +8,17 @@ candidate per image column: the return whose pulled-back ray is longest (``depth
 With level cameras centred on the sensor, every pixel of a column lies on one azimuth, so that ray crosses the
 cells the shorter ones would have.
 
+**Per image column.** A level camera (up axis exactly world z) puts every pixel of a column in one vertical plane,
+and its world xy is then the same float for every row at a given depth: it is a function of (camera, column,
+depth). ManiSkill's depth is a z-depth, so a wall seen down one column has one depth value. Only the first in-band
+pixel of each run of equal depth down a column is back-projected (:func:`in_band_run_starts`): the set of hit
+cells, hence the rays and the map, is that of back-projecting every in-band pixel (``per_pixel=True``, the oracle
+in ``tests/test_ops_mapping_columns.py``), with a few runs per column instead of the whole column. Cameras that
+are not exactly level keep every in-band pixel. The rays themselves are already one per distinct hit cell, not
+per pixel: fewer than the columns, since neighbouring columns share cells. A per-column *ray* would not be
+exact either: the Bresenham trace to a nearer cell of a column is not in general a prefix (nor a subset) of the
+trace to a farther one, since both end on cells rounded from continuous points (docs/performance.md).
+
 Bit-identity with ``integrate`` is the contract, guarded by ``tests/test_ops_mapping.py``
 (``test_integrate_depth_equals_integrate_in_closed_rooms``). It is why some steps below copy the reference's
 float operations exactly rather than their simplest form (see :func:`in_band_pull_back` and
@@ -24,7 +35,8 @@ import torch
 from gleam_ms.ops.depth import pixel_ray_terms
 from gleam_ms.ops.padded_grid import PaddedGrid
 
-__all__ = ["DepthEndpoints", "DepthWorkPlanes", "PixelLookup", "PixelRays", "depth_endpoints", "padded_cell_keys"]
+__all__ = ["DepthEndpoints", "DepthWorkPlanes", "PixelLookup", "PixelRays", "depth_endpoints", "in_band_run_starts",
+           "level_cameras", "padded_cell_keys"]
 
 
 class DepthEndpoints(NamedTuple):
@@ -36,7 +48,7 @@ class DepthEndpoints(NamedTuple):
 
 
 class DepthWorkPlanes:
-    """(dz float32, in-band bool, reach float32) work planes of the image batch's shape (B, C, H, W).
+    """(dz float32, in-band bool, reach float32, run start bool) work planes of the image batch's shape (B, C, H, W).
 
     On CPU they are kept between calls: a fresh megabyte tensor costs page faults (the allocator hands such
     blocks back to the OS) that take as long as the pass itself. CUDA's caching allocator already reuses its
@@ -44,14 +56,15 @@ class DepthWorkPlanes:
     """
 
     def __init__(self) -> None:
-        self._planes: Optional[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = None
+        self._planes: Optional[tuple[torch.Tensor, ...]] = None
 
-    def get(self, shape: torch.Size, device: torch.device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def get(self, shape: torch.Size, device: torch.device) -> tuple[torch.Tensor, ...]:
         if device.type != "cpu":
             return (torch.empty(shape, device=device), torch.empty(shape, dtype=torch.bool, device=device),
-                    torch.empty(shape, device=device))
+                    torch.empty(shape, device=device), torch.empty(shape, dtype=torch.bool, device=device))
         if self._planes is None or self._planes[0].shape != shape:
-            self._planes = (torch.empty(shape), torch.empty(shape, dtype=torch.bool), torch.empty(shape))
+            self._planes = (torch.empty(shape), torch.empty(shape, dtype=torch.bool), torch.empty(shape),
+                            torch.empty(shape, dtype=torch.bool))
         return self._planes
 
 
@@ -140,7 +153,7 @@ class PixelRays:
         flat_row = torch.add(row, camera, alpha=H)
         return PixelLookup(camera, flat_column, flat_row, torch.add(column, flat_row, alpha=W))
 
-    def world_xy(self, at: _PixelLookup, depth: torch.Tensor) -> torch.Tensor:
+    def world_xy(self, at: PixelLookup, depth: torch.Tensor) -> torch.Tensor:
         """(n, 2) world xy of the returns ``depth`` (n,) at pixels ``at``."""
         rows = self.camera_rows.index_select(0, at.camera)
         r = rows[:, :6].view(-1, 2, 3)  # r[:, axis, k] = R[axis, k]
@@ -150,14 +163,47 @@ class PixelRays:
         return torch.addcmul(rows[:, 6:], depth[:, None], direction)
 
 
-def _hit_endpoints(grid, rays: PixelRays, dz: torch.Tensor, in_band_plane: torch.Tensor, band_m: float,
-                   far_m: Optional[float], active_env: Optional[torch.Tensor], sensor: torch.Tensor,
-                   pull_back: Optional[float]) -> DepthEndpoints:
-    """The in-band returns, back-projected: only they get their world xy (a few percent of the image).
+def level_cameras(rotation: torch.Tensor) -> torch.Tensor:
+    """(B, C) bool: the cameras of ``rotation`` (B, C, 3, 3) whose up axis has exactly zero world x and y.
+
+    For such a camera ``b_v * R[:2, 1]`` is +-0, so a pixel's world xy, ``t + d (a_u R[:, 0] + (b_v R[:, 1] -
+    R[:, 2]))``, is the same float for every row of a column: it depends on the camera, the column and the depth.
+    """
+    return (rotation[..., :2, 1] == 0).all(-1)
+
+
+def in_band_run_starts(in_band: torch.Tensor, depth: torch.Tensor, level: torch.Tensor,
+                       out: torch.Tensor) -> torch.Tensor:
+    """The in-band pixels that start a run of equal depth down their column, written to ``out`` (B, C, H, W) bool.
+
+    A pixel of a level camera (``level`` (B, C) bool, :func:`level_cameras`) whose row above is in band with the
+    same depth has that pixel's world xy, cell key and filters (depth > 0, ``far_m``, env), so back-projecting the
+    run's first pixel gives the same set of hit marks. A wall's pixels in one column share their z-depth, so a
+    column's in-band pixels collapse to a few runs. Cameras that are not level keep every in-band pixel.
+    """
+    # Equal bits instead of equal floats (a third cheaper): they differ only for +-0 (a run split, harmless) and
+    # NaN (never in band).
+    bits = depth.view(torch.int32)
+    out[:, :, :1] = False
+    same_as_above = torch.eq(bits[:, :, 1:], bits[:, :, :-1], out=out[:, :, 1:])
+    same_as_above &= in_band[:, :, :-1]
+    out &= level[:, :, None, None]
+    return torch.logical_and(in_band, out.logical_not_(), out=out)
+
+
+def _hit_endpoints(grid, rays: PixelRays, dz: torch.Tensor, in_band_plane: torch.Tensor, run_plane: torch.Tensor,
+                   band_m: float, far_m: Optional[float], active_env: Optional[torch.Tensor], sensor: torch.Tensor,
+                   pull_back: Optional[float], per_pixel: bool) -> DepthEndpoints:
+    """The in-band returns, back-projected: only they get their world xy (a few percent of the image), and of
+    those only the first of each run of equal depth down a level camera's column (:func:`in_band_run_starts`)
+    unless ``per_pixel``.
 
     Missing returns, returns beyond ``far_m`` and masked envs keep their slot with key -1.
     """
-    env, camera, row, column = torch.nonzero(torch.le(dz, band_m, out=in_band_plane)).unbind(1)
+    chosen = torch.le(dz, band_m, out=in_band_plane)
+    if not per_pixel:
+        chosen = in_band_run_starts(chosen, rays.depth.view(rays.shape), level_cameras(rays.rotation), run_plane)
+    env, camera, row, column = torch.nonzero(chosen).unbind(1)
     at = rays.locate(env, camera, row, column)
     d = rays.depth.index_select(0, at.pixel)
     keep = d > 0
@@ -199,7 +245,7 @@ def _clearing_endpoints(grid, rays: PixelRays, dz: torch.Tensor, reach_plane: to
 def depth_endpoints(grid, planes: DepthWorkPlanes, depth_m: torch.Tensor, intrinsic: torch.Tensor,
                     cam2world_gl: torch.Tensor, sensor_xy: torch.Tensor, height: torch.Tensor, band_m: float,
                     active_env: Optional[torch.Tensor], carve_band_m: Optional[float],
-                    far_m: Optional[float]) -> list[DepthEndpoints]:
+                    far_m: Optional[float], per_pixel: bool = False) -> list[DepthEndpoints]:
     """The endpoints of one keyframe of depth images for ``grid`` (an :class:`~gleam_ms.ops.mapping.OccupancyGrid`).
 
     Args:
@@ -211,6 +257,8 @@ def depth_endpoints(grid, planes: DepthWorkPlanes, depth_m: torch.Tensor, intrin
         band_m: half height of the obstacle band.
         active_env: (B,) bool envs to update, or None for all.
         carve_band_m: the carving band, or None when out-of-band returns carve nothing.
+        per_pixel: back-project every in-band pixel, not one per run of equal depth down a column (the oracle:
+            the hit marks are the same set).
 
     Returns:
         The hits, then (when carving) the clearing endpoints.
@@ -220,14 +268,15 @@ def depth_endpoints(grid, planes: DepthWorkPlanes, depth_m: torch.Tensor, intrin
     depth = depth_m.to(device, torch.float32).contiguous()
     rays = PixelRays(a_u.to(device), b_v.to(device), rotation.to(device), translation.to(device), depth)
     sensor = sensor_xy.to(device, torch.float32)
-    dz_plane, in_band_plane, reach_plane = planes.get(depth.shape, device)
+    dz_plane, in_band_plane, reach_plane, run_plane = planes.get(depth.shape, device)
 
     # Height above the band's centre, computed exactly as depth_to_points + integrate do.
     dz = rays.direction_z(out=dz_plane)
     torch.addcmul(rays.per_camera(rays.translation[..., 2]), depth, dz, out=dz)
     dz.sub_(height[:, None, None, None]).abs_()
 
-    endpoints = [_hit_endpoints(grid, rays, dz, in_band_plane, band_m, far_m, active_env, sensor, carve_band_m)]
+    endpoints = [_hit_endpoints(grid, rays, dz, in_band_plane, run_plane, band_m, far_m, active_env, sensor,
+                                carve_band_m, per_pixel)]
     if carve_band_m is not None:
         endpoints.append(_clearing_endpoints(grid, rays, dz, reach_plane, band_m, far_m, active_env, sensor,
                                              carve_band_m))
