@@ -86,7 +86,7 @@ def depth_to_points(
     if stride < 1:
         raise ValueError(f"stride must be >= 1, got {stride}")
     a_u, b_v = a_u[..., ::stride], b_v[..., ::stride, :]
-    depth = depth_m.to(torch.float32)[..., ::stride, ::stride]
+    depth = depth_m.to(torch.float32)[..., ::stride, ::stride].contiguous()  # strided operands are ~2x slower
     batch, cameras, height, width = depth.shape
     device = depth_m.device
     # Planar storage (x plane, y plane, z plane): each write is contiguous, and consumers that take

@@ -14,6 +14,8 @@ observed is ``inf``, and with an empty ground truth it is ``nan`` (undefined).
 
 from __future__ import annotations
 
+import math
+
 from typing import Optional, Sequence, Union
 
 import numpy as np
@@ -86,7 +88,12 @@ class SurfaceCoverage3D:
         self.num_envs = num_envs
         self.grid_shape = tuple(int(n) for n in grid_shape)
         self.device = torch.device(device)
-        self.hit = torch.zeros(num_envs, *self.grid_shape, dtype=torch.bool, device=self.device)
+        # One spare slot past the voxels, always "seen": points outside the grid (or invalid) are keyed to it, so
+        # update() drops them with the same gather that drops already-seen voxels.
+        self._hit_with_spare = torch.zeros(num_envs * math.prod(self.grid_shape) + 1, dtype=torch.bool,
+                                           device=self.device)
+        self._hit_with_spare[-1] = True
+        self.hit = self._hit_with_spare[:-1].view(num_envs, *self.grid_shape)
         """(B, X, Y, Z) bool: voxels that contained a depth point since the env's reset."""
         self.surface = torch.zeros_like(self.hit)
         """(B, X, Y, Z) bool: ground-truth surface voxels."""
@@ -197,18 +204,39 @@ class SurfaceCoverage3D:
         points, valid = points.to(self.device), valid.to(self.device)
         if env_mask is not None:
             valid = valid & env_mask.to(self.device)[:, None]
-        ijk = torch.floor((points - self.voxel_origin[:, None]) / self.voxel_size_m[:, None])
-        limit = torch.tensor([X, Y, Z], device=self.device, dtype=ijk.dtype)
-        keep = valid & ((ijk >= 0) & (ijk < limit)).all(dim=-1)
-        ijk = ijk[keep].long()  # drop invalid points first: the rest is cheaper on fewer rows
-        env = torch.nonzero(keep)[:, 0]
-        key = ((env * X + ijk[:, 0]) * Y + ijk[:, 1]) * Z + ijk[:, 2]
-        hit, surface = self.hit.view(-1), self.surface.view(-1)
-        fresh = key[surface[key] & ~hit[key]]  # surface voxels seen for the first time (with repeats)
+        key = self._voxel_keys(points, valid)
+        # Only voxels not seen before go on: after the first keyframes that is a small share of the points.
+        new = key[~self._hit_with_spare.index_select(0, key)]
+        if new.numel() == 0:
+            return
+        fresh = new[self.surface.view(-1).index_select(0, new)]  # surface voxels seen for the first time (repeats)
         if fresh.numel():
-            fresh = torch.unique(fresh)
+            if self._hit_with_spare.numel() < 2**31:
+                fresh = fresh.to(torch.int32)  # int32 keys deduplicate about 3x faster than int64 ones on CPU
+            fresh = torch.unique(fresh, sorted=False)
             self._seen_surface += torch.bincount(fresh // (X * Y * Z), minlength=B).float()
-        hit[key] = True
+        self._hit_with_spare.index_fill_(0, new, True)
+
+    def _voxel_keys(self, points: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+        """(B * N,) long flat voxel keys of ``points`` (B, N, 3); the spare slot for invalid points and points
+        outside the grid.
+
+        One coordinate plane at a time (``depth_to_points`` stores them planar, so they are contiguous), with the
+        floats of ``floor((p - origin) / size)`` per axis.
+        """
+        B, N = valid.shape
+        inside = valid.clone()
+        key = torch.zeros(B, N, dtype=torch.float64, device=self.device)
+        for axis, n in enumerate(self.grid_shape):
+            index = torch.floor((points[..., axis] - self.voxel_origin[:, axis, None]) / self.voxel_size_m[:, axis, None])
+            inside &= (index >= 0) & (index < n)
+            key.mul_(n).add_(index)  # exact in float64: keys stay far below 2^53
+        env_base = torch.arange(B, device=self.device, dtype=torch.float64)[:, None] * math.prod(self.grid_shape)
+        key.nan_to_num_(0.0, 0.0, 0.0)  # a non-finite point (never inside) must not poison the product below
+        spare = float(self._hit_with_spare.shape[0] - 1)
+        # spare + inside * (key + base - spare): exact for integral keys, and cheaper than torch.where on CPU.
+        return torch.addcmul(torch.tensor(spare, dtype=torch.float64, device=self.device), inside.to(torch.float64),
+                             key.add_(env_base).sub_(spare)).long().view(-1)
 
     def coverage(self) -> torch.Tensor:
         """(B,) float32 observed surface voxels / surface voxels (0 for an empty target)."""
