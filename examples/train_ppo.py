@@ -49,7 +49,9 @@ class Args:
                                                        "(two cores)"})
     device: str = field(default="cpu", metadata={"help": "simulation: 'cpu' (physx_cpu + lavapipe) or 'cuda'"})
     policy_device: str = field(default="auto", metadata={"help": "torch device of the policy ('auto', 'cpu', 'cuda')"})
-    torch_threads: int = field(default=2, metadata={"help": "torch threads of the trainer process"})
+    torch_threads: int = field(default=1, metadata={"help": "torch threads of the trainer process (1: fastest "
+                                                            "measured on 2 shared cores, benchmarks/bench_train.py; "
+                                                            "2 spin-wait against the env workers)"})
     quick: bool = field(default=False, metadata={"help": "smoke-test settings that finish in <= 10 min on 2 CPU "
                                                          "cores (2 envs, 64x64 cameras, 16-step episodes, n_steps 64, 512 steps); "
                                                          "flags given explicitly still win"})
