@@ -431,9 +431,10 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         dirty = self.episode.dirty.clone()
         data = self._capture_depth()
         depth_m = torch.stack([data[n]["depth"][..., 0] for n in self.CAMERA_NAMES], 1).float() / 1000.0
-        params = [self._sensors[n].get_params() for n in self.CAMERA_NAMES]
-        intrinsic = torch.stack([p["intrinsic_cv"] for p in params], 1).to(self.device)
-        cam2world = torch.stack([p["cam2world_gl"] for p in params], 1).to(self.device)
+        # The camera's own getters, not get_params(), which also builds the unused extrinsic matrix.
+        cameras = [self._sensors[n].camera for n in self.CAMERA_NAMES]
+        intrinsic = torch.stack([c.get_intrinsic_matrix() for c in cameras], 1).to(self.device)
+        cam2world = torch.stack([c.get_model_matrix() for c in cameras], 1).to(self.device)
         # On GPU ManiSkill already expresses mounted-camera poses in each sub-scene's own frame.
         if self.cfg.depth_noise_std_m > 0:
             depth_m = add_depth_noise(depth_m, self.cfg.depth_noise_std_m)
