@@ -30,7 +30,8 @@ over ``--steps`` random goal_se2 steps of
 * render only: the four depth captures (``_capture_depth``);
 * map update: ``OccupancyGrid.integrate_depth`` of those images and the map codes (``state()``);
 * 2D coverage: tolerant layout matching and the coverage ratio;
-* 3D coverage: strided back-projection and ``SurfaceCoverage3D.update`` / ``coverage()``;
+* 3D coverage: strided back-projection and ``SurfaceCoverage3D.update`` / ``coverage()``, replayed from the
+  state before the step (its cost depends on how many voxels are new) and checked to reach the step's state;
 * ego + frontiers: ``egocentric_map`` (frontier rule and the rotated 128^2 crop);
 * planning: ``plan_moves`` to the step's goal, with the task's inflation and path limit;
 * full step: ``env.step`` (which runs all of the above once, plus the flight and the observation).
@@ -320,7 +321,10 @@ def time_stages(spec, label: str, steps: int, seed: int) -> dict:
 
     for _ in range(steps + 1):  # the first step is warm-up
         action = rng.uniform(-0.5, 0.5, size=(1, 3)).astype(np.float32)
+        coverage = base.surface_coverage  # the 3D stage replays the step's own keyframe on the state before it
+        before = (coverage.hit.clone(), coverage._seen_surface.clone())
         _, _, term, trunc, _ = timed("full step", lambda: env.step(action))
+        after = (coverage.hit.clone(), coverage._seen_surface.clone())
         data = timed("render only", base._capture_depth)
         depth_m = torch.stack([data[n]["depth"][..., 0] for n in base.CAMERA_NAMES], 1).float() / 1000.0
         params = [base._sensors[n].get_params() for n in base.CAMERA_NAMES]
@@ -340,10 +344,16 @@ def time_stages(spec, label: str, steps: int, seed: int) -> dict:
         def coverage_3d():
             points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=cfg.camera_far_m,
                                             stride=cfg.coverage_3d_pixel_stride)
-            base.surface_coverage.update(points, valid, env_mask=every)
-            return base.surface_coverage.coverage()
+            coverage.update(points, valid, env_mask=every)
+            return coverage.coverage()
 
+        # Its cost depends on how many voxels are new, so it runs from the state before the step (the same
+        # keyframe fused again would find nothing new) and must reach the step's own state.
+        coverage.hit.copy_(before[0])
+        coverage._seen_surface.copy_(before[1])
         timed("3D coverage", coverage_3d)
+        if not (torch.equal(coverage.hit, after[0]) and torch.equal(coverage._seen_surface, after[1])):
+            raise RuntimeError("the replayed 3D coverage update differs from the step's own")
         timed("ego + frontiers", lambda: egocentric_map(
             state, base.gt.origin_xy, cfg.map_cell_size_m, base.agent_xy, base.agent_yaw, size=cfg.ego_map_size,
             ego_cell_size_m=cfg.ego_cell_size_m, frontier_variant=cfg.frontier_variant))
