@@ -48,7 +48,8 @@ class DepthEndpoints(NamedTuple):
 
 
 class DepthWorkPlanes:
-    """(dz float32, in-band bool, reach float32, run start bool) work planes of the image batch's shape (B, C, H, W).
+    """(dz float32, in-band bool, reach float32, run start bool, within far float32) work planes of the image batch's
+    shape (B, C, H, W).
 
     On CPU they are kept between calls: a fresh megabyte tensor costs page faults (the allocator hands such
     blocks back to the OS) that take as long as the pass itself. CUDA's caching allocator already reuses its
@@ -61,10 +62,11 @@ class DepthWorkPlanes:
     def get(self, shape: torch.Size, device: torch.device) -> tuple[torch.Tensor, ...]:
         if device.type != "cpu":
             return (torch.empty(shape, device=device), torch.empty(shape, dtype=torch.bool, device=device),
-                    torch.empty(shape, device=device), torch.empty(shape, dtype=torch.bool, device=device))
+                    torch.empty(shape, device=device), torch.empty(shape, dtype=torch.bool, device=device),
+                    torch.empty(shape, device=device))
         if self._planes is None or self._planes[0].shape != shape:
             self._planes = (torch.empty(shape), torch.empty(shape, dtype=torch.bool), torch.empty(shape),
-                            torch.empty(shape, dtype=torch.bool))
+                            torch.empty(shape, dtype=torch.bool), torch.empty(shape))
         return self._planes
 
 
@@ -217,8 +219,8 @@ def _hit_endpoints(grid, rays: PixelRays, dz: torch.Tensor, in_band_plane: torch
     return DepthEndpoints(env, keys_or_spare(keys, keep), hit_xy)
 
 
-def _clearing_endpoints(grid, rays: PixelRays, dz: torch.Tensor, reach_plane: torch.Tensor, band_m: float,
-                        far_m: Optional[float], active_env: Optional[torch.Tensor], sensor: torch.Tensor,
+def _clearing_endpoints(grid, rays: PixelRays, dz: torch.Tensor, reach_plane: torch.Tensor, far_plane: torch.Tensor,
+                        band_m: float, far_m: Optional[float], active_env: Optional[torch.Tensor], sensor: torch.Tensor,
                         carve_band_m: float) -> DepthEndpoints:
     """Per image column, the out-of-band return whose pulled-back ray is longest: ``depth * min(1, carve / dz)``.
 
@@ -228,7 +230,8 @@ def _clearing_endpoints(grid, rays: PixelRays, dz: torch.Tensor, reach_plane: to
     reach = torch.threshold(dz, band_m, math.inf, out=reach_plane).clamp_min_(carve_band_m)
     torch.div(rays.depth.view(rays.shape), reach, out=reach)
     if far_m is not None:
-        reach.mul_(rays.depth.view(rays.shape) <= far_m)
+        # The 0/1 mask written as float32: a product with a bool plane promotes per element (about 6x slower).
+        reach.mul_(torch.le(rays.depth.view(rays.shape), far_m, out=far_plane))
     best, best_row = reach.max(dim=2)  # (B, C, W)
     chosen = best > 0
     if active_env is not None:
@@ -268,7 +271,7 @@ def depth_endpoints(grid, planes: DepthWorkPlanes, depth_m: torch.Tensor, intrin
     depth = depth_m.to(device, torch.float32).contiguous()
     rays = PixelRays(a_u.to(device), b_v.to(device), rotation.to(device), translation.to(device), depth)
     sensor = sensor_xy.to(device, torch.float32)
-    dz_plane, in_band_plane, reach_plane, run_plane = planes.get(depth.shape, device)
+    dz_plane, in_band_plane, reach_plane, run_plane, far_plane = planes.get(depth.shape, device)
 
     # Height above the band's centre, computed exactly as depth_to_points + integrate do.
     dz = rays.direction_z(out=dz_plane)
@@ -278,6 +281,6 @@ def depth_endpoints(grid, planes: DepthWorkPlanes, depth_m: torch.Tensor, intrin
     endpoints = [_hit_endpoints(grid, rays, dz, in_band_plane, run_plane, band_m, far_m, active_env, sensor,
                                 carve_band_m, per_pixel)]
     if carve_band_m is not None:
-        endpoints.append(_clearing_endpoints(grid, rays, dz, reach_plane, band_m, far_m, active_env, sensor,
+        endpoints.append(_clearing_endpoints(grid, rays, dz, reach_plane, far_plane, band_m, far_m, active_env, sensor,
                                              carve_band_m))
     return endpoints
