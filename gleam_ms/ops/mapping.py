@@ -30,8 +30,8 @@ percent of the cost, and in a closed room none are left.
 
 **Two ways in.** :meth:`OccupancyGrid.integrate` takes world points and is the readable reference of the
 rule above. :meth:`OccupancyGrid.integrate_depth` takes the depth images and is what the task calls: it
-back-projects only the in-band pixels, so its hits and the rays to them are bit-identical to
-``integrate``'s, and keeps one clearing candidate per image column (:mod:`gleam_ms.ops.mapping_depth`). Maps
+back-projects only the in-band pixels (of a level camera's column, one per run of equal depth), so its hits and
+the rays to them are bit-identical to ``integrate``'s, and keeps one clearing candidate per image column (:mod:`gleam_ms.ops.mapping_depth`). Maps
 equal ``integrate``'s in closed rooms; where open directions leave clearing rays, a rare rim cell may miss
 (or get) its free update.
 
