@@ -123,7 +123,8 @@ def main() -> None:
                   flush=True)
     load = os.getloadavg()
     print(f"\n{platform.machine()}, {os.cpu_count()} cores, {platform.processor() or 'cpu'}; load average "
-          f"{load[0]:.1f} {load[1]:.1f} {load[2]:.1f}; scenes {args.scenes}; recipe {RECIPE}")
+          f"{load[0]:.1f} {load[1]:.1f} {load[2]:.1f}; OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}; "
+          f"scenes {args.scenes}; recipe {RECIPE}")
     print("\n| envs | trainer threads | rollout env-steps/s | policy share of rollout | update env-steps/s | "
           "end to end env-steps/s (n_steps 256) |")
     print("|---|---|---|---|---|---|")
