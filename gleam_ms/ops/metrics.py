@@ -93,8 +93,6 @@ class SurfaceCoverage3D:
         self._hit_with_spare = torch.zeros(num_envs * math.prod(self.grid_shape) + 1, dtype=torch.bool,
                                            device=self.device)
         self._hit_with_spare[-1] = True
-        self.hit = self._hit_with_spare[:-1].view(num_envs, *self.grid_shape)
-        """(B, X, Y, Z) bool: voxels that contained a depth point since the env's reset."""
         self.surface = torch.zeros_like(self.hit)
         """(B, X, Y, Z) bool: ground-truth surface voxels."""
         self.voxel_origin = torch.zeros(num_envs, 3, device=self.device)
@@ -105,6 +103,11 @@ class SurfaceCoverage3D:
         # Running counts keep coverage() O(B) instead of a pass over every voxel per keyframe.
         self._seen_surface = torch.zeros(num_envs, dtype=torch.float32, device=self.device)
         self._surface_total = torch.zeros(num_envs, dtype=torch.float32, device=self.device)
+
+    @property
+    def hit(self) -> torch.Tensor:
+        """(B, X, Y, Z) bool: voxels that contained a depth point since the env's reset (a view: write in place)."""
+        return self._hit_with_spare[:-1].view(self.num_envs, *self.grid_shape)
 
     @classmethod
     def from_ground_truth(
