@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
+from conftest import devices
 
 from gleam_ms.ops.depth import depth_to_points
 from gleam_ms.ops.metrics import SurfaceCoverage3D
@@ -23,10 +25,11 @@ def reference_update(hit: torch.Tensor, surface: torch.Tensor, origin: torch.Ten
     return (hit & surface).flatten(1).sum(1) - counts
 
 
-def test_update_equals_marking_every_point():
+@pytest.mark.parametrize("device", devices())
+def test_update_equals_marking_every_point(device):
     g = torch.Generator().manual_seed(0)
     B, shape = 3, (20, 17, 9)
-    coverage = SurfaceCoverage3D(B, shape)
+    coverage = SurfaceCoverage3D(B, shape, device=device)
     surface = [torch.nonzero(torch.rand(shape, generator=g) < 0.3) for _ in range(B)]
     origin = torch.rand(B, 3, generator=g) - 0.5
     size = 0.1 + 0.05 * torch.rand(B, 3, generator=g)
@@ -45,12 +48,12 @@ def test_update_equals_marking_every_point():
             points = points.clone()
             points[0, :5] = float("nan")  # non-finite points: never inside
         mask = torch.tensor([True, keyframe != 2, True])
-        coverage.update(points, valid, env_mask=mask)
-        seen += reference_update(hit, coverage.surface, origin, size, points, valid & mask[:, None])
-        assert torch.equal(coverage.hit, hit), keyframe
-        assert torch.equal(coverage._seen_surface, seen), keyframe
-        expected = seen / coverage.surface.flatten(1).sum(1)
-        assert torch.equal(coverage.coverage(), expected.float())
+        coverage.update(points.to(device), valid.to(device), env_mask=mask.to(device))
+        seen += reference_update(hit, coverage.surface.cpu(), origin, size, points, valid & mask[:, None])
+        assert torch.equal(coverage.hit.cpu(), hit), keyframe
+        assert torch.equal(coverage._seen_surface.cpu(), seen), keyframe
+        expected = seen / coverage.surface.cpu().flatten(1).sum(1)
+        assert torch.equal(coverage.coverage().cpu(), expected.float())
     assert 0 < float(coverage.coverage().min()) and int(hit.sum()) > 100
     coverage.reset(torch.tensor([1]))
     assert not coverage.hit[1].any() and coverage.hit[0].any() and float(coverage.coverage()[1]) == 0.0

@@ -11,6 +11,7 @@ import math
 
 import pytest
 import torch
+from conftest import devices
 
 from gleam_ms.ops.mapping import OccupancyGrid
 from gleam_ms.ops.mapping_depth import in_band_run_starts, level_cameras
@@ -49,9 +50,10 @@ def wall_like_depth(B: int, size: int, generator: torch.Generator) -> torch.Tens
     return torch.round(depth * 1000.0) / 1000.0
 
 
-def both(depth, K, poses, sensor, **kwargs) -> tuple[OccupancyGrid, OccupancyGrid, torch.Tensor, torch.Tensor]:
+def both(depth, K, poses, sensor, device="cpu", **kwargs
+         ) -> tuple[OccupancyGrid, OccupancyGrid, torch.Tensor, torch.Tensor]:
     B = depth.shape[0]
-    oracle, columns = OccupancyGrid(B, (60, 70)), OccupancyGrid(B, (60, 70))
+    oracle, columns = OccupancyGrid(B, (60, 70), device=device), OccupancyGrid(B, (60, 70), device=device)
     for grid in (oracle, columns):
         grid.origin_xy[:] = torch.tensor([-0.3, 0.2])
     hits = oracle.integrate_depth(depth, K, poses, sensor, 1.5, per_pixel=True, **kwargs)
@@ -59,9 +61,10 @@ def both(depth, K, poses, sensor, **kwargs) -> tuple[OccupancyGrid, OccupancyGri
     return oracle, columns, hits, column_hits
 
 
+@pytest.mark.parametrize("device", devices())
 @pytest.mark.parametrize("seed", range(6))
 @pytest.mark.parametrize("pitch", [0.0, 0.02])
-def test_run_starts_give_the_per_pixel_maps_on_random_depth(seed, pitch):
+def test_run_starts_give_the_per_pixel_maps_on_random_depth(seed, pitch, device):
     g = torch.Generator().manual_seed(seed)
     B, size = 2, 48
     eyes = torch.stack([torch.rand(B, generator=g) * 5 + 0.2, torch.rand(B, generator=g) * 6 + 0.4,
@@ -71,11 +74,13 @@ def test_run_starts_give_the_per_pixel_maps_on_random_depth(seed, pitch):
     depth = wall_like_depth(B, size, g)
     kwargs = [{}, {"far_m": 5.0}, {"env_mask": torch.tensor([True, False])}, {"carve_free_from_out_of_band": False},
               {"band_m": 0.6}, {"carve_band_m": 0.3}][seed]
-    oracle, columns, hits, column_hits = both(depth, K, poses, eyes[:, :2], **kwargs)
+    depth, K, poses, eyes = depth.to(device), K.to(device), poses.to(device), eyes.to(device)
+    kwargs = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in kwargs.items()}
+    oracle, columns, hits, column_hits = both(depth, K, poses, eyes[:, :2], device, **kwargs)
     assert torch.equal(hits, column_hits) and int(hits.sum()) > 20
     assert torch.equal(oracle.log_odds, columns.log_odds)
     # A second keyframe on top: the clamping and the hard evidence of hits accumulate the same way.
-    depth2 = wall_like_depth(B, size, g)
+    depth2 = wall_like_depth(B, size, g).to(device)
     oracle.integrate_depth(depth2, K, poses, eyes[:, :2], 1.5, per_pixel=True, **kwargs)
     columns.integrate_depth(depth2, K, poses, eyes[:, :2], 1.5, **kwargs)
     assert torch.equal(oracle.log_odds, columns.log_odds)
