@@ -467,12 +467,14 @@ class OccupancyGrid:
         hit_env, first_bin, bin_count, hit_distance = padded.angular_extent(hit_keys, sensor_units, bins)
         if hit_env.numel():
             # Spread every hit cell's distance over all the bins its square covers.
-            owner = torch.repeat_interleave(torch.arange(hit_env.shape[0], device=self.device), bin_count)
-            offset = torch.arange(owner.shape[0], device=self.device) - (torch.cumsum(bin_count, 0) - bin_count)[owner]
-            covered = hit_env[owner] * bins + (first_bin[owner] + offset) % bins
-            reach.scatter_reduce_(0, covered, hit_distance[owner], "amax")
+            # index_select rather than advanced indexing: the same values, a fraction of the per-call cost.
+            owner = torch.repeat_interleave(bin_count)
+            first_of_owner = (torch.cumsum(bin_count, 0) - bin_count).index_select(0, owner)
+            offset = torch.arange(owner.shape[0], device=self.device) - first_of_owner
+            covered = hit_env.index_select(0, owner) * bins + (first_bin.index_select(0, owner) + offset) % bins
+            reach.scatter_reduce_(0, covered, hit_distance.index_select(0, owner), "amax")
         farthest = reach.clone().scatter_reduce_(0, group, distance, "amax")
-        return (distance >= farthest[group]) & (distance > reach[group] + 1.0)
+        return (distance >= farthest.index_select(0, group)) & (distance > reach.index_select(0, group) + 1.0)
 
 
 def _azimuth_bin(azimuth: torch.Tensor, bins: int) -> torch.Tensor:

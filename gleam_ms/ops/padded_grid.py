@@ -35,6 +35,8 @@ class PaddedGrid:
         # Bounds of padded (i, j) cells, as float32 (1, 2) rows, for clamping both axes at once.
         self.cell_min = torch.tensor([[-1.0, -1.0]], device=device)
         self.cell_max = torch.tensor([[float(H), float(W)]], device=device)
+        # The four corners of a cell, relative to its (i, j) (angular_extent).
+        self._corners = torch.tensor([[0.0, 0.0], [0.0, 1.0], [1.0, 0.0], [1.0, 1.0]], device=device)
 
     def interior(self, flat: torch.Tensor) -> torch.Tensor:
         """(B, H, W) interior of a (size,) padded tensor."""
@@ -48,9 +50,19 @@ class PaddedGrid:
 
     def polar(self, keys: torch.Tensor, sensor_units: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(env, azimuth rad, distance in cells) of cell centres ``keys`` seen from each env's sensor."""
+        env, cell, sensor = self._cells_and_sensors(keys, sensor_units)
+        return (env, *self._polar_of(cell, sensor))
+
+    def _cells_and_sensors(self, keys: torch.Tensor, sensor_units: torch.Tensor
+                           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(env (n,), cell (i, j) (n, 2) float32, the env's sensor (n, 2)) of padded keys."""
         env, i, j = self.split(keys)
-        offset = torch.stack((i, j), dim=1).to(torch.float32) + 0.5 - sensor_units[env]
-        return env, torch.atan2(offset[:, 1], offset[:, 0]), offset.norm(dim=1)
+        return env, torch.stack((i, j), dim=1).to(torch.float32), sensor_units.index_select(0, env)
+
+    @staticmethod
+    def _polar_of(cell: torch.Tensor, sensor: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        offset = cell + 0.5 - sensor
+        return torch.atan2(offset[:, 1], offset[:, 0]), offset.norm(dim=1)
 
     def angular_extent(
         self, keys: torch.Tensor, sensor_units: torch.Tensor, bins: int
@@ -59,10 +71,9 @@ class PaddedGrid:
 
         Corner azimuths are taken relative to the centre's, so squares across the -pi/pi cut work.
         """
-        env, azimuth, distance = self.polar(keys, sensor_units)
-        _, i, j = self.split(keys)
-        corners = torch.tensor([[0.0, 0.0], [0.0, 1.0], [1.0, 0.0], [1.0, 1.0]], device=keys.device)
-        offset = torch.stack((i, j), dim=1).to(torch.float32)[:, None] + corners - sensor_units[env][:, None]
+        env, cell, sensor = self._cells_and_sensors(keys, sensor_units)
+        azimuth, distance = self._polar_of(cell, sensor)
+        offset = cell[:, None] + self._corners - sensor[:, None]
         relative = torch.atan2(offset[..., 1], offset[..., 0]) - azimuth[:, None]
         relative = torch.remainder(relative + math.pi, 2 * math.pi) - math.pi
         scale = bins / (2 * math.pi)
