@@ -106,3 +106,27 @@ def test_only_level_cameras_are_reduced_and_runs_are_few():
                 first = bool(in_band[0, c, v, u]) and not (
                     v > 0 and bool(in_band[0, c, v - 1, u]) and float(depth[0, c, v - 1, u]) == float(depth[0, c, v, u]))
                 assert bool(starts[0, c, v, u]) == first
+
+
+def test_traces_of_one_column_are_not_prefixes_of_each_other():
+    """Why the rays stay one per hit cell: the Bresenham trace to a nearer cell of a column's ray is, most of the
+    time, not a prefix of the trace to a farther cell of the same ray (both end on cells rounded from continuous
+    points), so one ray per column would change the map. A trace rule with that property would make this fail."""
+    from gleam_ms.ops.mapping import bresenham_cells
+
+    g = torch.Generator().manual_seed(0)
+    n = 2000
+    sensor = torch.rand(n, 2, generator=g) + 50.0
+    azimuth = torch.rand(n, generator=g) * 2 * math.pi
+    near = torch.rand(n, generator=g) * 60 + 1
+    far = near + torch.rand(n, generator=g) * 30 + 0.5
+    direction = torch.stack([azimuth.cos(), azimuth.sin()], 1)
+    start = torch.floor(sensor).long()
+    near_ray, near_cells = bresenham_cells(start, torch.floor(sensor + near[:, None] * direction).long())
+    far_ray, far_cells = bresenham_cells(start, torch.floor(sensor + far[:, None] * direction).long())
+    not_prefix = 0
+    for r in range(n):
+        passed = near_cells[near_ray == r][:-1]  # the cells the nearer ray passes (its end is the hit)
+        longer = far_cells[far_ray == r]
+        not_prefix += not torch.equal(longer[: passed.shape[0]], passed)
+    assert 0.5 < not_prefix / n < 0.95
