@@ -30,8 +30,8 @@ percent of the cost, and in a closed room none are left.
 
 **Two ways in.** :meth:`OccupancyGrid.integrate` takes world points and is the readable reference of the
 rule above. :meth:`OccupancyGrid.integrate_depth` takes the depth images and is what the task calls: it
-back-projects only the in-band pixels, so its hits and the rays to them are bit-identical to
-``integrate``'s, and keeps one clearing candidate per image column (:mod:`gleam_ms.ops.mapping_depth`). Maps
+back-projects only the in-band pixels (of a level camera's column, one per run of equal depth), so its hits and
+the rays to them are bit-identical to ``integrate``'s, and keeps one clearing candidate per image column (:mod:`gleam_ms.ops.mapping_depth`). Maps
 equal ``integrate``'s in closed rooms; where open directions leave clearing rays, a rare rim cell may miss
 (or get) its free update.
 
@@ -297,6 +297,7 @@ class OccupancyGrid:
         carve_free_from_out_of_band: bool = True,
         carve_band_m: float = DEFAULT_CARVE_BAND_M,
         far_m: Optional[float] = None,
+        per_pixel: bool = False,
     ) -> torch.Tensor:
         """Fuse depth images straight into the maps; like ``integrate(*depth_to_points(...), ...)``, faster.
 
@@ -305,6 +306,8 @@ class OccupancyGrid:
         :meth:`integrate` (same floating-point operations, on the in-band pixels only). Clearing rays
         differ (module doc, "Clearing rays from depth images"): per image column only the out-of-band
         return whose pulled-back ray reaches farthest is a candidate, instead of every such return.
+        ``per_pixel=True`` back-projects every in-band pixel instead of the first of each run of equal depth down
+        a level camera's column; the maps are the same (it is the oracle of that reduction).
 
         Cost: about ten passes over the (B, C, H, W) images, into work planes kept between calls, then
         a few dozen ops on the few thousand chosen pixels (gathered from per-camera, per-column and
@@ -319,7 +322,7 @@ class OccupancyGrid:
         active_env, height, sensor_units, sensor_cell = self._check_update(sensor_xy, flight_height_m, env_mask)
         endpoints = depth_endpoints(self, self._depth_planes, depth_m, intrinsic, cam2world_gl, sensor_xy, height,
                                     band_m, None if env_mask is None else active_env,
-                                    carve_band_m if carve_free_from_out_of_band else None, far_m)
+                                    carve_band_m if carve_free_from_out_of_band else None, far_m, per_pixel)
 
         # Hit marks in the first copy of the padded grid, clearing endpoints in the second, and the
         # spare mark (-1) last.
@@ -464,12 +467,14 @@ class OccupancyGrid:
         hit_env, first_bin, bin_count, hit_distance = padded.angular_extent(hit_keys, sensor_units, bins)
         if hit_env.numel():
             # Spread every hit cell's distance over all the bins its square covers.
-            owner = torch.repeat_interleave(torch.arange(hit_env.shape[0], device=self.device), bin_count)
-            offset = torch.arange(owner.shape[0], device=self.device) - (torch.cumsum(bin_count, 0) - bin_count)[owner]
-            covered = hit_env[owner] * bins + (first_bin[owner] + offset) % bins
-            reach.scatter_reduce_(0, covered, hit_distance[owner], "amax")
+            # index_select rather than advanced indexing: the same values, a fraction of the per-call cost.
+            owner = torch.repeat_interleave(bin_count)
+            first_of_owner = (torch.cumsum(bin_count, 0) - bin_count).index_select(0, owner)
+            offset = torch.arange(owner.shape[0], device=self.device) - first_of_owner
+            covered = hit_env.index_select(0, owner) * bins + (first_bin.index_select(0, owner) + offset) % bins
+            reach.scatter_reduce_(0, covered, hit_distance.index_select(0, owner), "amax")
         farthest = reach.clone().scatter_reduce_(0, group, distance, "amax")
-        return (distance >= farthest[group]) & (distance > reach[group] + 1.0)
+        return (distance >= farthest.index_select(0, group)) & (distance > reach.index_select(0, group) + 1.0)
 
 
 def _azimuth_bin(azimuth: torch.Tensor, bins: int) -> torch.Tensor:
