@@ -5,13 +5,17 @@
 For each scene of ``SPEC`` (any scene spec the task accepts) it reports the bounds, the areas of ``inside``,
 ``fence`` (the building the task keeps navigation in), ``navigable`` and ``start_area`` (m^2), the number of layout cells, ``observable_share`` (the share of the
 naive outline, occupied cells next to any free cell over the floor, that the drone can see from where it can
-fly: the rest are outer faces, sealed pockets, gaps narrower than the drone) and ``oracle_coverage``.
+fly: the rest are outer faces, sealed pockets, gaps narrower than the drone), ``oracle_coverage``, and in 3D the
+surface and observable voxels, ``observable_share_3d`` (the share of surface voxels the rig can see from the
+navigable space: the 3D target, :mod:`gleam_ms.scene_builders.observable_surface`) and ``oracle_coverage_3d``.
 
 ``oracle_coverage`` is the coverage of the map fused from depth rendered by the task itself at viewpoints
 spread over the whole navigable area: in every ``spacing`` x ``spacing`` block of the map that holds
 navigable cells, the navigable cell nearest the block centre (the four cameras already look along four
 headings). It is the upper bound a policy can reach, and a check that the ground truth agrees with the
-renderer: a scene whose oracle coverage is far below 1 has targets the cameras cannot see.
+renderer: a scene whose oracle coverage is far below 1 has targets the cameras cannot see. ``oracle_coverage_3d``
+is the same sweep's 3D coverage of the observable voxels: rendered depth, at 1 m spacing against the target's
+0.5 m lattice of traced lines of sight, so the sweep measures the target without defining it.
 """
 
 from __future__ import annotations
@@ -55,6 +59,7 @@ def oracle_coverage(env, spacing_m: float = 1.0) -> dict:
     layout = task.gt.layout
     return {
         "oracle_coverage": float(task.coverage[0]),
+        "oracle_coverage_3d": float(task.coverage_3d[0]),
         "oracle_coverage_exact": float(layout_coverage(ever_occupied, layout, tolerance_cells=0)[0]),
         "viewpoints": int(len(views)),
         "layout": layout[0].cpu().numpy(),
@@ -63,7 +68,9 @@ def oracle_coverage(env, spacing_m: float = 1.0) -> dict:
 
 
 def _observable_share(maps: dict) -> float:
-    naive = observable_layout(maps["occupancy"], maps["floor"] & ~maps["occupancy"])
+    # The naive outline borders any free cell over the floor, or one the drone reaches (which at a wall's foot
+    # may have no floor sampled under it): the layout is a part of it, so the share is at most 1.
+    naive = observable_layout(maps["occupancy"], (maps["floor"] & ~maps["occupancy"]) | maps["reachable_free"])
     return float(maps["layout"].sum() / max(int(naive.sum()), 1))
 
 
@@ -81,6 +88,7 @@ def check_scene(source, env_kwargs: Optional[dict] = None, spacing_m: float = 1.
         env.reset(seed=0)
         task = env.unwrapped
         scene = task._scene(task.scene_idxs[0])
+        gt = scene.ground_truth
         cfg = task.gt_config
         maps = compute_maps_2d(scene.geometry, cfg)
         cell_area = cfg.cell_size_m ** 2
@@ -97,7 +105,11 @@ def check_scene(source, env_kwargs: Optional[dict] = None, spacing_m: float = 1.
         "start_area_m2": round(float(maps["start_area"].sum() * cell_area), 2),
         "layout_cells": int(maps["layout"].sum()),
         "observable_share": round(_observable_share(maps), 4),
+        "surface_voxels": int(len(gt.surface_voxels)),
+        "observable_voxels": int(len(gt.observable_voxels)),
+        "observable_share_3d": round(len(gt.observable_voxels) / max(len(gt.surface_voxels), 1), 4),
         "oracle_coverage": round(sweep["oracle_coverage"], 4),
+        "oracle_coverage_3d": round(sweep["oracle_coverage_3d"], 4),
         "oracle_coverage_exact": round(sweep["oracle_coverage_exact"], 4),
         "viewpoints": sweep["viewpoints"],
     }

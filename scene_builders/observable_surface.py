@@ -6,8 +6,10 @@ segment to the voxel's nearest point
 * has a length within the cameras' range ``[near, far]``,
 * rises or falls no steeper than half the cameras' vertical field of view (the four cameras cover every heading,
   and a drone can turn, so only the elevation limits what the rig sees), and
-* passes through no other occupied voxel (exact voxel traversal, Amanatides & Woo 1987) on its way. The segment
-  ends a tenth of a voxel edge inside the voxel, so that a voxel touched only at an edge or a corner is not seen.
+* passes through no other occupied voxel (exact voxel traversal, Amanatides & Woo 1987) on its way; where it
+  crosses an edge or a corner of the grid, every voxel meeting there counts as passed (a line of sight through
+  the corner between two occupied voxels is not one). The segment ends a tenth of a voxel edge inside the
+  voxel, so that a voxel touched only at an edge or a corner is not seen.
 
 Occupied voxels are those that hold scene surface (the voxelised surface before the interior is removed: a solid
 object is a closed shell of them). The viewpoints are the navigable cells nearest the centres of a
@@ -26,9 +28,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-__all__ = ["RigVisibility", "observable_voxels", "clear_segments", "segment_is_clear"]
+__all__ = ["RigVisibility", "observable_voxels", "clear_segments"]
 
 _EPS = 1e-6
+_TOUCH_M = 1e-4
+"""A segment passing this close to a voxel edge or corner touches the voxels that meet there."""
 _INSET = 0.1
 """Segments end this fraction of a voxel edge inside the voxel's box."""
 
@@ -186,6 +190,7 @@ def _blocked(grid, origin, size, eyes, direction, start_cell, low, high, targets
     moving = direction.abs() > 1e-9
     safe_direction = torch.where(moving, direction, torch.ones_like(direction))
     target_index, eye_index = _linear(targets, Y, Z), _linear(start_cell, Y, Z)
+    nudge = _TOUCH_M / direction.norm(dim=1).clamp(min=1e-9)  # (R,) that distance in segment parameter
     blocked = torch.zeros(eyes.shape[0], dtype=torch.bool)
     for axis in range(3):
         width = int((high[:, axis] - low[:, axis]).max().item())
@@ -195,37 +200,24 @@ def _blocked(grid, origin, size, eyes, direction, start_cell, low, high, targets
         plane = start_cell[:, axis, None] + forward[:, axis, None].long() + sign[:, axis, None] * m
         t = (origin[axis] + plane.to(origin.dtype) * size[axis] - eyes[:, axis, None]) / safe_direction[:, axis, None]
         real = (m < high[:, axis, None]) & moving[:, axis, None] & (t < 1.0 - 1e-6)
-        index = []
-        for other in range(3):
-            if other == axis:  # the entered voxel along the crossed axis: the one beyond the plane
-                index.append(start_cell[:, axis, None] + sign[:, axis, None] * (m + 1))
-            else:
-                coordinate = eyes[:, other, None] + t * direction[:, other, None]
-                index.append(torch.floor((coordinate - origin[other]) / size[other]).long())
-        i, j, k = index
-        real &= (i >= 0) & (i < X) & (j >= 0) & (j < Y) & (k >= 0) & (k < Z)
-        linear = torch.where(real, (i * Y + j) * Z + k, 0)
-        hit = flat[linear] & real & (linear != target_index[:, None]) & (linear != eye_index[:, None])
-        blocked |= hit.any(1)
+        # The other two indices just before and just after the plane: where the segment crosses an edge or a
+        # corner of the grid, every voxel it touches there counts (a line through a corner is not a way through).
+        for shift in (-nudge, nudge):
+            index = []
+            for other in range(3):
+                if other == axis:  # the entered voxel along the crossed axis: the one beyond the plane
+                    index.append(start_cell[:, axis, None] + sign[:, axis, None] * (m + 1))
+                else:
+                    coordinate = eyes[:, other, None] + (t + shift[:, None]) * direction[:, other, None]
+                    index.append(torch.floor((coordinate - origin[other]) / size[other]).long())
+            i, j, k = index
+            ok = real & (i >= 0) & (i < X) & (j >= 0) & (j < Y) & (k >= 0) & (k < Z)
+            linear = torch.where(ok, (i * Y + j) * Z + k, 0)
+            hit = flat[linear] & ok & (linear != target_index[:, None]) & (linear != eye_index[:, None])
+            blocked |= hit.any(1)
     return blocked
 
 
 def _linear(cells: torch.Tensor, Y: int, Z: int) -> torch.Tensor:
     """(R,) linear indices of (R, 3) voxel indices (out-of-grid ones may alias; only compared, never read)."""
     return (cells[:, 0] * Y + cells[:, 1]) * Z + cells[:, 2]
-
-
-def segment_is_clear(occupied: np.ndarray, voxel_origin, voxel_size_m, eye, target_ijk, samples: int = 400) -> bool:
-    """Scalar reference for one segment: eye -> the target voxel's nearest point, by dense point sampling (for tests
-    and spot checks; :func:`observable_voxels` traverses voxels exactly)."""
-    origin, size = np.asarray(voxel_origin, np.float64), np.asarray(voxel_size_m, np.float64)
-    lo = origin + (np.asarray(target_ijk) + _INSET) * size
-    end = np.minimum(np.maximum(np.asarray(eye, np.float64), lo), lo + (1 - 2 * _INSET) * size)
-    eye_ijk = np.floor((np.asarray(eye, np.float64) - origin) / size).astype(int)
-    for t in np.linspace(0.0, 1.0, samples, endpoint=False):
-        ijk = np.floor((eye + t * (end - eye) - origin) / size).astype(int)
-        if (ijk == target_ijk).all() or (ijk == eye_ijk).all() or (ijk < 0).any() or (ijk >= occupied.shape).any():
-            continue
-        if occupied[tuple(ijk)]:
-            return False
-    return True

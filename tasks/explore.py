@@ -277,7 +277,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
                 xy, yaw = self._sample_starts(env_idx)
             self.episode.reset(env_idx, xy, wrap_angle(yaw))
             self.map.reset(env_idx, self.gt.origin_xy[env_idx])
-            self.surface_coverage.reset_from_ground_truth(env_idx, [self._env_ground_truths[i] for i in env_idx.tolist()])
+            self.surface_coverage.reset_from_ground_truth(env_idx, [self._env_ground_truths[i] for i in env_idx.tolist()],
+                                                          target=self.cfg.coverage_3d_voxels)
             self.pose_noise.reset(env_idx)
             self._set_rig_pose(env_idx)
 

@@ -102,6 +102,10 @@ class ExploreConfig:
     """A layout cell counts as covered when a cell observed as occupied lies within this distance
     (Chebyshev, in whole cells: 0.1 m = the 8-neighbourhood at 0.1 m cells). 0 is the reference
     code's exact matching. Wall faces off the cell grid are often mapped into the neighbouring cell."""
+    coverage_3d_voxels: str = "observable"
+    """What ``info["coverage_3d"]`` counts: "observable", the surface voxels the rig can see from the navigable space
+    (range, vertical field of view, occlusion; :mod:`gleam_ms.scene_builders.observable_surface`), or "all", every
+    surface voxel (floors under furniture, tops of wardrobes, outer faces of walls: no camera reaches them)."""
     coverage_target: str = "layout"
     """The coverage of ``info["coverage"]``, the reward, success and stagnation: "layout" (2D layout cells,
     ``coverage_protocol``) or "surface" (ground-truth surface voxels, ``info["coverage_3d"]``: the paper's
@@ -169,6 +173,7 @@ class ExploreConfig:
         if self.pose_noise_mode not in ("cumulative", "per-step"):
             raise ValueError(f"pose_noise_mode must be 'cumulative' or 'per-step', got {self.pose_noise_mode!r}")
         choices = dict(pose_noise_model=("belief-drift", "actuation"), coverage_target=("layout", "surface"),
+                       coverage_3d_voxels=("observable", "all"),
                        auc_definition=("budget", "reference"), trajectory_length_mode=("path", "straight"),
                        goal_viability=("stay", "terminate", "reference"))
         for name, allowed in choices.items():

@@ -74,6 +74,22 @@ def layout_coverage(observed_occupied: torch.Tensor, layout: torch.Tensor, toler
     return _ratio(hits.sum(dim=(1, 2)), layout.sum(dim=(1, 2)))
 
 
+TARGETS_3D = ("observable", "all")
+"""What 3D coverage counts: the surface voxels the rig can see from the navigable space, or every surface voxel."""
+
+
+def _in_voxels(points: np.ndarray, voxels: np.ndarray, origin, size, shape) -> np.ndarray:
+    """(N,) bool: which of ``points`` (N, 3) lie in one of ``voxels`` (K, 3) of the grid (origin, size, shape)."""
+    grid = np.zeros(tuple(int(n) for n in shape), bool)
+    if len(voxels):
+        grid[tuple(np.asarray(voxels, np.int64).T)] = True
+    ijk = np.floor((points - np.asarray(origin, np.float32)) / np.asarray(size, np.float32)).astype(np.int64)
+    ok = ((ijk >= 0) & (ijk < np.asarray(shape))).all(1)
+    out = np.zeros(len(points), bool)
+    out[ok] = grid[tuple(ijk[ok].T)]
+    return out
+
+
 class SurfaceCoverage3D:
     """Fraction of ground-truth surface voxels that contain at least one observed depth point.
 
@@ -168,19 +184,27 @@ class SurfaceCoverage3D:
         self._seen_surface[env_idx] = 0.0
         self._surface_total[env_idx] = self.surface[env_idx].flatten(1).sum(1).float()
 
-    def reset_from_ground_truth(self, env_idx: torch.Tensor, ground_truths: Sequence) -> None:
-        """:meth:`reset` from SceneGroundTruth-like objects (``surface_voxels``, ``voxel_origin``,
-        ``voxel_size_m``, and ``surface_points`` kept for Chamfer distances)."""
+    def reset_from_ground_truth(self, env_idx: torch.Tensor, ground_truths: Sequence, target: str = "observable") -> None:
+        """:meth:`reset` from SceneGroundTruth-like objects: ``target`` "observable" counts their
+        ``observable_voxels`` (what the rig can see), "all" their ``surface_voxels``. The ``surface_points`` in the
+        target's voxels are kept for Chamfer distances."""
+        if target not in TARGETS_3D:
+            raise ValueError(f"target must be one of {TARGETS_3D}, got {target!r}")
+        voxels = [np.asarray(gt.observable_voxels if target == "observable" else gt.surface_voxels)
+                  for gt in ground_truths]
         self.reset(
             env_idx,
-            [gt.surface_voxels for gt in ground_truths],
+            voxels,
             np.stack([np.asarray(gt.voxel_origin, np.float32) for gt in ground_truths]),
             np.stack([np.asarray(gt.voxel_size_m, np.float32) for gt in ground_truths]),
         )
-        for row, gt in zip(torch.as_tensor(env_idx).tolist(), ground_truths):
+        for row, gt, target_voxels in zip(torch.as_tensor(env_idx).tolist(), ground_truths, voxels):
             points = getattr(gt, "surface_points", None)
             if points is not None:
-                self._surface_points[row] = torch.as_tensor(np.asarray(points, np.float32), device=self.device)
+                points = np.asarray(points, np.float32)
+                if target == "observable":
+                    points = points[_in_voxels(points, target_voxels, gt.voxel_origin, gt.voxel_size_m, gt.voxel_shape)]
+                self._surface_points[row] = torch.as_tensor(points, device=self.device)
 
     def surface_points(self, env: int) -> torch.Tensor:
         """(N, 3) ground-truth surface points of env ``env`` (loaded by :meth:`reset_from_ground_truth`)."""
