@@ -42,6 +42,7 @@ from gleam_ms.core.scene_tensors import EnvGroundTruth, stack_ground_truth
 from gleam_ms.tasks.batching import batch_action, rig_pose_rows
 from gleam_ms.tasks.crazyflie import build_crazyflie
 from gleam_ms.tasks.depth_shader import depth_only_shader_config
+from gleam_ms.tasks import state_io
 from gleam_ms.tasks.episode_state import EpisodeField, EpisodeState
 from gleam_ms.tasks.rendering import ExploreRenderingMixin
 
@@ -426,15 +427,20 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self._depth_cache = data
         return data
 
-    def _integrate_keyframe(self) -> None:
-        """Render at the current poses and fuse the images into the maps of the dirty envs."""
-        dirty = self.episode.dirty.clone()
+    def _render_rays(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Render at the rig's poses: true depth_m (B, 4, H, W) metres, intrinsic and cam2world (no noise)."""
         data = self._capture_depth()
         depth_m = torch.stack([data[n]["depth"][..., 0] for n in self.CAMERA_NAMES], 1).float() / 1000.0
         params = [self._sensors[n].get_params() for n in self.CAMERA_NAMES]
         intrinsic = torch.stack([p["intrinsic_cv"] for p in params], 1).to(self.device)
         cam2world = torch.stack([p["cam2world_gl"] for p in params], 1).to(self.device)
         # On GPU ManiSkill already expresses mounted-camera poses in each sub-scene's own frame.
+        return depth_m, intrinsic, cam2world
+
+    def _integrate_keyframe(self) -> None:
+        """Render at the current poses and fuse the images into the maps of the dirty envs."""
+        dirty = self.episode.dirty.clone()
+        depth_m, intrinsic, cam2world = self._render_rays()
         if self.cfg.depth_noise_std_m > 0:
             depth_m = add_depth_noise(depth_m, self.cfg.depth_noise_std_m)
         sensor_xy = self.agent_xy
@@ -572,10 +578,36 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         return {name: dict(depth=d["depth"]) for name, d in self._depth_cache.items()}
 
     def get_state_dict(self):
+        """The actors' poses and, under ``"task"``, every env's whole episode (tasks/state_io.py)."""
         state = self.scene.get_sim_state()
         state.setdefault("actors", {})
         state.setdefault("articulations", {})  # BaseEnv.set_state indexes both keys
+        if self.episode is not None:  # None only inside BaseEnv.__init__, before the first scenes
+            state[state_io.TASK_KEY] = state_io.capture(self._task_state_parts())
         return state
+
+    def set_state_dict(self, state: dict, env_idx: Optional[torch.Tensor] = None):
+        """Restore a :meth:`get_state_dict` (rows ``env_idx``): stepping on is then as if never having left.
+
+        A state without ``"task"`` (an older trajectory) restores the actors' poses only.
+        """
+        super().set_state_dict(state, env_idx)
+        if state_io.TASK_KEY not in state:
+            return
+        state_io.restore(self._task_state_parts(), state[state_io.TASK_KEY], env_idx)
+        # What the task derives from the episode: the map codes, the egocentric map, the keyframe's images and rays.
+        self._state = self.map.state()
+        self._ego_cache = None
+        depth_m, intrinsic, cam2world = self._render_rays()  # the restored poses' images (no depth noise)
+        if self.cfg.pose_noise_std_m > 0:
+            cam2world = self.pose_noise.apply_to_cam2world(cam2world, self.agent_xy)
+        self._keyframe_rays = (depth_m, intrinsic, cam2world)
+
+    def _task_state_parts(self) -> state_io.TaskStateParts:
+        return state_io.TaskStateParts(
+            episode=self.episode, grid=self.map, surface=self.surface_coverage, pose_noise=self.pose_noise,
+            elapsed_steps=self._elapsed_steps, scene_idxs=self.scene_idxs,
+            path_capacity=state_io.path_capacity(self.cfg.max_path_length_m, self.cfg.map_cell_size_m))
 
     # ------------------------------------------------------------------ reward
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):

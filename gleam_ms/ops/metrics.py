@@ -210,6 +210,19 @@ class SurfaceCoverage3D:
             self._seen_surface += torch.bincount(fresh // (X * Y * Z), minlength=B).float()
         hit[key] = True
 
+    def load_hits(self, env_idx: torch.Tensor, hit: torch.Tensor) -> None:
+        """Set what envs ``env_idx`` ((n,) long) have seen to ``hit`` ((n, X, Y, Z) bool), e.g. a saved state.
+
+        The targets stay; the running count of seen surface voxels is recounted from ``hit``.
+        """
+        env_idx = torch.as_tensor(env_idx, dtype=torch.long, device=self.device)
+        hit = torch.as_tensor(hit, device=self.device).to(torch.bool)
+        if hit.shape != (env_idx.shape[0], *self.grid_shape):
+            raise ValueError(f"hit must be ({env_idx.shape[0]}, {', '.join(map(str, self.grid_shape))}), "
+                             f"got {tuple(hit.shape)}")
+        self.hit[env_idx] = hit
+        self._seen_surface[env_idx] = (hit & self.surface[env_idx]).flatten(1).sum(1).float()
+
     def coverage(self) -> torch.Tensor:
         """(B,) float32 observed surface voxels / surface voxels (0 for an empty target)."""
         return _ratio(self._seen_surface, self._surface_total)

@@ -1,0 +1,145 @@
+"""The task's part of ``get_state_dict`` / ``set_state_dict``: every env's whole episode, as batched tensors.
+
+ManiSkill's state dict holds the poses of the scene's actors; ``GLEAM-Explore-v0`` keeps most of its episode
+outside the simulator. :class:`TaskStateParts` names those parts, and :func:`capture` / :func:`restore` turn
+them into the ``state["task"]`` entry and back:
+
+- ``episode/<field>``: every field of :class:`~gleam_ms.tasks.episode_state.EpisodeState` (pose, pose
+  history, covered cells, coverage, counters, the latest plan, the pending-keyframe flags);
+- ``map/log_odds``, ``map/origin_xy``: the global occupancy grid (:class:`~gleam_ms.ops.mapping.OccupancyGrid`);
+- ``surface/hit``: the 3D coverage's observed voxels (its targets come with the scene);
+- ``pose_noise/offset_xy``, ``pose_noise/offset_yaw``: the current pose error;
+- ``elapsed_steps``: ManiSkill's step counter (the time limit and the end-of-episode bonus read it);
+- ``scene_idxs``: which scene each env holds; a state restores only into the same scenes.
+
+Every entry has one row per env, so RecordEpisode can stack states over time and ``env_idx`` restores some
+rows. ``episode/last_path`` is padded to a fixed width for that (:func:`path_capacity`). What the task derives
+from these (map codes, egocentric map, the keyframe's images and rays) is recomputed on restore.
+
+Not in the state: torch's global random generator, from which depth and pose noise draw; with noise on,
+restore it too (``torch.get_rng_state`` / ``torch.set_rng_state``) for identical draws.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Mapping, Optional
+
+import torch
+
+from gleam_ms.ops.depth import PoseNoise
+from gleam_ms.ops.mapping import OccupancyGrid
+from gleam_ms.ops.metrics import SurfaceCoverage3D
+from gleam_ms.tasks.episode_state import EpisodeState
+
+__all__ = ["TASK_KEY", "TaskStateParts", "capture", "path_capacity", "restore"]
+
+TASK_KEY = "task"
+"""The key of the task's entry in ``env.get_state_dict()``."""
+
+
+@dataclass
+class TaskStateParts:
+    """The objects that hold a running episode outside the simulator (all with one row per env)."""
+
+    episode: EpisodeState
+    """Pose, coverage, counters and the latest plan."""
+    grid: OccupancyGrid
+    """The global log-odds map."""
+    surface: SurfaceCoverage3D
+    """The 3D coverage's observed voxels."""
+    pose_noise: PoseNoise
+    """The current pose error."""
+    elapsed_steps: torch.Tensor
+    """(B,) ManiSkill's step counter (written in place on restore)."""
+    scene_idxs: list[int]
+    """The scene of each env."""
+    path_capacity: int
+    """Width ``episode/last_path`` is padded to."""
+
+
+def path_capacity(max_path_length_m: float, cell_size_m: float) -> int:
+    """Cells of the longest path the planner accepts (each step costs at least one cell), plus its start."""
+    return int(math.ceil(max_path_length_m / cell_size_m)) + 2
+
+
+def capture(parts: TaskStateParts) -> dict[str, Any]:
+    """The ``state["task"]`` entry: copies of every part, nested dicts of (B, ...) tensors."""
+    episode = {name: getattr(parts.episode, name).clone() for name in EpisodeState.field_names()}
+    episode["last_path"] = _pad_paths(parts.episode.last_path, parts.episode.last_path_lengths, parts.path_capacity)
+    device = parts.elapsed_steps.device
+    return dict(
+        episode=episode,
+        map=dict(log_odds=parts.grid.log_odds.clone(), origin_xy=parts.grid.origin_xy.clone()),
+        surface=dict(hit=parts.surface.hit.clone()),
+        pose_noise=dict(offset_xy=parts.pose_noise.offset_xy.clone(), offset_yaw=parts.pose_noise.offset_yaw.clone()),
+        elapsed_steps=parts.elapsed_steps.clone(),
+        scene_idxs=torch.tensor(parts.scene_idxs, dtype=torch.long, device=device),
+    )
+
+
+def restore(parts: TaskStateParts, state: Mapping[str, Any], env_idx: Optional[torch.Tensor] = None) -> None:
+    """Write a :func:`capture`\\ d entry (tensors or numpy arrays, e.g. read back from a trajectory file) into the
+    rows ``env_idx`` of every part (all rows if None); ``state`` holds one row per restored env."""
+    device = parts.elapsed_steps.device
+    rows = torch.arange(len(parts.scene_idxs), device=device) if env_idx is None else \
+        torch.as_tensor(env_idx, dtype=torch.long, device=device).reshape(-1)
+    saved_scenes = _tensor(state["scene_idxs"], torch.long, device).reshape(-1).tolist()
+    held = [parts.scene_idxs[i] for i in rows.tolist()]
+    if saved_scenes != held:
+        raise ValueError(f"the state was saved in scenes {saved_scenes}, these envs hold scenes {held}: reset with "
+                         f"options={{'reconfigure': True, 'build_config_idxs': {saved_scenes}}} first")
+    episode = parts.episode
+    saved = state["episode"]
+    for name in EpisodeState.field_names():
+        if name == "last_path":
+            continue
+        buf = getattr(episode, name).clone()  # new tensors: callers may hold the old ones (and caches key on them)
+        buf[rows] = _rows(saved[name], buf, len(rows), f"episode/{name}")
+        setattr(episode, name, buf)
+    _restore_paths(episode, _tensor(saved["last_path"], torch.long, device), rows, parts.path_capacity)
+    parts.grid.log_odds[rows] = _rows(state["map"]["log_odds"], parts.grid.log_odds, len(rows), "map/log_odds")
+    parts.grid.origin_xy[rows] = _rows(state["map"]["origin_xy"], parts.grid.origin_xy, len(rows), "map/origin_xy")
+    parts.surface.load_hits(rows, _tensor(state["surface"]["hit"], torch.bool, device))
+    noise = parts.pose_noise
+    noise.offset_xy = noise.offset_xy.clone()  # _draw rebinds these; never write into a tensor a caller holds
+    noise.offset_yaw = noise.offset_yaw.clone()
+    noise.offset_xy[rows] = _rows(state["pose_noise"]["offset_xy"], noise.offset_xy, len(rows), "pose_noise/offset_xy")
+    noise.offset_yaw[rows] = _rows(state["pose_noise"]["offset_yaw"], noise.offset_yaw, len(rows),
+                                   "pose_noise/offset_yaw")
+    parts.elapsed_steps[rows] = _rows(state["elapsed_steps"], parts.elapsed_steps, len(rows), "elapsed_steps")
+
+
+def _tensor(value: Any, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    return torch.as_tensor(value, device=device).to(dtype)
+
+
+def _rows(value: Any, like: torch.Tensor, n: int, name: str) -> torch.Tensor:
+    """``value`` as ``n`` rows of ``like``'s dtype, device and row shape; a one-line error otherwise."""
+    rows = _tensor(value, like.dtype, like.device)
+    if tuple(rows.shape) != (n, *like.shape[1:]):
+        raise ValueError(f"state entry task/{name} has shape {tuple(rows.shape)}, this env needs "
+                         f"{(n, *like.shape[1:])} (a state of another scene or configuration?)")
+    return rows
+
+
+def _pad_paths(paths: torch.Tensor, lengths: torch.Tensor, capacity: int) -> torch.Tensor:
+    """(B, L, 2) paths as (B, capacity, 2), padded with -1 (cells past each path's length are never read)."""
+    if lengths.numel() and int(lengths.max()) > capacity:
+        raise ValueError(f"a planned path of {int(lengths.max())} cells exceeds the state's capacity {capacity}")
+    out = torch.full((paths.shape[0], capacity, 2), -1, dtype=torch.long, device=paths.device)
+    width = min(paths.shape[1], capacity)
+    out[:, :width] = paths[:, :width]
+    return out
+
+
+def _restore_paths(episode: EpisodeState, saved: torch.Tensor, rows: torch.Tensor, capacity: int) -> None:
+    """Write saved (n, capacity, 2) paths into ``rows`` of ``last_path``, as wide as the longest path."""
+    if saved.shape[1:] != (capacity, 2):
+        raise ValueError(f"state entry task/episode/last_path has shape {tuple(saved.shape)}, this env needs "
+                         f"(n, {capacity}, 2)")
+    paths = _pad_paths(episode.last_path, episode.last_path_lengths, capacity)
+    paths[rows] = saved
+    width = int(episode.last_path_lengths.max()) if episode.last_path_lengths.numel() else 0
+    episode.last_path = paths[:, :width].contiguous()
