@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from functools import cached_property
 from typing import Any, Optional, Sequence, Union
 
 import gymnasium as gym
@@ -14,6 +15,7 @@ from transforms3d.euler import euler2quat
 
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import common, gym_utils
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SimConfig
@@ -42,7 +44,7 @@ from gleam_ms.core.scene_tensors import EnvGroundTruth, stack_ground_truth
 from gleam_ms.tasks.batching import batch_action, rig_pose_rows
 from gleam_ms.tasks.crazyflie import build_crazyflie
 from gleam_ms.tasks.depth_shader import depth_only_shader_config
-from gleam_ms.tasks import state_io
+from gleam_ms.tasks import obs_modes, state_io
 from gleam_ms.tasks.episode_state import EpisodeField, EpisodeState
 from gleam_ms.tasks.rendering import ExploreRenderingMixin
 
@@ -64,7 +66,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     episode start) and ``extra/ego_map`` (128, 128) uint8 egocentric map at 0.1 m aligned with the
     heading (codes ``UNKNOWN=0 FREE=1 OCCUPIED=2 FRONTIER=3`` from :mod:`gleam_ms.core.constants`; row
     index grows along the agent's forward axis, column index along its left axis, the agent sits in
-    cell (64, 64)). ``obs_mode="depth"`` adds the four int16-millimetre depth images.
+    cell (64, 64)). ``obs_mode="depth"`` adds the four int16-millimetre depth images; ``state`` (one flat
+    float32 vector), ``sensor_data``, ``pointcloud`` and ``none`` are ManiSkill's (tasks/obs_modes.py).
 
     **Action** (``control_mode``): ``goal_se2`` (default, the paper's) is Box(-1, 1, (3,)) scaled to
     (forward, left, turn) = (6.4 m, 6.4 m, pi); ``goal_cell`` is Discrete(128 * 128): a cell of the
@@ -90,7 +93,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     """
 
     SUPPORTED_ROBOTS = ["none"]
-    SUPPORTED_OBS_MODES = ("state_dict", "depth", "none")
+    SUPPORTED_OBS_MODES = obs_modes.OBS_MODES  # tasks/obs_modes.py
     SUPPORTED_REWARD_MODES = ("dense", "none")
     metadata = {**BaseEnv.metadata, "render_fps": 4}  # one frame per keyframe, as the videos (docs/video.md)
     CAMERA_NAMES = tuple(f"depth_cam_{i}" for i in range(4))
@@ -575,7 +578,26 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self._fuse_pending_keyframe()
         if self._depth_cache is None:
             self._capture_depth()
+        if self._obs_mode in ("sensor_data", "pointcloud"):  # more of the captured texture than the depth
+            flags = obs_modes.sensor_textures(self._obs_mode)
+            images = {name: self._sensors[name].get_obs(**flags) for name in self.CAMERA_NAMES}
+            if self._obs_mode == "pointcloud":
+                images = {name: obs_modes.pointcloud_images(data) for name, data in images.items()}
+            return images
         return {name: dict(depth=d["depth"]) for name, d in self._depth_cache.items()}
+
+    def _flatten_raw_obs(self, obs: Any):
+        if self._obs_mode == "state":  # ManiSkill's flattening needs leaves of at most 2 dims
+            return obs_modes.flatten_state(obs, self.num_envs)
+        return super()._flatten_raw_obs(obs)
+
+    @cached_property
+    def single_observation_space(self) -> gym.Space:
+        """ManiSkill's inferred space with the task's true bounds (tasks/obs_modes.py)."""
+        cfg = self.cfg
+        inferred = gym_utils.convert_observation_to_space(common.to_numpy(self._init_raw_obs), unbatched=True)
+        return obs_modes.declare_bounds(inferred, self._obs_mode, cfg.camera_far_m, cfg.pose_history_length,
+                                        cfg.ego_map_size)
 
     def get_state_dict(self):
         """The actors' poses and, under ``"task"``, every env's whole episode (tasks/state_io.py)."""
