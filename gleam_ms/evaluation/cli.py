@@ -24,8 +24,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m gleam_ms.evaluate", description=DESCRIPTION,
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     d = EvalSettings()
-    p.add_argument("--policy", default=None, help="random, vacuum, fbe; ans, occant, upen, anm (shipped weights) or NAME:PATH; or the path of an "
-                        "SB3 .zip (required)")
+    p.add_argument("--policy", default=None, help="random, vacuum, fbe; ans, occant, upen, anm (shipped weights) or NAME:PATH; gleam (the shipped "
+                        "GLEAM checkpoint, gleam_ms.checkpoints); or the path of an SB3 .zip (required)")
     p.add_argument("--scenes", default=d.scenes, help="scene spec (gleam_ms.scene_builders.catalog)")
     p.add_argument("--episodes-per-scene", type=int, default=d.episodes_per_scene)
     p.add_argument("--protocol", choices=PROTOCOLS, default=d.protocol_preset,
@@ -77,6 +77,9 @@ def control_mode_for(policy: str, default: str = EvalSettings.control_mode) -> s
     """The control mode an SB3 checkpoint acts in (Discrete -> goal_cell, Box -> goal_se2); ``default``
     for the built-in baselines (they act in either) and for paths that are not readable SB3 zips (the
     runner reports those with its own clear error)."""
+    from gleam_ms.policies import sb3_path
+
+    policy = sb3_path(policy)
     if not policy.endswith(".zip") or not Path(policy).is_file():
         return default
     import gymnasium as gym

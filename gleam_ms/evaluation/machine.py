@@ -11,8 +11,8 @@ from typing import Optional
 
 import torch
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-"""The checkout this package was imported from (the git work tree when it is one)."""
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
+"""The folder of the imported ``gleam_ms`` package (in a checkout or in site-packages)."""
 
 CODE_PATHS = ("gleam_ms", "tasks", "scene_builders", "configs", "pyproject.toml")
 """The tracked paths whose uncommitted edits change results; docs, tests and other files don't count as dirty."""
@@ -42,13 +42,26 @@ def _git(root: Path, *args: str) -> Optional[str]:
     return done.stdout.strip() if done.returncode == 0 else None
 
 
-def read_code_version(root: Path = REPO_ROOT) -> dict:
-    """The code version of the checkout ``root`` now.
+def package_work_tree() -> Optional[Path]:
+    """The git work tree this package was imported from, or None (an installed copy, or no git): the tree git
+    names for the package's folder, if its ``gleam_ms`` is that folder."""
+    top = _git(PACKAGE_DIR, "rev-parse", "--show-toplevel")
+    if top and (Path(top) / "gleam_ms").resolve() == PACKAGE_DIR:
+        return Path(top)
+    return None
+
+
+def read_code_version(root: Optional[Path] = None) -> dict:
+    """The code version of the checkout ``root`` now (default: :func:`package_work_tree`).
 
     Returns ``{"git_commit": sha or None, "git_commit_date": "YYYY-MM-DD" or None, "git_dirty": bool or None,
     "git_dirty_files": [path, ...]}``: ``git_dirty`` is true when tracked files under :data:`CODE_PATHS` differ
     from the commit (outside a git work tree, e.g. an installed package, the values are None).
     """
+    if root is None:
+        root = package_work_tree()
+        if root is None:
+            return {"git_commit": None, "git_commit_date": None, "git_dirty": None, "git_dirty_files": []}
     top = _git(root, "rev-parse", "--show-toplevel")
     # an installed copy inside some other repository (a venv in a checkout) is not that repository's code
     commit = _git(root, "rev-parse", "HEAD") if top and Path(top).resolve() == Path(root).resolve() else None

@@ -2,8 +2,8 @@
 
 ``load_policy(name_or_path, env, seed)`` returns an :class:`ExplorationPolicy` for ``"random"``,
 ``"vacuum"``, ``"fbe"``, one of the paper's learned baselines (``"ans"``, ``"occant"``, ``"upen"``, ``"anm"``,
-with their shipped weights from ``checkpoints/``, or ``"NAME:PATH"`` for other weights) or the path of a
-stable-baselines3 checkpoint (``.zip``).
+with their shipped weights from :mod:`gleam_ms.checkpoints`, or ``"NAME:PATH"`` for other weights), ``"gleam"``
+(the recommended shipped GLEAM checkpoint) or the path of a stable-baselines3 checkpoint (``.zip``).
 """
 
 from __future__ import annotations
@@ -14,18 +14,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
 
+from gleam_ms import checkpoints
 from gleam_ms.policies.base import ExplorationPolicy, world_goal_to_action
 from gleam_ms.policies.fbe import FrontierPolicy
 from gleam_ms.policies.random_policy import RandomPolicy
 from gleam_ms.policies.vacuum import VacuumPolicy
 
-__all__ = ["BASELINES", "LEARNED_BASELINES", "LearnedBaseline", "ExplorationPolicy", "split_policy_name", "FrontierPolicy", "RandomPolicy", "VacuumPolicy", "load_policy",
+__all__ = ["BASELINES", "LEARNED_BASELINES", "LearnedBaseline", "ExplorationPolicy", "split_policy_name", "policy_names", "sb3_path", "TRAINED_GLEAM", "FrontierPolicy", "RandomPolicy", "VacuumPolicy", "load_policy",
            "world_goal_to_action"]
 
 BASELINES = {"random": RandomPolicy, "vacuum": VacuumPolicy, "fbe": FrontierPolicy}
 
-CHECKPOINTS = Path(__file__).resolve().parents[2] / "checkpoints"
-"""The repository's ``checkpoints/`` folder, where the learned baselines' shipped weights live."""
 
 
 @dataclass(frozen=True)
@@ -41,10 +40,10 @@ class LearnedBaseline:
     cls: str
     """Name of the :class:`ExplorationPolicy` subclass."""
     weights: str
-    """File name of its shipped weights in ``checkpoints/``."""
+    """Name of its shipped weights in :mod:`gleam_ms.checkpoints`."""
 
     def load(self, path: Optional[str], env: Any, seed: Optional[int], deterministic: bool) -> ExplorationPolicy:
-        weights = Path(os.path.expanduser(path)) if path else CHECKPOINTS / self.weights
+        weights = Path(os.path.expanduser(path)) if path else Path(checkpoints.path(self.weights))
         if not weights.exists():
             raise FileNotFoundError(f"weights {str(weights)!r} not found; pass NAME:PATH with a trained file "
                                     f"(docs/baselines.md says how to train one)")
@@ -53,12 +52,27 @@ class LearnedBaseline:
 
 
 LEARNED_BASELINES = {
-    "ans": LearnedBaseline("gleam_ms.policies.ans", "ANSPolicy", "ans_cpu.pt"),
-    "occant": LearnedBaseline("gleam_ms.policies.ans", "OccAntPolicy", "occant_cpu.pt"),
-    "upen": LearnedBaseline("gleam_ms.policies.upen", "UPENPolicy", "upen_ensemble_cpu.pt"),
-    "anm": LearnedBaseline("gleam_ms.policies.anm", "ANMPolicy", "anm_cpu.json"),
+    "ans": LearnedBaseline("gleam_ms.policies.ans", "ANSPolicy", "ans"),
+    "occant": LearnedBaseline("gleam_ms.policies.ans", "OccAntPolicy", "occant"),
+    "upen": LearnedBaseline("gleam_ms.policies.upen", "UPENPolicy", "upen"),
+    "anm": LearnedBaseline("gleam_ms.policies.anm", "ANMPolicy", "anm"),
 }
 """The paper's learned active-mapping baselines (docs/baselines.md), by the name ``--policy`` takes."""
+
+
+TRAINED_GLEAM = ("gleam",)
+"""Names of shipped GLEAM (SB3) checkpoints ``--policy`` takes (the files: :data:`gleam_ms.checkpoints.SHIPPED`)."""
+
+
+def policy_names() -> list[str]:
+    """Every name ``--policy`` takes without a path."""
+    return sorted(BASELINES) + sorted(LEARNED_BASELINES) + list(TRAINED_GLEAM)
+
+
+def sb3_path(name_or_path: str) -> str:
+    """The file of an SB3 policy: a :data:`TRAINED_GLEAM` name's shipped checkpoint, else the path itself."""
+    key = str(name_or_path).lower()
+    return checkpoints.path(key) if key in TRAINED_GLEAM else os.path.expanduser(str(name_or_path))
 
 
 def split_policy_name(name_or_path: str) -> tuple[str, Optional[str]]:
@@ -76,7 +90,7 @@ def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, determi
 
     Args:
         name_or_path: ``"random"``, ``"vacuum"``, ``"fbe"``; ``"ans"``, ``"occant"``, ``"upen"``, ``"anm"``
-            (shipped weights) or ``"NAME:PATH"``; or a ``.zip`` saved by SB3's ``model.save``.
+            (shipped weights) or ``"NAME:PATH"``; ``"gleam"`` (shipped); or a ``.zip`` saved by SB3's ``model.save``.
         env: the (unwrapped) GleamExploreEnv the policy will drive; checkpoints are checked against its
             observation and action spaces.
         seed: seed of the policy's random draws.
@@ -90,10 +104,10 @@ def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, determi
     learned, weights = split_policy_name(name_or_path)
     if learned in LEARNED_BASELINES:
         return LEARNED_BASELINES[learned].load(weights, env, seed, deterministic)
-    path = os.path.expanduser(str(name_or_path))
+    path = sb3_path(name_or_path)
     if path.endswith(".zip") or os.path.exists(path):
         from gleam_ms.policies.sb3_policy import load_sb3_policy
 
         return load_sb3_policy(path, env, deterministic=deterministic, seed=seed)
-    raise ValueError(f"unknown policy {name_or_path!r}: use one of {sorted(BASELINES) + sorted(LEARNED_BASELINES)}, "
+    raise ValueError(f"unknown policy {name_or_path!r}: use one of {policy_names()}, "
                      f"NAME:PATH for a learned baseline's weights, or the path of an SB3 .zip")

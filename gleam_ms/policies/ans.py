@@ -35,15 +35,15 @@ from torch.nn import functional as F
 from stable_baselines3.common.policies import ActorCriticCnnPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
+from gleam_ms import checkpoints
 from gleam_ms.policies.base import EnvIndex, ExplorationPolicy, as_env_index
 from gleam_ms.rl.global_goal_env import AnticipatedMap, MapSource, global_goal_action, observed_map
 from gleam_ms.rl.global_map import CHANNELS, VisitedTrace, global_grid, global_map_observation
 from gleam_ms.rl.spatial_policy import _Slice
 
 __all__ = ["GlobalGoalCNN", "GlobalGoalPolicy", "global_policy_kwargs", "ANSPolicy", "OccAntPolicy",
-           "file_sha256", "REPO"]
+           "file_sha256"]
 
-REPO = Path(__file__).resolve().parents[2]
 
 
 class GlobalGoalCNN(BaseFeaturesExtractor):
@@ -200,14 +200,14 @@ class OccAntPolicy(ANSPolicy):
     @classmethod
     def from_checkpoint(cls, path: str, env: Any, seed: Optional[int] = None,
                         deterministic: bool = True) -> "OccAntPolicy":
-        """Load ``path`` and the anticipation weights it records (a path relative to the repository)."""
+        """Load ``path`` and the anticipation weights it records (``checkpoints/FILE`` is the shipped file:
+        :func:`gleam_ms.checkpoints.resolve_recorded`)."""
         model = _load_ppo(path)
         record = getattr(model, "gleam_global_map", {"source": "observed"})
         if record.get("source") != "anticipated":
             raise ValueError(f"{path!r} was trained on the observed map (ANS), not an anticipated one; "
                              "load it with --policy ans:PATH or train OccAnt with --anticipation")
-        weights = Path(record["anticipation"])
-        weights = weights if weights.is_absolute() else REPO / weights
+        weights = checkpoints.resolve_recorded(record["anticipation"])
         if not weights.is_file():
             raise FileNotFoundError(f"{path!r} needs the anticipation weights {str(weights)!r}, which are missing; "
                                     "train them (docs/baselines.md) or retrain OccAnt with --anticipation PATH")
