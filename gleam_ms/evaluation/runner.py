@@ -12,6 +12,7 @@ from typing import Any
 from gleam_ms.evaluation.environment import check_env_matches, make_env_skipping_broken
 from gleam_ms.evaluation.episode_runner import BatchOutcome, EpisodeRunner, EvalEpisode
 from gleam_ms.evaluation.machine import code_version, machine_description
+from gleam_ms.evaluation.portable_paths import portable_command, portable_record
 from gleam_ms.evaluation.result_files import (EPISODE_FIELDS, AppendCsv, format_number, rewrite_clean,
                                               write_json_atomic, write_text_atomic, read_curves, read_episodes)
 from gleam_ms.evaluation.settings import PROTOCOL_ADDED_LATER, EvalSettings
@@ -148,8 +149,8 @@ class EvaluationRun:
         record = {"protocol": settings.protocol(), "settings": dataclasses.asdict(settings),
                   "resolved_config": settings.resolved_config(),
                   "machine": machine_description(), "started": time.strftime("%Y-%m-%d %H:%M:%S"),
-                  "command": " ".join(sys.argv)}
-        write_json_atomic(self.out / "config.json", record)
+                  "command": portable_command(sys.argv, Path.cwd())}
+        write_json_atomic(self.out / "config.json", portable_record(record, Path.cwd()))
         return record["machine"]
 
     def run_episodes(self, sources: list, starts: StartPoses, todo: list[EvalEpisode], sink: "ResultSink") -> None:
@@ -266,7 +267,7 @@ class ResultSink:
                        failed_episodes=self.failed_episodes, machine=self.machine,
                        scenes_requested=self.scenes_requested,
                        complete=self.remaining <= 0 and not self.failed_episodes, **code_version())
-        write_json_atomic(self.out / "summary.json", summary)
+        write_json_atomic(self.out / "summary.json", portable_record(summary, Path.cwd()))
         if rows:
             label = policy_label(settings.policy, settings.stochastic)
             write_text_atomic(self.out / "table.md", "Settings: " + settings_line(settings.describe()) + ".\n\n"
