@@ -7,7 +7,8 @@ them into the ``state["task"]`` entry and back:
 - ``episode/<field>``: every field of :class:`~gleam_ms.tasks.episode_state.EpisodeState` (pose, pose
   history, covered cells, coverage, counters, the latest plan, the pending-keyframe flags);
 - ``map/log_odds``, ``map/origin_xy``: the global occupancy grid (:class:`~gleam_ms.ops.mapping.OccupancyGrid`);
-- ``surface/hit``: the 3D coverage's observed voxels (its targets come with the scene);
+- ``surface/hit_bits``: the 3D coverage's observed voxels, eight to a byte (the grid is ~2 MB of bools per
+  env, and RecordEpisode stores a state per step); its targets come with the scene;
 - ``pose_noise/offset_xy``, ``pose_noise/offset_yaw``: the current pose error;
 - ``elapsed_steps``: ManiSkill's step counter (the time limit and the end-of-episode bonus read it);
 - ``scene_idxs``: which scene each env holds; a state restores only into the same scenes.
@@ -72,7 +73,7 @@ def capture(parts: TaskStateParts) -> dict[str, Any]:
     return dict(
         episode=episode,
         map=dict(log_odds=parts.grid.log_odds.clone(), origin_xy=parts.grid.origin_xy.clone()),
-        surface=dict(hit=parts.surface.hit.clone()),
+        surface=dict(hit_bits=_pack_bits(parts.surface.hit)),
         pose_noise=dict(offset_xy=parts.pose_noise.offset_xy.clone(), offset_yaw=parts.pose_noise.offset_yaw.clone()),
         elapsed_steps=parts.elapsed_steps.clone(),
         scene_idxs=torch.tensor(parts.scene_idxs, dtype=torch.long, device=device),
@@ -101,7 +102,8 @@ def restore(parts: TaskStateParts, state: Mapping[str, Any], env_idx: Optional[t
     _restore_paths(episode, _tensor(saved["last_path"], torch.long, device), rows, parts.path_capacity)
     parts.grid.log_odds[rows] = _rows(state["map"]["log_odds"], parts.grid.log_odds, len(rows), "map/log_odds")
     parts.grid.origin_xy[rows] = _rows(state["map"]["origin_xy"], parts.grid.origin_xy, len(rows), "map/origin_xy")
-    parts.surface.load_hits(rows, _tensor(state["surface"]["hit"], torch.bool, device))
+    hit_bits = _tensor(state["surface"]["hit_bits"], torch.uint8, device)
+    parts.surface.load_hits(rows, _unpack_bits(hit_bits, parts.surface.grid_shape))
     noise = parts.pose_noise
     noise.offset_xy = noise.offset_xy.clone()  # _draw rebinds these; never write into a tensor a caller holds
     noise.offset_yaw = noise.offset_yaw.clone()
@@ -122,6 +124,27 @@ def _rows(value: Any, like: torch.Tensor, n: int, name: str) -> torch.Tensor:
         raise ValueError(f"state entry task/{name} has shape {tuple(rows.shape)}, this env needs "
                          f"{(n, *like.shape[1:])} (a state of another scene or configuration?)")
     return rows
+
+
+_BIT_WEIGHTS = torch.tensor([1, 2, 4, 8, 16, 32, 64, 128], dtype=torch.uint8)
+
+
+def _pack_bits(mask: torch.Tensor) -> torch.Tensor:
+    """(B, ...) bool -> (B, ceil(N / 8)) uint8, N = the cells per row, eight cells to a byte (low bit first)."""
+    flat = mask.reshape(mask.shape[0], -1)
+    pad = (-flat.shape[1]) % 8
+    flat = torch.nn.functional.pad(flat.to(torch.uint8), (0, pad)).reshape(flat.shape[0], -1, 8)
+    return (flat * _BIT_WEIGHTS.to(flat.device)).sum(-1, dtype=torch.uint8)
+
+
+def _unpack_bits(bits: torch.Tensor, shape: tuple[int, ...]) -> torch.Tensor:
+    """Inverse of :func:`_pack_bits`: (n, ceil(N / 8)) uint8 -> (n, *shape) bool."""
+    cells = math.prod(shape)
+    if bits.dim() != 2 or bits.shape[1] != (cells + 7) // 8:
+        raise ValueError(f"state entry task/surface/hit_bits has shape {tuple(bits.shape)}, this env needs "
+                         f"(n, {(cells + 7) // 8})")
+    unpacked = (bits[..., None] & _BIT_WEIGHTS.to(bits.device)) != 0
+    return unpacked.reshape(bits.shape[0], -1)[:, :cells].reshape(bits.shape[0], *shape)
 
 
 def _pad_paths(paths: torch.Tensor, lengths: torch.Tensor, capacity: int) -> torch.Tensor:

@@ -1,0 +1,69 @@
+"""``python -m gleam_ms.replay``: ManiSkill's own ``replay_trajectory`` for ``GLEAM-Explore-v0`` recordings.
+
+    python -m gleam_ms.replay --traj-path runs/rec/TRAJ.h5 -o depth --save-traj --save-video
+
+takes every flag of ``python -m mani_skill.trajectory.replay_trajectory`` (``--help`` lists them) and hands
+over to it after three things the tool cannot do for this task:
+
+- it registers ``GLEAM-Explore-v0`` (the tool imports no package of ours);
+- it replays into ``--replay-dir`` (default: ``replay/`` beside the recording), where it links the recording,
+  so the replay's video and converted trajectory never overwrite the recorded ``0.mp4`` (the tool writes
+  beside the file it reads);
+- it keeps episodes that did not reach the task's success (``--allow-failure``): the tool's check is the
+  task's success flag, coverage >= 90 %, which most exploration episodes that end at the time limit never
+  reach although their replay is exact. Pass ``--no-allow-failure`` for the tool's own rule.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Optional, Sequence
+
+__all__ = ["main", "replay_folder"]
+
+
+def replay_folder(traj_path: Path, replay_dir: Optional[Path]) -> Path:
+    """Link the recording ``traj_path`` (.h5 and its .json) into ``replay_dir`` and return the link to the .h5."""
+    traj_path = Path(traj_path).resolve()
+    meta = traj_path.with_suffix(".json")
+    if not traj_path.is_file() or not meta.is_file():
+        raise FileNotFoundError(f"no recording {traj_path} with its {meta.name}; record one with "
+                                "RecordEpisode(save_trajectory=True)")
+    folder = Path(replay_dir) if replay_dir is not None else traj_path.parent / "replay"
+    if folder.resolve() == traj_path.parent:
+        raise ValueError(f"--replay-dir {folder} is the recording's own folder: the replay would overwrite its video")
+    folder.mkdir(parents=True, exist_ok=True)
+    for source in (traj_path, meta):
+        link = folder / source.name
+        if link.is_symlink() or link.exists():
+            link.unlink()
+        link.symlink_to(source)
+    return folder / traj_path.name
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    from mani_skill.trajectory import replay_trajectory
+
+    import gleam_ms  # noqa: F401  (registers GLEAM-Explore-v0)
+
+    ours = argparse.ArgumentParser(add_help=False)
+    ours.add_argument("--replay-dir", type=Path, default=None)
+    ours.add_argument("--no-allow-failure", action="store_true")
+    own, rest = ours.parse_known_args(list(sys.argv[1:] if argv is None else argv))
+    if "-h" in rest or "--help" in rest:
+        print(__doc__.strip() + "\n\n--replay-dir DIR    where the replay writes (default: replay/ beside the "
+              "recording)\n--no-allow-failure  keep only episodes that reach the task's success\n")
+    args = replay_trajectory.parse_args(rest)
+    args.traj_path = str(replay_folder(Path(os.path.expanduser(args.traj_path)), own.replay_dir))
+    args.allow_failure = args.allow_failure or not own.no_allow_failure
+    replay_trajectory.main(args)
+    return 0
+
+
+if __name__ == "__main__":
+    from gleam_ms.cli_errors import run_cli
+
+    sys.exit(run_cli(main))
