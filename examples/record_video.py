@@ -3,6 +3,7 @@
     python examples/record_video.py --policy fbe --scenes procthor-4-room:test --out videos/fbe
     python examples/record_video.py --policy random --episodes 2 --steps 30 --flythrough 6 --out videos/random
     python examples/record_video.py --policy runs/ppo/model.zip --scenes procthor-12-room:test:2 --out videos/ppo
+    python examples/record_video.py --policy fbe --steps 20 --out videos/fbe --rerun videos/fbe/episode.rrd
 
 Per episode ``k`` (0-based) it writes, into ``--out``:
 
@@ -62,6 +63,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--backend", default=None, help='sim/render backend ("cpu", "gpu"); default cpu for 1 env')
     p.add_argument("--no-trajectory", action="store_true", help="do not write traj.h5 / traj.json")
     p.add_argument("--camera-size", type=int, default=None, help="depth camera width = height (default: task's)")
+    p.add_argument("--rerun", default=None, metavar="FILE.rrd",
+                   help="also write a 3D episode log for the Rerun viewer (pip install 'gleam-ms[rerun]'; env 0)")
     return add_debug_flag(p).parse_args(argv)
 
 
@@ -137,16 +140,28 @@ def record(args: argparse.Namespace) -> dict:
     base.render_envs = shown
     policy = load_policy(args.policy, base, seed=args.seed)
     summary = dict(policy=args.policy, scenes=args.scenes, episodes=[])
+    log3d = None
+    if args.rerun:
+        from gleam_ms.tools.rerun_log import EpisodeRerunLog
+
+        log3d = EpisodeRerunLog(args.rerun)
+    keyframe = 0  # the Rerun log's timeline runs on over episodes
     for ep in range(args.episodes):
         obs, info = rec.reset(seed=args.seed + ep)
         policy.reset(base, seed=args.seed + ep)
         coverage = [float(base.coverage[0])]
         coverage_3d = [float(base.surface_coverage.coverage()[0])] if hasattr(base, "surface_coverage") else []
         total_reward = torch.zeros(base.num_envs)
+        if log3d is not None:
+            log3d.new_episode()
+            log3d.log_keyframe(keyframe, base, info)
         for t in range(args.steps):
             action = policy.act(obs, base)
             obs, reward, terminated, truncated, info = rec.step(action)
             total_reward += torch.as_tensor(reward).float().cpu().reshape(-1)
+            if log3d is not None:
+                keyframe += 1
+                log3d.log_keyframe(keyframe, base, info, reward=torch.as_tensor(reward).float().cpu())
             if args.flythrough > 0 and rec.render_images:
                 extra = [video_frame(f, nrows) for f in base.render_flythrough(args.flythrough)]
                 rec.render_images[-1:-1] = extra  # before this step's keyframe frame
@@ -167,6 +182,8 @@ def record(args: argparse.Namespace) -> dict:
                                         coverage_curve=coverage, reward=float(total_reward.mean())))
         print(f"episode {ep}: {name}  keyframes {len(coverage) - 1}  coverage {100 * coverage[-1]:.1f}%  "
               f"reward {float(total_reward.mean()):.2f}")
+    if log3d is not None:
+        log3d.close()
     rec.close()  # flushes the last video and the trajectory file
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     print("wrote", ", ".join(sorted(p.name for p in out.iterdir())))

@@ -158,7 +158,7 @@ step_torch() {
 
 step_package() {
     log "installing gleam-ms (editable) and test tools"
-    "$VENV/bin/python" -m pip install -q -e ".[dev,ray]"
+    "$VENV/bin/python" -m pip install -q -e ".[dev,ray,rerun]"
 }
 
 step_render_check() {
