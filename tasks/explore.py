@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from functools import cached_property
 from typing import Any, Optional, Sequence, Union
 
 import gymnasium as gym
@@ -14,6 +15,7 @@ from transforms3d.euler import euler2quat
 
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import common, gym_utils
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SimConfig
@@ -44,6 +46,7 @@ from gleam_ms.core.scene_tensors import EnvGroundTruth, stack_ground_truth
 from gleam_ms.tasks.batching import batch_action, rig_pose_rows
 from gleam_ms.tasks.crazyflie import build_crazyflie
 from gleam_ms.tasks.depth_shader import depth_only_shader_config
+from gleam_ms.tasks import obs_modes, state_io
 from gleam_ms.tasks.episode_state import EpisodeField, EpisodeState
 from gleam_ms.tasks.rendering import ExploreRenderingMixin
 
@@ -65,7 +68,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     episode start) and ``extra/ego_map`` (128, 128) uint8 egocentric map at 0.1 m aligned with the
     heading (codes ``UNKNOWN=0 FREE=1 OCCUPIED=2 FRONTIER=3`` from :mod:`gleam_ms.core.constants`; row
     index grows along the agent's forward axis, column index along its left axis, the agent sits in
-    cell (64, 64)). ``obs_mode="depth"`` adds the four int16-millimetre depth images.
+    cell (64, 64)). ``obs_mode="depth"`` adds the four int16-millimetre depth images; ``state`` (one flat
+    float32 vector), ``sensor_data``, ``pointcloud`` and ``none`` are ManiSkill's (tasks/obs_modes.py).
 
     **Action** (``control_mode``): ``goal_se2`` (default, the paper's) is Box(-1, 1, (3,)) scaled to
     (forward, left, turn) = (6.4 m, 6.4 m, pi); ``goal_cell`` is Discrete(128 * 128): a cell of the
@@ -91,7 +95,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     """
 
     SUPPORTED_ROBOTS = ["none"]
-    SUPPORTED_OBS_MODES = ("state_dict", "depth", "none")
+    SUPPORTED_OBS_MODES = obs_modes.OBS_MODES  # tasks/obs_modes.py
     SUPPORTED_REWARD_MODES = ("dense", "none")
     metadata = {**BaseEnv.metadata, "render_fps": 4}  # one frame per keyframe, as the videos (docs/video.md)
     CAMERA_NAMES = tuple(f"depth_cam_{i}" for i in range(4))
@@ -433,9 +437,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self._depth_cache = data
         return data
 
-    def _integrate_keyframe(self) -> None:
-        """Render at the current poses and fuse the images into the maps of the dirty envs."""
-        dirty = self.episode.dirty.clone()
+    def _render_rays(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Render at the rig's poses: true depth_m (B, 4, H, W) metres, intrinsic and cam2world (no noise)."""
         data = self._capture_depth()
         depth_m = torch.stack([data[n]["depth"][..., 0] for n in self.CAMERA_NAMES], 1).float() / 1000.0
         # The camera's own getters, not get_params(), which also builds the unused extrinsic matrix.
@@ -443,6 +446,12 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         intrinsic = torch.stack([c.get_intrinsic_matrix() for c in cameras], 1).to(self.device)
         cam2world = torch.stack([c.get_model_matrix() for c in cameras], 1).to(self.device)
         # On GPU ManiSkill already expresses mounted-camera poses in each sub-scene's own frame.
+        return depth_m, intrinsic, cam2world
+
+    def _integrate_keyframe(self) -> None:
+        """Render at the current poses and fuse the images into the maps of the dirty envs."""
+        dirty = self.episode.dirty.clone()
+        depth_m, intrinsic, cam2world = self._render_rays()
         if self.cfg.depth_noise_std_m > 0:
             depth_m = add_depth_noise(depth_m, self.cfg.depth_noise_std_m)
         sensor_xy = self.agent_xy
@@ -577,13 +586,58 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self._fuse_pending_keyframe()
         if self._depth_cache is None:
             self._capture_depth()
+        if self._obs_mode in ("sensor_data", "pointcloud"):  # more of the captured texture than the depth
+            flags = obs_modes.sensor_textures(self._obs_mode)
+            images = {name: self._sensors[name].get_obs(**flags) for name in self.CAMERA_NAMES}
+            if self._obs_mode == "pointcloud":
+                images = {name: obs_modes.pointcloud_images(data) for name, data in images.items()}
+            return images
         return {name: dict(depth=d["depth"]) for name, d in self._depth_cache.items()}
 
+    def _flatten_raw_obs(self, obs: Any):
+        if self._obs_mode == "state":  # ManiSkill's flattening needs leaves of at most 2 dims
+            return obs_modes.flatten_state(obs, self.num_envs)
+        return super()._flatten_raw_obs(obs)
+
+    @cached_property
+    def single_observation_space(self) -> gym.Space:
+        """ManiSkill's inferred space with the task's true bounds (tasks/obs_modes.py)."""
+        cfg = self.cfg
+        inferred = gym_utils.convert_observation_to_space(common.to_numpy(self._init_raw_obs), unbatched=True)
+        return obs_modes.declare_bounds(inferred, self._obs_mode, cfg.camera_far_m, cfg.pose_history_length,
+                                        cfg.ego_map_size)
+
     def get_state_dict(self):
+        """The actors' poses and, under ``"task"``, every env's whole episode (tasks/state_io.py)."""
         state = self.scene.get_sim_state()
         state.setdefault("actors", {})
         state.setdefault("articulations", {})  # BaseEnv.set_state indexes both keys
+        if self.episode is not None:  # None only inside BaseEnv.__init__, before the first scenes
+            state[state_io.TASK_KEY] = state_io.capture(self._task_state_parts())
         return state
+
+    def set_state_dict(self, state: dict, env_idx: Optional[torch.Tensor] = None):
+        """Restore a :meth:`get_state_dict` (rows ``env_idx``): stepping on is then as if never having left.
+
+        A state without ``"task"`` (an older trajectory) restores the actors' poses only.
+        """
+        super().set_state_dict(state, env_idx)
+        if state_io.TASK_KEY not in state:
+            return
+        state_io.restore(self._task_state_parts(), state[state_io.TASK_KEY], env_idx)
+        # What the task derives from the episode: the map codes, the egocentric map, the keyframe's images and rays.
+        self._state = self.map.state()
+        self._ego_cache = None
+        depth_m, intrinsic, cam2world = self._render_rays()  # the restored poses' images (no depth noise)
+        if self.cfg.pose_noise_std_m > 0:
+            cam2world = self.pose_noise.apply_to_cam2world(cam2world, self.agent_xy)
+        self._keyframe_rays = (depth_m, intrinsic, cam2world)
+
+    def _task_state_parts(self) -> state_io.TaskStateParts:
+        return state_io.TaskStateParts(
+            episode=self.episode, grid=self.map, surface=self.surface_coverage, pose_noise=self.pose_noise,
+            elapsed_steps=self._elapsed_steps, scene_idxs=self.scene_idxs,
+            path_capacity=state_io.path_capacity(self.cfg.max_path_length_m, self.cfg.map_cell_size_m))
 
     # ------------------------------------------------------------------ reward
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
