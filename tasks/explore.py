@@ -626,7 +626,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             return
         state_io.restore(self._task_state_parts(), state[state_io.TASK_KEY], env_idx)
         # What the task derives from the episode: the map codes, the egocentric map, the keyframe's images and rays.
-        self._state = self.map.state()
+        self._refresh_map_codes()
         self._ego_cache = None
         depth_m, intrinsic, cam2world = self._render_rays()  # the restored poses' images (no depth noise)
         if self.cfg.pose_noise_std_m > 0:
