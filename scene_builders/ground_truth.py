@@ -50,7 +50,8 @@ half height of the drone's band, ``r`` the drone radius.
     ``voxel_resolution`` voxels per axis.
 ``observable_voxels`` (:func:`~gleam_ms.scene_builders.observable_surface.observable_voxels`)
     The surface voxels the rig can see from the navigable space: the 3D coverage target. From a viewpoint at
-    flight height on a ``viewpoint_spacing_m`` lattice of ``navigable`` (:func:`sweep_viewpoints`), within the
+    flight height on a ``viewpoint_spacing_m`` lattice of ``navigable`` (:func:`sweep_viewpoints`; coarser beyond
+    ``max_viewpoints``), within the
     cameras' range and vertical field of view, along a segment that crosses no other voxel holding surface.
 """
 
@@ -104,6 +105,9 @@ class GroundTruthConfig:
     """The rig's range and vertical field of view: what the observable 3D target can see."""
     viewpoint_spacing_m: float = 0.5
     """Lattice of the viewpoints the observable 3D target is seen from (:mod:`.observable_surface`)."""
+    max_viewpoints: int = 1500
+    """A larger navigable space (over 375 m^2 at 0.5 m) gets a coarser lattice, so that the cost of the target
+    stays bounded on office floors of thousands of square metres."""
     layout_protocol: str = "observable"
     """Informational: which map the task should use as the coverage target ("observable" = ``layout``,
     "reference" = ``layout_reference``). Both maps are always computed."""
@@ -479,6 +483,13 @@ def start_area(navigable: np.ndarray, frame: MapFrame, cfg: GroundTruthConfig) -
     return navigable & (depth_m >= cfg.start_margin_m - 1e-9)
 
 
+def viewpoint_spacing(navigable: np.ndarray, cfg: GroundTruthConfig) -> float:
+    """Spacing (m) of the observable target's viewpoint lattice: ``viewpoint_spacing_m``, coarser where the
+    navigable space would need more than ``max_viewpoints`` at that spacing."""
+    area = float(navigable.sum()) * cfg.cell_size_m ** 2
+    return max(cfg.viewpoint_spacing_m, math.sqrt(area / max(cfg.max_viewpoints, 1)))
+
+
 def sweep_viewpoints(navigable: np.ndarray, cell_size_m: float, spacing_m: float = 1.0) -> np.ndarray:
     """(N, 2) long cells: per ``spacing_m`` block holding navigable cells, the one nearest the block centre."""
     block = max(1, int(round(spacing_m / cell_size_m)))
@@ -583,7 +594,7 @@ def compute_ground_truth(geometry: SceneGeometry, config: Optional[GroundTruthCo
     vox = surface_voxels_of_grid(grid)
     rig = RigVisibility(cfg.flight_height_m, cfg.camera_near_m, cfg.camera_far_m, cfg.camera_vfov_rad / 2,
                         cfg.viewpoint_spacing_m)
-    views = sweep_viewpoints(maps["navigable"], cfg.cell_size_m, cfg.viewpoint_spacing_m)
+    views = sweep_viewpoints(maps["navigable"], cfg.cell_size_m, viewpoint_spacing(maps["navigable"], cfg))
     views_xy = maps["origin_xy"].astype(np.float64) + (views + 0.5) * cfg.cell_size_m
     # Viewpoints spread over the house first: most visible voxels are found early and not tested again.
     views_xy = views_xy[np.random.default_rng(cfg.seed + 2).permutation(len(views_xy))]

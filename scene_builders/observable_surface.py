@@ -133,9 +133,10 @@ def _next_to_air(occupied: np.ndarray, surface_ijk: np.ndarray, eye_cells: np.nd
     return near
 
 
-def _nearest_first(points: torch.Tensor, eyes: torch.Tensor, count: int, chunk: int = 20_000) -> torch.Tensor:
+def _nearest_first(points: torch.Tensor, eyes: torch.Tensor, count: int, pairs: int = 20_000_000) -> torch.Tensor:
     """(M, K) long: for each point (M, 3), its ``count`` nearest viewpoints (V, 3) by increasing distance."""
     k = min(count, eyes.shape[0])
+    chunk = max(1, pairs // eyes.shape[0])
     out = torch.empty(points.shape[0], k, dtype=torch.long)
     for start in range(0, points.shape[0], chunk):
         distance = torch.cdist(points[start:start + chunk], eyes)

@@ -102,15 +102,21 @@ def test_surface_coverage_3d(device):
 
 
 def test_surface_coverage_from_ground_truth():
-    scenes = [SimpleNamespace(voxel_shape=(2, 3, 4), surface_voxels=np.array([[1, 2, 3]]), voxel_origin=np.zeros(3),
-                              voxel_size_m=np.ones(3), surface_points=np.array([[1.5, 2.5, 3.5]])),
-              SimpleNamespace(voxel_shape=(5, 1, 1), surface_voxels=np.array([[4, 0, 0]]), voxel_origin=np.ones(3),
+    scenes = [SimpleNamespace(voxel_shape=(2, 3, 4), surface_voxels=np.array([[1, 2, 3], [0, 0, 0]]),
+                              observable_voxels=np.array([[1, 2, 3]]), voxel_origin=np.zeros(3),
+                              voxel_size_m=np.ones(3), surface_points=np.array([[1.5, 2.5, 3.5], [0.5, 0.5, 0.5]])),
+              SimpleNamespace(voxel_shape=(5, 1, 1), surface_voxels=np.array([[4, 0, 0]]),
+                              observable_voxels=np.array([[4, 0, 0]]), voxel_origin=np.ones(3),
                               voxel_size_m=np.ones(3), surface_points=np.zeros((0, 3)))]
     coverage = SurfaceCoverage3D.from_ground_truth(scenes)
     assert coverage.grid_shape == (5, 3, 4)
     coverage.update(torch.tensor([[[1.5, 2.5, 3.5]], [[0.0, 0.0, 0.0]]]), torch.ones(2, 1, dtype=torch.bool))
-    assert coverage.coverage().tolist() == [1.0, 0.0]
-    assert coverage.surface_points(0).tolist() == [[1.5, 2.5, 3.5]]
+    assert coverage.coverage().tolist() == [1.0, 0.0]  # the observable voxel; (0, 0, 0) is not a target
+    assert coverage.surface_points(0).tolist() == [[1.5, 2.5, 3.5]]  # the points of the target's voxels
+    every = SurfaceCoverage3D.from_ground_truth(scenes)
+    every.reset_from_ground_truth(torch.arange(2), scenes, target="all")
+    every.update(torch.tensor([[[1.5, 2.5, 3.5]], [[0.0, 0.0, 0.0]]]), torch.ones(2, 1, dtype=torch.bool))
+    assert every.coverage().tolist() == [0.5, 0.0] and len(every.surface_points(0)) == 2
 
 
 def test_auc():

@@ -12,7 +12,7 @@ from gleam_ms.core.scene import Scene
 from gleam_ms.scene_builders.catalog import BENCH_COUNTS, TEST_SEED_OFFSET, resolve_scenes
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig
 
-SMALL = GroundTruthConfig(num_surface_points=2000, voxel_resolution=32)
+SMALL = GroundTruthConfig(num_surface_points=2000, voxel_size_m=None, voxel_resolution=32)
 
 
 def test_default_is_one_4_room():
@@ -79,7 +79,7 @@ def test_gt_cache_hit_miss(tmp_path):
         assert np.array_equal(getattr(ga, k), getattr(gb, k)), k
     assert ga.voxel_shape == gb.voxel_shape and ga.cell_size_m == gb.cell_size_m
     # another config: a miss, a second file
-    src.load(gt_config=GroundTruthConfig(num_surface_points=1000, voxel_resolution=32), cache_dir=tmp_path)
+    src.load(gt_config=GroundTruthConfig(num_surface_points=1000, voxel_size_m=None, voxel_resolution=32), cache_dir=tmp_path)
     assert len(list((tmp_path / "gt").glob("*.npz"))) == 2
     # a corrupt cache file is recomputed
     files[0].write_bytes(b"garbage")

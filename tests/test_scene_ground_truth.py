@@ -33,7 +33,7 @@ def room_geometry(offset: float = 0.0) -> SceneGeometry:
                          metadata={"footprint_rects": [[-2.0 + offset, -1.5 + offset, 2.0 + offset, 1.5 + offset]]})
 
 
-CFG = GroundTruthConfig(num_surface_points=20_000, voxel_resolution=64)
+CFG = GroundTruthConfig(num_surface_points=20_000, voxel_size_m=None, voxel_resolution=64)
 
 
 def test_box_maps_exact():
@@ -86,7 +86,7 @@ def test_surface_points_and_voxels():
     pil = (P[:, 0] > 0.01) & (P[:, 0] < 0.39) & (P[:, 1] > 0.01) & (P[:, 1] < 0.39)
     assert not pil.any()  # nothing inside the pillar (its top is under the ceiling, its bottom on the floor)
     assert 0.1 < (np.abs(P[:, 2]) < 1e-5).mean() < 0.25  # the floor (~17 % of the visible area) is included
-    no_floor = compute_ground_truth(g, GroundTruthConfig(num_surface_points=5000, voxel_resolution=32,
+    no_floor = compute_ground_truth(g, GroundTruthConfig(num_surface_points=5000, voxel_size_m=None, voxel_resolution=32,
                                                          surface_include_floor=False))
     assert not (np.abs(no_floor.surface_points[:, 2]) < 1e-5).any() or \
         (np.abs(no_floor.surface_points[:, 2]) < 1e-5).mean() < 0.02  # only the table/pillar feet remain hidden
@@ -135,7 +135,7 @@ def test_mesh_scene_matches_boxes(tmp_path):
     # the pillar is filled solid even though the mesh only has its faces
     i0, j0 = np.floor((np.array([0.2, 0.2]) - msh["origin_xy"]) / 0.1).astype(int)
     assert msh["occupancy"][i0, j0]
-    gtm = compute_ground_truth(gm, GroundTruthConfig(num_surface_points=5000, voxel_resolution=32))
+    gtm = compute_ground_truth(gm, GroundTruthConfig(num_surface_points=5000, voxel_size_m=None, voxel_resolution=32))
     assert len(gtm.surface_points) == 5000 and len(gtm.surface_voxels) > 0
 
 
@@ -145,7 +145,7 @@ def test_heterogeneous_batch_pads_collision_not_free():
     from gleam_ms.core.scene_tensors import stack_ground_truth
 
     small, large = generate_apartment("4-room", 3), generate_apartment("12-room", 3)
-    gts = [compute_ground_truth(g, GroundTruthConfig(num_surface_points=1000, voxel_resolution=16))
+    gts = [compute_ground_truth(g, GroundTruthConfig(num_surface_points=1000, voxel_size_m=None, voxel_resolution=16))
            for g in (small, large)]
     assert gts[0].shape[0] < gts[1].shape[0] or gts[0].shape[1] < gts[1].shape[1]
     batch = stack_ground_truth(gts, coverage_protocol="layout", drone_radius_m=0.1, device="cpu",

@@ -16,7 +16,7 @@ from gleam_ms.scene_builders.mesh_dataset import (  # noqa: E402
     UNIT_SCALES, MeshSceneError, load_mesh_folder, load_mesh_geometry, up_rotation)
 from gleam_ms.scene_builders.procedural import generate_apartment  # noqa: E402
 
-SMALL = GroundTruthConfig(num_surface_points=2000, voxel_resolution=32)
+SMALL = GroundTruthConfig(num_surface_points=2000, voxel_size_m=None, voxel_resolution=32)
 
 
 @pytest.fixture(scope="module")

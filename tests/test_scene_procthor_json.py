@@ -53,7 +53,7 @@ def tiny_house(door=True, objects=True):
 
 
 SIZES = {"Bed_7": (1.6, 0.6, 2.0), "Pillow_1": (0.5, 0.1, 0.3), "Shelf_3": (0.4, 1.8, 1.0)}
-CFG = GroundTruthConfig(num_surface_points=2000, voxel_resolution=32)
+CFG = GroundTruthConfig(num_surface_points=2000, voxel_size_m=None, voxel_resolution=32)
 
 
 def test_import_geometry_and_maps(tmp_path):

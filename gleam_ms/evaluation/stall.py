@@ -3,7 +3,8 @@
 A policy that stays where it is while frontiers it could reach remain is a defect, not a finished exploration. The
 evaluator counts such an episode as ``end_reason = "stalled"`` when all three hold at the end of the budget:
 
-1. the budget was spent (no success, collision or other termination);
+1. the budget, at least :data:`STALL_WINDOW_KEYFRAMES` keyframes, was spent (no success, collision or other
+   termination);
 2. it flew less than :data:`STALL_FLIGHT_M` in its last :data:`STALL_WINDOW_KEYFRAMES` keyframes;
 3. the agent's map has a reachable frontier (``episodes.csv``'s ``frontiers_left`` counts its cells at every ending): a frontier cluster (free cells next to unknown ones, by the task's
    rule, at least :data:`MIN_FRONTIER_CELLS`) one of whose unknown neighbours is a ground-truth navigable cell
@@ -71,7 +72,8 @@ def flown_in_window(trajectory_lengths: Sequence[float], window: int = STALL_WIN
 def stall_reason(reason: str, frontiers_left: int, trajectory_lengths: Sequence[float]) -> str:
     """``"stalled"`` for a ``"budget"`` ending that flew less than :data:`STALL_FLIGHT_M` over the window with
     ``frontiers_left`` (:func:`reachable_frontier_cells`) > 0; else ``reason`` unchanged."""
-    if reason == "budget" and frontiers_left > 0 and flown_in_window(trajectory_lengths) < STALL_FLIGHT_M:
+    long_enough = len(trajectory_lengths) > STALL_WINDOW_KEYFRAMES  # a budget shorter than the window never stalls
+    if reason == "budget" and long_enough and frontiers_left > 0 and flown_in_window(trajectory_lengths) < STALL_FLIGHT_M:
         return "stalled"
     return reason
 
