@@ -152,6 +152,8 @@ def test_mesh_loads_with_one_navigable_component_and_oracle_reaches_the_layout(c
     main = labels == 1 + int(np.argmax(sizes))
     assert maps["start_area"].any() and (maps["start_area"] <= (maps["navigable"] & main)).all()
     assert report["oracle_coverage"] >= 0.97, report
+    # The observable 3D target is what the rig sees: even 64 px cameras from 1 m apart render nearly all of it.
+    assert report["oracle_coverage_3d"] >= 0.95 and report["observable_share_3d"] < 1.0, report
 
 
 def _train_script():

@@ -51,7 +51,7 @@ def doorway_env(request, tmp_path_factory):
     """The four-doorway house, straight or turned, and its room centres in the scene's frame."""
     mesh, rooms = doorway_row(request.param)
     path = write(mesh, tmp_path_factory.mktemp("doors"), f"doorways_{int(request.param)}")
-    env = gym.make("GLEAM-Explore-v0", scenes=path, success_coverage=1.01, **CAMERA)
+    env = gym.make("GLEAM-Explore-v0", scenes=path, success_coverage=1.01, max_episode_steps=100, **CAMERA)
     env.reset(seed=0)
     yield env, np.asarray(rooms) + _scene_shift(mesh), request.param
     env.close()
@@ -63,7 +63,9 @@ def test_fbe_passes_every_doorway_the_drone_fits_through(doorway_env):
     gt = base.scene_ground_truths()[0]
     # Start in the corridor at its west end, facing east along it.
     corridor = rooms[0] + np.asarray([0.0, -3.0]) @ _turn(rooms)
-    poses, info = _fly(env, "fbe", (*corridor, float(np.arctan2(*(rooms[-1] - rooms[0])[::-1]))), keyframes=60)
+    # FBE's safe rule first maps the corridor and what it sees through the doors; the rooms behind the screens
+    # come from its close approach, once the safe rule has no frontier left (100 keyframes).
+    poses, info = _fly(env, "fbe", (*corridor, float(np.arctan2(*(rooms[-1] - rooms[0])[::-1]))), keyframes=100)
     # House frame: along the row of rooms from room 0's centre, and across it (the door wall lies at -ROOM_DEPTH).
     local = (poses - rooms[0]) @ _turn(rooms).T
     spacing = float(np.linalg.norm(rooms[1] - rooms[0]))

@@ -103,6 +103,8 @@ def test_outward_normal_room_renders_from_inside(mesh_dir):
 def test_every_procedural_program_oracle_sweep(program):
     report = check_scene(resolve_scenes(f"procthor-{program}:test:1")[0], SWEEP_CAMERA)["report"]
     assert report["oracle_coverage"] >= 0.97, report
+    # The observable 3D target is what the rig sees: even 64 px cameras from 1 m apart render nearly all of it.
+    assert report["oracle_coverage_3d"] >= 0.95 and report["observable_share_3d"] < 1.0, report
 
 
 def test_sweep_viewpoints_one_per_block():

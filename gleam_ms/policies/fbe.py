@@ -29,10 +29,12 @@ Everything is computed on the agent's *own* global map, batched over envs:
    (plus the approach radius) around the frontier cell aimed at is blacklisted for the episode (a rejected goal
    for the close approach of step 6 too).
 
-6. **Close approach.** A frontier these rules give up or cannot reach (and the close approach has not given up)
-   stays a candidate of its own kind: approached to a neighbour cell along the task planner's own cells (narrow passages
-   included), with a blacklist of its own, and chosen when it is the cheaper goal. A frontier seen only
-   through a doorway survives a keyframe taken in front of the door: what lies behind it is seen from inside.
+6. **Close approach.** When these rules leave no candidate, the frontiers they gave up or cannot reach (and the
+   close approach has not given up) are tried: approached to a neighbour cell along the task planner's own cells
+   (with its margin where they reach, else its narrow-passage cells), with a blacklist of their own. A frontier
+   seen only through a doorway survives a keyframe taken in front of the door: what lies behind it is seen from
+   inside. Only then: the map's free cells next to an obstacle at flight height are sometimes wrong (floor
+   returns that passed under a shelf), and the safe rule's clearance is what keeps FBE off them.
 
 With no candidate left the agent stays where it is (exploration of its own map is complete).
 """
@@ -137,16 +139,23 @@ class FrontierPolicy(ExplorationPolicy):
                                    self.min_goal_distance_m / cell_m)
         close = torch.zeros(b, dtype=torch.bool, device=device)
         given_up = in_cluster & ~torch.isfinite(cost.view(b, h, w)) & ~self.close_blacklist
-        if bool(given_up.any()):
-            # Step 6: frontiers the safe rule gave up or cannot reach, approached to a neighbour along the
-            # planner's own cells.
-            loose = planner_cells(env, narrow=True)
-            loose_distance = geodesic_distance(loose, start, connectivity=cfg.path_connectivity)
-            close_cost = self._frontier_cost(env, given_up, start, loose_distance, 1, self.close_blacklist, 1.0)
-            close = close_cost.min(1).values < cost.min(1).values
-            cost = torch.where(close[:, None], close_cost, cost)
-            safe = torch.where(close[:, None, None], loose, safe)
-            distance = torch.where(close[:, None, None], loose_distance, distance)
+        nothing_safe = ~torch.isfinite(cost.min(1).values)
+        if bool((nothing_safe & given_up.flatten(1).any(1)).any()):
+            # Step 6, for envs the safe rule leaves nothing: the frontiers it gave up or cannot reach, approached
+            # to a neighbour along the planner's cells (with its margin, else the narrow ones).
+            for narrow in (False, True):
+                todo = nothing_safe & ~close
+                if not bool(todo.any()):
+                    break
+                loose = planner_cells(env, narrow=narrow)
+                loose_distance = geodesic_distance(loose, start, connectivity=cfg.path_connectivity)
+                close_cost = self._frontier_cost(env, given_up & todo[:, None, None], start, loose_distance, 1,
+                                                 self.close_blacklist, 1.0)
+                found = todo & torch.isfinite(close_cost.min(1).values)
+                cost = torch.where(found[:, None], close_cost, cost)
+                safe = torch.where(found[:, None, None], loose, safe)
+                distance = torch.where(found[:, None, None], loose_distance, distance)
+                close |= found
 
         env_ix = torch.arange(b, device=device)
         best = cost.argmin(1)
