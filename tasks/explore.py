@@ -33,8 +33,8 @@ from gleam_ms.ops.navigation import (
     first_collision,
     narrow_inflation_cells,
     plan_moves,
+    planner_cells_of,
     planner_inflation_cells,
-    traversable_cells,
     wrap_angle,
 )
 from gleam_ms.registration import ENV_ID
@@ -680,9 +680,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def planner_traversable(self, narrow: bool = False) -> torch.Tensor:
         """(B, H, W) bool: the cells the planner may route through (what policies should plan on); with
         ``narrow``, those of its second search at the drone radius alone (the first's when that is off)."""
-        if narrow and self.narrow_inflation_cells() is not None:
-            return traversable_cells(self.map_state(), self.agent_cells(), self.narrow_inflation_cells(), narrow=True)
-        return traversable_cells(self.map_state(), self.agent_cells(), self._planning_inflation_cells())
+        return planner_cells_of(self.map_state(), self.agent_cells(), self.cfg, narrow)
 
     def observe_from(self, xy: torch.Tensor, yaw: torch.Tensor) -> None:
         """Privileged: put every env's rig at world ``xy`` (B, 2) / ``yaw`` (B,) and fuse one keyframe there.

@@ -171,6 +171,19 @@ def narrow_inflation_cells(cfg) -> int | None:
     return clearance_cells(cfg.drone_radius_m, cfg.map_cell_size_m)
 
 
+def planner_cells_of(state: torch.Tensor, start_cell: torch.Tensor, cfg, narrow: bool = False) -> torch.Tensor:
+    """(B, H, W) bool the task planner's traversable cells for an ``ExploreConfig`` (with ``narrow``, those of its
+    second search; the first's when that is off): one rule for the task and the policies."""
+    if narrow and narrow_inflation_cells(cfg) is not None:
+        return traversable_cells(state, start_cell, narrow_inflation_cells(cfg), narrow=True)
+    return traversable_cells(state, start_cell, planner_inflation_cells(cfg))
+
+
+def pad_path_steps(paths: torch.Tensor, steps: int) -> torch.Tensor:
+    """(B, L, 2) padded cell paths extended with -1 to ``steps`` cells."""
+    return F.pad(paths, (0, 0, 0, steps - paths.shape[1]), value=-1)
+
+
 REJECT_OUTSIDE, REJECT_OBSTACLE, REJECT_UNREACHABLE, REJECT_TOO_LONG = 1, 2, 3, 4
 
 
@@ -238,9 +251,8 @@ def narrow_fallback(found: BoundedPaths, retry: torch.Tensor, state: torch.Tenso
     better = torch.zeros_like(retry)
     better[which] = torch.isfinite(again.goal_distance)
     steps = max(found.paths.shape[1], again.paths.shape[1])
-    paths = F.pad(found.paths, (0, 0, 0, steps - found.paths.shape[1]), value=-1)
-    paths[which] = torch.where(better[which, None, None],
-                               F.pad(again.paths, (0, 0, 0, steps - again.paths.shape[1]), value=-1), paths[which])
+    paths = pad_path_steps(found.paths, steps)
+    paths[which] = torch.where(better[which, None, None], pad_path_steps(again.paths, steps), paths[which])
 
     def merge(old: torch.Tensor, new: torch.Tensor) -> torch.Tensor:
         out = old.clone()

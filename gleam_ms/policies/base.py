@@ -228,11 +228,9 @@ def narrow_inflation_cells(env: Any) -> Optional[int]:
 def planner_cells(env: Any, narrow: bool = False) -> torch.Tensor:
     """(B, H, W) bool the task planner's traversable cells on the agents' maps (with ``narrow``, those of its
     second search; the first's when that is off), for any host of the policy interface."""
-    from gleam_ms.ops.navigation import traversable_cells
+    from gleam_ms.ops.navigation import planner_cells_of
 
-    if narrow and narrow_inflation_cells(env) is not None:
-        return traversable_cells(env.map_state(), env.agent_cells(), narrow_inflation_cells(env), narrow=True)
-    return traversable_cells(env.map_state(), env.agent_cells(), planner_inflation_cells(env))
+    return planner_cells_of(env.map_state(), env.agent_cells(), env.cfg, narrow)
 
 
 def inflation_cells(env: Any, extra_clearance_m: float = 0.0) -> int:
@@ -250,7 +248,7 @@ def task_paths(env: Any):
     goals can be checked cheaply. ``tests/test_policies.py`` checks that both agree.
     """
     from gleam_ms.core.constants import OCCUPIED
-    from gleam_ms.ops.navigation import traversable_cells
+    from gleam_ms.ops.navigation import pad_path_steps, traversable_cells
     from gleam_ms.ops.planning import geodesic_distance, shortest_path
 
     cfg = env.cfg
@@ -282,17 +280,12 @@ def task_paths(env: Any):
                 paths, lengths = tier_paths, torch.where(ok, tier_lengths, torch.zeros_like(tier_lengths))
             elif bool(ok.any()):
                 steps = max(paths.shape[1], tier_paths.shape[1])
-                paths = torch.where(ok[:, None, None], _pad_steps(tier_paths, steps), _pad_steps(paths, steps))
+                paths = torch.where(ok[:, None, None], pad_path_steps(tier_paths, steps), pad_path_steps(paths, steps))
                 lengths = torch.where(ok, tier_lengths, lengths)
             accepted |= ok
         return paths, lengths, accepted
 
     return plan
-
-
-def _pad_steps(paths: torch.Tensor, steps: int) -> torch.Tensor:
-    """(B, L, 2) padded cell paths extended with -1 to ``steps`` cells."""
-    return torch.nn.functional.pad(paths, (0, 0, 0, steps - paths.shape[1]), value=-1)
 
 
 def first_safe_goal(env: Any, candidates: torch.Tensor, valid: torch.Tensor,
