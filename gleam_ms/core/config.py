@@ -211,7 +211,7 @@ class ExploreConfig:
         ``protocol``: the name of a preset (:mod:`gleam_ms.protocol`) whose values come first; a ``config``
         dict and single fields override them.
         """
-        from gleam_ms.protocol import protocol_env_values
+        from gleam_ms.core.presets import protocol_env_values
 
         protocol = kwargs.pop("protocol", None)
         if protocol is not None and isinstance(config, ExploreConfig):

@@ -12,7 +12,7 @@ from gleam_ms.evaluation.runner import evaluate
 from gleam_ms.evaluation.settings import EvalSettings
 from gleam_ms.core.config import parse_overrides
 from gleam_ms.evaluation.tables import compare_table
-from gleam_ms.protocol import PROTOCOLS
+from gleam_ms.core.presets import PROTOCOLS
 from gleam_ms.ray_cluster import INSTALL_HINT, ray_installed
 
 DESCRIPTION = ("The benchmark evaluation: fixed shared start poses, "

@@ -15,7 +15,7 @@ def run_episode_batch(env: Any, policy: Any, poses: np.ndarray, seeds: Sequence[
 
     ``budget`` counts keyframes as the env's protocol does (with ``count_start_keyframe`` one step fewer).
     """
-    from gleam_ms.protocol import episode_steps
+    from gleam_ms.core.presets import episode_steps
 
     base = env.unwrapped
     steps = episode_steps(budget, base.cfg.count_start_keyframe)

@@ -8,6 +8,8 @@ from typing import Optional
 
 import torch
 
+from gleam_ms.core.presets import DEFAULT_PROTOCOL
+
 PROTOCOL_KEYS = ("policy", "scenes", "budget", "seed", "pose_noise", "pose_noise_mode", "depth_noise", "stagnation",
                  "stagnation_keyframes", "control_mode", "config", "stochastic", "protocol_preset", "pose_noise_model")
 """Settings that define the results; ``resume`` refuses a folder written with different ones (the number of
@@ -49,7 +51,7 @@ class EvalSettings:
     """End episodes that stagnate; None: as the protocol does (on for "paper")."""
     stagnation_keyframes: Optional[int] = None
     """Keyframes of the stagnation window; None: the protocol's, else 10."""
-    protocol_preset: str = "gleam-ms"
+    protocol_preset: str = DEFAULT_PROTOCOL
     """"gleam-ms", "paper" or "reference" (:mod:`gleam_ms.protocol`): the task values underneath ``config``
     and the flags above."""
     control_mode: str = "goal_se2"
@@ -72,7 +74,7 @@ class EvalSettings:
 
     def __post_init__(self) -> None:
         # Unset choices take the protocol's values, so the settings (and the result files) hold what was run.
-        from gleam_ms.protocol import protocol_env_values
+        from gleam_ms.core.presets import protocol_env_values
 
         preset = protocol_env_values(self.protocol_preset)
         if self.stagnation is None:
@@ -123,7 +125,7 @@ class EvalSettings:
         """ExploreConfig values for this evaluation: where the protocol departs from the defaults, then ``config``,
         then the flags (so gleam-ms gives only the overrides, as a caller's env is checked against these)."""
         from gleam_ms.core.config import ExploreConfig
-        from gleam_ms.protocol import protocol_env_values
+        from gleam_ms.core.presets import protocol_env_values
 
         default = ExploreConfig()
         cfg = {k: v for k, v in protocol_env_values(self.protocol_preset).items() if getattr(default, k) != v}
@@ -142,6 +144,6 @@ class EvalSettings:
 
     def episode_steps(self) -> int:
         """``max_episode_steps`` of the budget (one fewer than ``budget`` when the start keyframe counts)."""
-        from gleam_ms.protocol import episode_steps
+        from gleam_ms.core.presets import episode_steps
 
         return episode_steps(self.budget, bool(self.env_config().get("count_start_keyframe", False)))

@@ -8,6 +8,8 @@ import os
 from pathlib import Path
 from typing import Optional, Sequence
 
+from gleam_ms.core.presets import DEFAULT_PROTOCOL
+
 
 def policy_label(policy: str, stochastic: bool = False) -> str:
     names = {"random": "Random", "vacuum": "Vacuum", "fbe": "FBE"}
@@ -78,8 +80,8 @@ def settings_line(settings: dict) -> str:
         noise.append(f"pose noise std {settings['pose_noise']} m ({actuation}{settings.get('pose_noise_mode')})")
     if settings.get("depth_noise"):
         noise.append(f"depth noise std {settings['depth_noise']} m")
-    preset = settings.get("protocol_preset", "gleam-ms")
-    return ((f"protocol `{preset}`, " if preset != "gleam-ms" else "") + f"scenes `{settings.get('scenes')}`"
+    preset = settings.get("protocol_preset", DEFAULT_PROTOCOL)
+    return ((f"protocol `{preset}`, " if preset != DEFAULT_PROTOCOL else "") + f"scenes `{settings.get('scenes')}`"
             + (f" (first {settings['max_scenes']})" if settings.get("max_scenes") else "")
             + f", {settings.get('episodes_per_scene')} episodes/scene, budget {settings.get('budget')} keyframes, "
             f"seed {settings.get('seed')}, stagnation {'on' if settings.get('stagnation') else 'off'}"

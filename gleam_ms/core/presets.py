@@ -1,0 +1,90 @@
+"""Protocol presets: every evaluation and training choice that the paper, the authors' code and gleam-ms make
+differently, switched together by one name. (Public name: :mod:`gleam_ms.protocol`; the table sits in core
+because ``ExploreConfig.from_kwargs`` resolves ``protocol=`` and core imports nothing above it.)
+
+``gym.make("GLEAM-Explore-v0", protocol="reference")``, ``python -m gleam_ms.evaluate --protocol paper`` and
+``examples/train_ppo.py --protocol reference`` start from a preset; fields given explicitly still override it.
+The tables of docs/evaluation.md list each preset with the source of every value (a test compares them).
+
+- ``gleam-ms``: this project's defaults (the values of ``ExploreConfig()``).
+- ``paper``: what the GLEAM paper (ICCV 2025) states, read literally.
+- ``reference``: what the authors' code (zjwzcx/GLEAM) does (see shared/reference/gleam_reference_impl.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+PROTOCOLS = ("gleam-ms", "paper", "reference")
+DEFAULT_PROTOCOL = "gleam-ms"
+
+
+@dataclass(frozen=True)
+class ProtocolPreset:
+    """One protocol: its task values (ExploreConfig fields, evaluation) and its training values."""
+
+    name: str
+    env: Mapping[str, Any]
+    """ExploreConfig fields of the task as evaluated (``gym.make(..., protocol=name)``)."""
+    training: Mapping[str, Any]
+    """Defaults of ``examples/train_ppo.py`` (its ``Args`` fields): episode length in keyframes as the preset
+    counts them, PPO values, and the stagnation rule used in training (None or 0 = off)."""
+
+
+_GLEAM_MS_ENV = dict(
+    coverage_target="layout", coverage_protocol="layout", coverage_tolerance_m=0.1,
+    success_coverage=0.90, success_strictly_above=False,
+    count_start_keyframe=False, auc_definition="budget", trajectory_length_mode="path",
+    goal_viability="stay", stagnation_keyframes=None, stagnation_min_keyframes=None, stagnation_min_gain=0.01,
+    coverage_reward_scale=100.0, collision_penalty=-1.0, termination_bonus=1.0, termination_bonus_coverage=0.75,
+    terminate_on_collision=True, pose_noise_model="belief-drift",
+)
+# The paper's hyper-parameter table (appendix "Key Hyperparameters"), which is also gleam-ms' training default.
+_PAPER_TRAINING = dict(max_episode_steps=50, gae_lambda=0.99, n_epochs=4, stagnation_keyframes=10,
+                       target_kl=None, clip_range_vf=None)
+
+PRESETS: dict[str, ProtocolPreset] = {
+    "gleam-ms": ProtocolPreset("gleam-ms", dict(_GLEAM_MS_ENV), dict(_PAPER_TRAINING)),
+    "paper": ProtocolPreset("paper", dict(
+        _GLEAM_MS_ENV, coverage_target="surface", count_start_keyframe=True, goal_viability="terminate",
+        stagnation_keyframes=10,
+    ), dict(_PAPER_TRAINING)),
+    "reference": ProtocolPreset("reference", dict(
+        _GLEAM_MS_ENV, coverage_protocol="reference", coverage_tolerance_m=0.0,
+        success_coverage=0.98, success_strictly_above=True,
+        count_start_keyframe=True, auc_definition="reference", trajectory_length_mode="straight",
+        goal_viability="reference", stagnation_min_keyframes=11,
+        coverage_reward_scale=20.0, collision_penalty=-2.0,
+    ), dict(max_episode_steps=500, gae_lambda=0.95, n_epochs=5, stagnation_keyframes=9, target_kl=0.05,
+            clip_range_vf=0.2)),
+}
+"""The presets. ``gleam-ms`` equals ``ExploreConfig()`` (tested)."""
+
+
+def get_preset(name: str) -> ProtocolPreset:
+    """The preset called ``name``; a ValueError naming the valid ones otherwise."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown protocol {name!r}; choose one of {list(PROTOCOLS)}")
+    return PRESETS[name]
+
+
+def protocol_env_values(name: str) -> dict[str, Any]:
+    """The ExploreConfig values preset ``name`` sets (a fresh dict)."""
+    return dict(get_preset(name).env)
+
+
+def protocol_training_values(name: str) -> dict[str, Any]:
+    """The ``examples/train_ppo.py`` defaults preset ``name`` sets (a fresh dict)."""
+    return dict(get_preset(name).training)
+
+
+def episode_steps(keyframes: int, count_start_keyframe: bool) -> int:
+    """Env steps (``max_episode_steps``) of a budget of ``keyframes`` keyframes.
+
+    With ``count_start_keyframe`` the start observation is the budget's first keyframe, so one step fewer.
+    """
+    steps = keyframes - 1 if count_start_keyframe else keyframes
+    if steps < 1:
+        raise ValueError(f"a budget of {keyframes} keyframes leaves no move (the start keyframe counts); use >= 2")
+    return steps
