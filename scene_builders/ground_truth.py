@@ -71,7 +71,7 @@ from gleam_ms.scene_builders.observable_surface import RigVisibility, observable
 from gleam_ms.scene_builders.surfaces import SceneSurfaces, box_minmax
 
 __all__ = ["GroundTruthConfig", "MapFrame", "env_ground_truth_config", "compute_ground_truth", "compute_maps_2d", "config_hash", "GT_VERSION",
-           "band_occupancy", "floor_support", "drone_centre_space", "navigable_space", "reachable_free_space",
+           "band_occupancy", "near_band_boxes", "floor_support", "drone_centre_space", "navigable_space", "reachable_free_space",
            "interior", "navigation_fence", "observable_layout", "reference_layout", "start_area", "largest_component"]
 
 GT_VERSION = 4
@@ -357,18 +357,21 @@ def band_occupancy(geometry: SceneGeometry, frame: MapFrame, cfg: GroundTruthCon
     return box_band_occupancy(geometry, frame, cfg) | mesh_band_occupancy(surfaces, frame, cfg)
 
 
-def obstacle_proximity(geometry: SceneGeometry, frame: MapFrame, cfg: GroundTruthConfig,
-                       mesh_occupancy: np.ndarray) -> np.ndarray:
-    """(H, W) bool cells whose centre lies within the drone radius of band geometry.
+def near_band_boxes(geometry: SceneGeometry, frame: MapFrame, flight_height_m: float, height_band_m: float,
+                    radius_m: float) -> np.ndarray:
+    """(H, W) bool cells whose centre lies within ``radius_m`` of a box crossing the band (exact distance from the
+    centre to the box's rectangle).
 
-    Boxes: the exact distance from the centre to each box rectangle. Meshes: their occupancy dilated by the
-    cells whose square is within the radius.
+    One rule for the ground truth's navigable space (:func:`obstacle_proximity`) and the task's collision map
+    (:func:`gleam_ms.scene_builders.scene_tensors.box_collision_map`), so a navigable cell is never a collision.
+    "Within" counts a centre exactly at the radius, as the mesh dilations do; on the benchmark's box scenes no centre
+    lies exactly there, so the collision map's former "closer than" gave the same cells.
     """
     near = np.zeros(frame.shape, bool)
-    c, origin, r = frame.cell_size_m, frame.origin_xy, float(cfg.drone_radius_m)
+    c, origin, r = frame.cell_size_m, frame.origin_xy, float(radius_m)
     cx, cy = frame.centres_x, frame.centres_y
     lo, hi = box_minmax(geometry.boxes)
-    for k in _band_boxes(geometry, cfg.flight_height_m, cfg.height_band_m):
+    for k in _band_boxes(geometry, flight_height_m, height_band_m):
         a0 = max(0, int(np.floor((lo[k, 0] - r - origin[0]) / c)))
         a1 = min(frame.shape[0], int(np.ceil((hi[k, 0] + r - origin[0]) / c)) + 1)
         b0 = max(0, int(np.floor((lo[k, 1] - r - origin[1]) / c)))
@@ -376,8 +379,19 @@ def obstacle_proximity(geometry: SceneGeometry, frame: MapFrame, cfg: GroundTrut
         dx = np.maximum(np.maximum(lo[k, 0] - cx[a0:a1], 0), cx[a0:a1] - hi[k, 0])
         dy = np.maximum(np.maximum(lo[k, 1] - cy[b0:b1], 0), cy[b0:b1] - hi[k, 1])
         near[a0:a1, b0:b1] |= (dx[:, None] ** 2 + dy[None, :] ** 2) <= r * r
+    return near
+
+
+def obstacle_proximity(geometry: SceneGeometry, frame: MapFrame, cfg: GroundTruthConfig,
+                       mesh_occupancy: np.ndarray) -> np.ndarray:
+    """(H, W) bool cells whose centre lies within the drone radius of band geometry.
+
+    Boxes: :func:`near_band_boxes`. Meshes: their occupancy dilated by the cells whose square is within the radius.
+    """
+    near = near_band_boxes(geometry, frame, cfg.flight_height_m, cfg.height_band_m, cfg.drone_radius_m)
     if mesh_occupancy.any():
-        near |= ndimage.binary_dilation(mesh_occupancy, structure=_disk_offsets(r / c))
+        near |= ndimage.binary_dilation(mesh_occupancy, structure=_disk_offsets(float(cfg.drone_radius_m) /
+                                                                               frame.cell_size_m))
     return near
 
 

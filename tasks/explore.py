@@ -42,7 +42,7 @@ from gleam_ms.core.scene import Scene
 from gleam_ms.scene_builders.catalog import SceneSource, resolve_scenes
 from gleam_ms.scene_builders.ground_truth import env_ground_truth_config
 from gleam_ms.tasks.sapien_scene import GleamSceneBuilder
-from gleam_ms.core.scene_tensors import EnvGroundTruth, stack_ground_truth
+from gleam_ms.scene_builders.scene_tensors import EnvGroundTruth, stack_ground_truth
 from gleam_ms.tasks.batching import batch_action, rig_pose_rows
 from gleam_ms.tasks.crazyflie import build_crazyflie
 from gleam_ms.tasks.depth_shader import depth_only_shader_config

@@ -44,7 +44,7 @@ from gleam_ms.tasks.batching import rig_pose_rows
 if TYPE_CHECKING:
     from gleam_ms.core.config import ExploreConfig
     from gleam_ms.core.scene import Scene
-    from gleam_ms.core.scene_tensors import EnvGroundTruth
+    from gleam_ms.scene_builders.scene_tensors import EnvGroundTruth
     from gleam_ms.tasks.episode_state import EpisodeState
 
 RENDER_CAMERA = "render_camera"

@@ -9,11 +9,12 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 
-SIMULATOR_FREE = ("gleam_ms.core.config", "gleam_ms.core.constants", "gleam_ms.core.scene", "gleam_ms.core.scene_tensors",
+SIMULATOR_FREE = ("gleam_ms.core.config", "gleam_ms.core.constants", "gleam_ms.core.scene",
                   "gleam_ms.core.atomic", "gleam_ms.ops.depth", "gleam_ms.ops.mapping", "gleam_ms.ops.mapping_depth",
                   "gleam_ms.ops.padded_grid", "gleam_ms.ops.frontier", "gleam_ms.ops.egocentric",
                   "gleam_ms.ops.planning", "gleam_ms.ops.navigation", "gleam_ms.ops.metrics",
-                  "gleam_ms.scene_builders.catalog", "gleam_ms.scene_builders.ground_truth")
+                  "gleam_ms.scene_builders.catalog", "gleam_ms.scene_builders.ground_truth",
+                  "gleam_ms.scene_builders.scene_tensors")
 
 
 def _run_blocked(code: str) -> subprocess.CompletedProcess:

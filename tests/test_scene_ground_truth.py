@@ -142,7 +142,7 @@ def test_mesh_scene_matches_boxes(tmp_path):
 def test_heterogeneous_batch_pads_collision_not_free():
     """A smaller scene in a batch with a larger one: the padding is collision, never free space."""
     from gleam_ms.scene_builders.procedural import generate_apartment
-    from gleam_ms.core.scene_tensors import stack_ground_truth
+    from gleam_ms.scene_builders.scene_tensors import stack_ground_truth
 
     small, large = generate_apartment("4-room", 3), generate_apartment("12-room", 3)
     gts = [compute_ground_truth(g, GroundTruthConfig(num_surface_points=1000, voxel_size_m=None, voxel_resolution=16))

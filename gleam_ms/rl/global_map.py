@@ -184,7 +184,7 @@ def ground_truth_occupancy(env: Any) -> torch.Tensor:
 
     Each scene's :attr:`~gleam_ms.core.scene.SceneGroundTruth.occupancy` padded to the batch's frame as the task
     pads it (outside a smaller scene's footprint counts as occupied, see
-    :func:`gleam_ms.core.scene_tensors.stack_ground_truth`).
+    :func:`gleam_ms.scene_builders.scene_tensors.stack_ground_truth`).
     """
     h, w = env.gt.shape
     grids = []

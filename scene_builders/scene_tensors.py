@@ -1,4 +1,4 @@
-"""Per-env ground-truth tensors for a batch of (possibly different) scenes."""
+"""Per-env ground-truth tensors for a batch of (possibly different) scenes: what the task holds of its scenes."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ from typing import Optional, Sequence
 import numpy as np
 import torch
 
-from gleam_ms.ops.planning import inflate_obstacles
 from gleam_ms.core.scene import SceneGeometry, SceneGroundTruth
+from gleam_ms.ops.planning import inflate_obstacles
+from gleam_ms.scene_builders.ground_truth import MapFrame, near_band_boxes
 
 
 @dataclass
@@ -46,30 +47,15 @@ def _pad(grid: np.ndarray, shape: tuple[int, int], fill=False) -> np.ndarray:
 
 def box_collision_map(geometry: SceneGeometry, gt: SceneGroundTruth, drone_radius_m: float,
                       band_m: float = 0.1) -> np.ndarray:
-    """(H, W) bool cells whose *centre* is closer than ``drone_radius_m`` to an obstacle box.
+    """(H, W) bool cells whose *centre* lies within ``drone_radius_m`` of an obstacle box.
 
     Exact for box scenes: the drone disc at a cell centre against the footprints of the boxes that
-    cross the flight band. Dilating a cell-rasterised occupancy instead would also flag centres up to
+    cross the flight band (:func:`~gleam_ms.scene_builders.ground_truth.near_band_boxes`, the rule of the
+    ground truth's navigable space). Dilating a cell-rasterised occupancy instead would also flag centres up to
     a cell farther away, and so call near misses collisions.
     """
-    h, w = gt.shape
-    cell = gt.cell_size_m
-    xs = gt.origin_xy[0] + (np.arange(h) + 0.5) * cell
-    ys = gt.origin_xy[1] + (np.arange(w) + 0.5) * cell
-    out = np.zeros((h, w), bool)
-    kinds = np.asarray(geometry.box_kinds) if len(geometry.box_kinds) else np.full(len(geometry.boxes), "wall")
-    z = gt.flight_height_m
-    for (cx, cy, cz, hx, hy, hz), kind in zip(geometry.boxes.astype(np.float64), kinds):
-        if kind in ("floor", "ceiling") or cz + hz < z - band_m or cz - hz > z + band_m:
-            continue
-        i0, i1 = np.searchsorted(xs, [cx - hx - drone_radius_m, cx + hx + drone_radius_m])
-        j0, j1 = np.searchsorted(ys, [cy - hy - drone_radius_m, cy + hy + drone_radius_m])
-        if i0 >= i1 or j0 >= j1:
-            continue
-        dx = np.maximum(np.abs(xs[i0:i1] - cx) - hx, 0)[:, None]
-        dy = np.maximum(np.abs(ys[j0:j1] - cy) - hy, 0)[None, :]
-        out[i0:i1, j0:j1] |= dx * dx + dy * dy < drone_radius_m ** 2
-    return out
+    frame = MapFrame(gt.origin_xy, gt.shape, gt.cell_size_m)
+    return near_band_boxes(geometry, frame, gt.flight_height_m, band_m, drone_radius_m)
 
 
 def stack_ground_truth(per_env: Sequence[SceneGroundTruth], *, coverage_protocol: str, drone_radius_m: float,
