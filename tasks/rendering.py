@@ -1,7 +1,7 @@
 """Human-facing rendering of GLEAM-Explore-v0 (bird's-eye view and map panels) as a task mixin.
 
 ``env.render()`` (``render_mode="rgb_array"``) returns one composed frame per env, ``(B, H, W, 3)`` uint8
-torch (layout: :func:`gleam_ms.tools.visualization.compose_frame`):
+torch (layout: :func:`gleam_ms.ops.drawing.compose_frame`):
 
 * an **orthographic bird's-eye render** of the env's own scene (image right = +x, image up = +y), the
   ceiling cut away by the near plane (it lies inside the ceiling slab: the slab's top face is clipped
@@ -38,7 +38,7 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.structs.pose import Pose
 
-from gleam_ms.tools import visualization as vis
+from gleam_ms.ops import drawing as vis
 from gleam_ms.tasks.batching import rig_pose_rows
 
 if TYPE_CHECKING:

@@ -8,7 +8,7 @@ timeline (one row per keyframe, 0 = the start):
 - ``world/surface/target`` (static): the scene's ground-truth surface voxel centres;
   ``world/surface/observed``: the target voxels seen so far;
 - ``maps/global`` (global map codes, +y up) and ``maps/ego`` (the observation's ego map, forward up), coloured
-  as in the videos (:data:`gleam_ms.tools.visualization.MAP_PALETTE`);
+  as in the videos (:data:`gleam_ms.ops.drawing.MAP_PALETTE`);
 - ``coverage/2d``, ``coverage/3d``, ``reward`` as time series.
 
 Open it with ``rerun out.rrd``. Only env 0 of a batch is logged.
@@ -22,7 +22,7 @@ from typing import Any, Optional, Union
 import numpy as np
 import torch
 
-from gleam_ms.tools.visualization import ego_map_image, grid_to_image, map_codes_to_rgb
+from gleam_ms.ops.drawing import ego_map_image, grid_to_image, map_codes_to_rgb
 
 __all__ = ["EpisodeRerunLog", "TIMELINE"]
 

@@ -6,7 +6,7 @@ composes one CPU frame or the frames of thousands of GPU envs. The pieces:
 * :class:`TopDownView`: the mapping between world xy (metres) and pixels of an axis-aligned top-down
   image (image right = world +x, image up = world +y). The bird's-eye render and the global-map panel
   share one view per env, so the two pictures line up pixel for pixel.
-* colouring: :func:`map_codes_to_rgb` (UNKNOWN / FREE / OCCUPIED / FRONTIER plus overlay codes),
+* colouring: :func:`map_codes_to_rgb` (UNKNOWN / FREE / OCCUPIED / FRONTIER),
   :func:`depth_to_rgb` (int16 millimetres to a perceptual colour ramp).
 * drawing: :func:`stamp_points`, :func:`draw_polylines`, :func:`draw_markers` (discs, rings, crosses,
   heading ticks), batched and vectorised (no Python loop over pixels).
@@ -68,21 +68,17 @@ COLORS: dict[str, tuple[int, int, int]] = {
 }
 """Overlay colours (RGB uint8)."""
 
-# Codes of the coloured map (the four task codes, then overlay codes used only in pictures).
-TRAJECTORY_CODE = 4
-PATH_CODE = 5
 MAP_PALETTE = torch.tensor(
     [
         (58, 60, 66),     # UNKNOWN: dark grey
         (236, 234, 226),  # FREE: off-white
         (20, 22, 26),     # OCCUPIED: near black
         (255, 140, 0),    # FRONTIER: orange
-        COLORS["trajectory"],
-        COLORS["path"],
     ],
     dtype=torch.uint8,
 )
-"""Row ``k`` is the colour of map code ``k`` (UNKNOWN=0, FREE=1, OCCUPIED=2, FRONTIER=3, 4 trajectory, 5 path)."""
+"""Row ``k`` is the colour of map code ``k`` (UNKNOWN=0, FREE=1, OCCUPIED=2, FRONTIER=3); paths and trajectories
+are drawn over the coloured map in :data:`COLORS`."""
 assert (UNKNOWN, FREE, OCCUPIED, FRONTIER) == (0, 1, 2, 3)
 
 # A perceptual ramp (approximately matplotlib's viridis) for depth, near = dark purple, far = yellow.
