@@ -22,7 +22,8 @@ __all__ = ["load_curves", "plot_coverage_curves", "main"]
 
 def load_curves(folder: str | Path) -> tuple[str, np.ndarray]:
     """(label, (E, K + 1) coverage fractions) of one result folder."""
-    from gleam_ms.evaluate import policy_label, read_curves
+    from gleam_ms.evaluation.result_files import read_curves
+    from gleam_ms.evaluation.tables import policy_label
 
     folder = Path(folder)
     path = folder / "curves.csv"
