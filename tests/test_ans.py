@@ -20,9 +20,10 @@ import torch
 import gleam_ms  # noqa: F401  (registers the env)
 from gleam_ms.core.constants import FREE, OCCUPIED, UNKNOWN
 from gleam_ms.ops.navigation import decode_goal_se2
-from gleam_ms.rl.global_goal_env import GlobalGoalEnv, global_goal_action, make_global_goal_env, observed_map
-from gleam_ms.rl.global_map import (correct_area_m2, global_grid, global_map_observation, goal_cell_in_block,
-                                    ground_truth_occupancy, known_area_m2)
+from gleam_ms.policies.global_goal import global_goal_action, observed_map
+from gleam_ms.policies.global_map import (correct_area_m2, global_grid, global_map_observation, goal_cell_in_block,
+                                          ground_truth_occupancy, known_area_m2)
+from gleam_ms.rl.global_goal_env import GlobalGoalEnv, make_global_goal_env
 
 REPO = Path(__file__).resolve().parents[1]
 SCENE = "procthor-4-room-0"
@@ -142,7 +143,7 @@ def test_goals_are_valid_for_the_task(env):
 
 
 def test_visited_trace_and_position_channel_follow_the_agent(env):
-    from gleam_ms.rl.global_map import VisitedTrace
+    from gleam_ms.policies.global_map import VisitedTrace
 
     base = env.unwrapped
     env.reset(seed=4)

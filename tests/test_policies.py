@@ -333,7 +333,7 @@ def test_baselines_run_a_full_episode(env, name):
 def test_sb3_checkpoints_are_loaded_and_checked(env, tmp_path):
     from stable_baselines3 import PPO
 
-    from gleam_ms.policies.sb3_policy import flat_observation_space
+    from gleam_ms.policies.sb3_policy import env_flat_observation_space
 
     base = env.unwrapped
 
@@ -341,7 +341,7 @@ def test_sb3_checkpoints_are_loaded_and_checked(env, tmp_path):
         def __init__(self, observation_space, action_space):
             self.observation_space, self.action_space = observation_space, action_space
 
-    good = PPO("MultiInputPolicy", FlatSpaces(flat_observation_space(base), base.single_action_space),
+    good = PPO("MultiInputPolicy", FlatSpaces(env_flat_observation_space(base), base.single_action_space),
                n_steps=8, batch_size=8, policy_kwargs=dict(net_arch=[8]), device="cpu")
     good.save(tmp_path / "good.zip")
     policy = load_policy(str(tmp_path / "good.zip"), base)

@@ -7,7 +7,7 @@ import torch
 
 from gleam_ms.core.constants import FREE, FRONTIER, OCCUPIED, UNKNOWN
 from gleam_ms.rl.encoders import ENCODERS, MAP_INPUTS, MapInput, count_parameters, make_policy_kwargs
-from gleam_ms.rl.wrappers import flat_observation_space, flatten_observation
+from gleam_ms.policies.flat_observation import flat_observation_space, flatten_observation
 
 SPACE = flat_observation_space(128, 30)
 

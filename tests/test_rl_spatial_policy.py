@@ -10,7 +10,7 @@ from stable_baselines3 import PPO
 from gleam_ms.core.constants import FREE, FRONTIER
 from gleam_ms.rl.encoders import count_parameters
 from gleam_ms.rl.spatial_policy import SpatialGoalExtractor, SpatialGoalPolicy, spatial_policy_kwargs
-from gleam_ms.rl.wrappers import flat_observation_space
+from gleam_ms.policies.flat_observation import flat_observation_space
 
 SPACE = flat_observation_space(128, 30)
 N_CELLS = 128 * 128
@@ -123,7 +123,7 @@ def test_the_chosen_cell_is_where_the_task_flies():
     from tests.test_policies import make_test_env
 
     from gleam_ms.ops.egocentric import ego_cell_to_world
-    from gleam_ms.rl.wrappers import flatten_observation
+    from gleam_ms.policies.flat_observation import flatten_observation
 
     env = make_test_env(control_mode="goal_cell")
     try:

@@ -54,7 +54,7 @@ def test_train_resume_and_drive(tmp_path):
 
     # The saved model loads with PPO.load and drives the env through flatten_observation.
     from stable_baselines3 import PPO
-    from gleam_ms.rl.wrappers import flatten_observation
+    from gleam_ms.policies.flat_observation import flatten_observation
     model = PPO.load(tmp_path / "a" / "final.zip", device="cpu")
     env = gym.make("GLEAM-Explore-v0", render_backend="cpu", scenes="default", camera_width=64, camera_height=64)
     try:
@@ -82,7 +82,7 @@ def test_cell_action_space_trains_and_drives(tmp_path):
     _train(tmp_path / "c", "--total-timesteps", "8", "--action-space", "cell")
     from stable_baselines3 import PPO
     from gleam_ms.rl.spatial_policy import SpatialGoalPolicy
-    from gleam_ms.rl.wrappers import flatten_observation
+    from gleam_ms.policies.flat_observation import flatten_observation
     model = PPO.load(tmp_path / "c" / "final.zip", device="cpu")
     assert isinstance(model.policy, SpatialGoalPolicy) and model.action_space.n == 128 * 128
     env = gym.make("GLEAM-Explore-v0", render_backend="cpu", scenes="default", camera_width=64, camera_height=64,

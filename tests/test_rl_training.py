@@ -25,7 +25,7 @@ from gleam_ms.rl.callbacks import CheckpointCallback, EpisodeMetricsCallback
 from gleam_ms.rl.checkpoints import (CheckpointError, export_policy, load_checkpoint, resolve_checkpoint,
                                      save_checkpoint)
 from gleam_ms.rl.encoders import make_policy_kwargs
-from gleam_ms.rl.wrappers import flat_observation_space
+from gleam_ms.policies.flat_observation import flat_observation_space
 
 REPO = Path(__file__).resolve().parents[1]
 EPISODE = 4

@@ -6,7 +6,7 @@ import pytest
 gym = pytest.importorskip("gymnasium")
 
 import gleam_ms  # noqa: F401
-from gleam_ms.rl.wrappers import flat_observation_space
+from gleam_ms.policies.flat_observation import flat_observation_space
 
 try:
     gym.spec("GLEAM-Explore-v0")

@@ -2,14 +2,14 @@
 ground-truth poses, whose long-term goals our planner reaches (docs/baselines.md).
 
 - :class:`GlobalGoalCNN` / :class:`GlobalGoalPolicy`: the SB3 network. It reads the (4, G, G) map of
-  :func:`gleam_ms.rl.global_map.global_map_observation` and scores every grid cell in place (a categorical
+  :func:`gleam_ms.policies.global_map.global_map_observation` and scores every grid cell in place (a categorical
   over ``Discrete(G * G)``, one logit per cell, like the project's spatial ``goal_cell`` head), with a
   critic on pooled features. A categorical over cells can hold several good regions at once; a 2D Gaussian
   (ANS's original output) would average two frontiers into the wall between them.
 - :class:`ANSPolicy`: loads a PPO checkpoint trained by ``examples/train_ans.py`` and drives the unwrapped
   env through the same observation builder and goal decoding as the training wrapper
   (:class:`gleam_ms.rl.global_goal_env.GlobalGoalEnv`).
-- :class:`OccAntPolicy`: the same on the anticipated map (:class:`gleam_ms.rl.global_goal_env.AnticipatedMap`),
+- :class:`OccAntPolicy`: the same on the anticipated map (:class:`gleam_ms.policies.global_goal.AnticipatedMap`),
   with the anticipation weights the checkpoint records.
 
 Checkpoint format: SB3's ``PPO.save`` zip (``PPO.load`` reads it under any file name, so the shipped
@@ -23,7 +23,6 @@ from __future__ import annotations
 import hashlib
 import os
 import warnings
-from pathlib import Path
 from typing import Any, Optional
 
 import gymnasium as gym
@@ -37,9 +36,9 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from gleam_ms import checkpoints
 from gleam_ms.policies.base import EnvIndex, ExplorationPolicy, as_env_index
-from gleam_ms.rl.global_goal_env import AnticipatedMap, MapSource, global_goal_action, observed_map
-from gleam_ms.rl.global_map import CHANNELS, VisitedTrace, global_grid, global_map_observation
-from gleam_ms.rl.spatial_policy import _Slice
+from gleam_ms.policies.feature_slice import FeatureSlice
+from gleam_ms.policies.global_goal import AnticipatedMap, MapSource, global_goal_action, observed_map
+from gleam_ms.policies.global_map import CHANNELS, VisitedTrace, global_grid, global_map_observation
 
 __all__ = ["GlobalGoalCNN", "GlobalGoalPolicy", "global_policy_kwargs", "ANSPolicy", "OccAntPolicy",
            "file_sha256"]
@@ -102,8 +101,8 @@ class GlobalGoalPolicy(ActorCriticCnnPolicy):
         extractor: GlobalGoalCNN = self.features_extractor
         if extractor.num_cells != self.action_space.n:
             raise ValueError(f"the grid has {extractor.num_cells} cells but the action space {self.action_space.n}")
-        self.action_net = _Slice(0, extractor.num_cells)
-        self.value_net = nn.Sequential(_Slice(extractor.num_cells, extractor.features_dim),
+        self.action_net = FeatureSlice(0, extractor.num_cells)
+        self.value_net = nn.Sequential(FeatureSlice(extractor.num_cells, extractor.features_dim),
                                        nn.Linear(extractor.pooled_dim, 1))
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
 

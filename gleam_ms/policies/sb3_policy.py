@@ -2,51 +2,27 @@
 
 The env's observation is nested (``{"agent": {"pose_history"}, "extra": {"ego_map"}}``, batched torch);
 SB3 models are trained on the flat dict ``{"ego_map", "pose_history"}`` as numpy. The conversion is
-:func:`gleam_ms.rl.wrappers.flatten_observation` when the training code provides it, otherwise the
-equivalent :func:`flatten_observation` below, so evaluation and training always agree.
+:func:`gleam_ms.policies.flat_observation.flatten_observation`, the one the training wrapper applies, so
+evaluation and training always agree.
 """
 
 from __future__ import annotations
 
 import os
-from typing import Any, Mapping, Optional
+from typing import Any, Optional
 
 import gymnasium as gym
 import numpy as np
 import torch
 
 from gleam_ms.policies.base import ExplorationPolicy
+from gleam_ms.policies.flat_observation import flatten_observation
 
-__all__ = ["SB3Policy", "flatten_observation", "flat_observation_space", "load_sb3_policy"]
-
-FLAT_KEYS = ("ego_map", "pose_history")
-
-
-def _local_flatten(obs: Mapping[str, Any]) -> dict[str, Any]:
-    if "ego_map" in obs and "pose_history" in obs:
-        return {key: obs[key] for key in FLAT_KEYS}
-    try:
-        return {"ego_map": obs["extra"]["ego_map"], "pose_history": obs["agent"]["pose_history"]}
-    except (KeyError, TypeError) as error:
-        raise KeyError("expected the GLEAM-Explore-v0 state_dict observation with agent/pose_history and "
-                       f"extra/ego_map, got keys {list(obs) if isinstance(obs, Mapping) else type(obs)}") from error
+__all__ = ["SB3Policy", "env_flat_observation_space", "load_sb3_policy"]
 
 
-try:  # the training code's conversion, when it exists, is the single source of truth
-    from gleam_ms.rl.wrappers import flatten_observation as _training_flatten  # type: ignore
-except ImportError:  # pragma: no cover - depends on the training module being present
-    _training_flatten = None
-
-
-def flatten_observation(obs: Mapping[str, Any]) -> dict[str, Any]:
-    """Nested env observation -> ``{"ego_map": (B, 128, 128), "pose_history": (B, K, 3)}`` (same array types)."""
-    if _training_flatten is not None:
-        return _training_flatten(obs)
-    return _local_flatten(obs)
-
-
-def flat_observation_space(env: Any) -> gym.spaces.Dict:
-    """The single-env flat observation space the env's observations convert to."""
+def env_flat_observation_space(env: Any) -> gym.spaces.Dict:
+    """The single-env flat observation space ``env``'s observations convert to (its own shapes)."""
     space = env.single_observation_space
     try:
         return gym.spaces.Dict({"ego_map": space["extra"]["ego_map"], "pose_history": space["agent"]["pose_history"]})
@@ -72,7 +48,7 @@ class SB3Policy(ExplorationPolicy):
     def check_compatible(self, env: Any) -> None:
         """Raise ValueError unless the model's observation and action spaces fit ``env``'s."""
         expected = self.observation_space
-        flat = flat_observation_space(env)
+        flat = env_flat_observation_space(env)
         if not isinstance(expected, gym.spaces.Dict) or set(expected.spaces) != set(flat.spaces):
             raise ValueError(f"checkpoint {self.name!r} was trained for observations {expected}, but this env gives "
                              f"{flat}; it was trained for another observation space")

@@ -35,23 +35,10 @@ from torch.nn import functional as F
 
 from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
+from gleam_ms.policies.feature_slice import FeatureSlice
 from gleam_ms.rl.encoders import LocoTransformerExtractor, extractor_policy_kwargs
 
 __all__ = ["SpatialGoalExtractor", "SpatialGoalPolicy", "spatial_policy_kwargs"]
-
-
-class _Slice(nn.Module):
-    """``x[:, start:stop]`` as a module (SB3 calls ``action_net`` / ``value_net`` on the latent)."""
-
-    def __init__(self, start: int, stop: int):
-        super().__init__()
-        self.start, self.stop = start, stop
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x[:, self.start:self.stop]
-
-    def extra_repr(self) -> str:
-        return f"start={self.start}, stop={self.stop}"
 
 
 class SpatialGoalExtractor(LocoTransformerExtractor):
@@ -129,8 +116,8 @@ class SpatialGoalPolicy(MultiInputActorCriticPolicy):
             raise ValueError(f"the ego map has {extractor.num_cells} cells but the action space has "
                              f"{self.action_space.n} actions; they must match (goal_cell indexes ego cells)")
         # Replace SB3's linear heads: the logits are already computed; the critic reads the pooled part.
-        self.action_net = _Slice(0, extractor.num_cells)
-        self.value_net = nn.Sequential(_Slice(extractor.num_cells, extractor.features_dim),
+        self.action_net = FeatureSlice(0, extractor.num_cells)
+        self.value_net = nn.Sequential(FeatureSlice(extractor.num_cells, extractor.features_dim),
                                        nn.Linear(extractor.pooled_dim, 1))
         self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
 

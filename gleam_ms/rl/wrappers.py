@@ -5,8 +5,8 @@
   image and never divides it by 255).
 - :class:`EpisodeCoverageAUC` adds ``info["auc"]``: the running area under the coverage curve.
 - :class:`FixedStartWrapper` replaces the random initial poses by one fixed pose per scene (ablation).
-- :func:`flatten_observation` does the flattening on a single observation (numpy or torch, batched or
-  not) for code that drives a saved model itself (e.g. ``gleam_ms.policies.sb3_policy``).
+- the flattening itself, :func:`~gleam_ms.policies.flat_observation.flatten_observation`, is shared with
+  the evaluation of saved models (``gleam_ms.policies.sb3_policy``).
 
 The three wrappers work on the batched env returned by ``gym.make`` (leading dim = num_envs) and must sit
 *below* ``CPUGymWrapper`` / ``ManiSkillVectorEnv``.
@@ -14,52 +14,14 @@ The three wrappers work on the batched env returned by ``gym.make`` (leading dim
 
 from __future__ import annotations
 
-from typing import Any, Mapping, Optional
+from typing import Optional
 
 import gymnasium as gym
-import numpy as np
 import torch
 
-from gleam_ms.core.constants import NUM_MAP_STATES
+from gleam_ms.policies.flat_observation import flat_observation_space, flatten_observation
 
-__all__ = ["OBS_KEYS", "flat_observation_space", "flatten_observation", "FlattenGleamObservation",
-           "EpisodeCoverageAUC", "FixedStartWrapper", "fixed_start_pose"]
-
-OBS_KEYS = ("ego_map", "pose_history")
-"""Keys of the flat observation, in this order."""
-
-
-def flat_observation_space(map_size: int = 128, history_length: int = 30) -> gym.spaces.Dict:
-    """The single-env flat observation space the GLEAM encoders expect."""
-    return gym.spaces.Dict({
-        "ego_map": gym.spaces.Box(0, NUM_MAP_STATES - 1, (map_size, map_size), np.uint8),
-        "pose_history": gym.spaces.Box(-np.inf, np.inf, (history_length, 3), np.float32),
-    })
-
-
-def flatten_observation(obs: Mapping[str, Any]) -> dict[str, Any]:
-    """Nested env observation -> ``{"ego_map": ..., "pose_history": ...}``.
-
-    Accepts the env's ``state_dict`` observation (``obs["extra"]["ego_map"]``,
-    ``obs["agent"]["pose_history"]``), batched or not, as torch tensors or numpy arrays (values are passed
-    through, not copied or converted; ``ego_map`` is cast to uint8 if needed). An already flat
-    observation is returned as is (a shallow copy), so calling this twice is harmless.
-    """
-    if "ego_map" in obs and "pose_history" in obs:
-        flat = {"ego_map": obs["ego_map"], "pose_history": obs["pose_history"]}
-    else:
-        try:
-            flat = {"ego_map": obs["extra"]["ego_map"], "pose_history": obs["agent"]["pose_history"]}
-        except (KeyError, TypeError) as err:
-            keys = list(obs.keys()) if isinstance(obs, Mapping) else type(obs).__name__
-            raise KeyError("expected a GLEAM-Explore-v0 observation with extra/ego_map and agent/pose_history "
-                           f"(obs_mode='state_dict' or 'depth'), got keys {keys}") from err
-    ego = flat["ego_map"]
-    if isinstance(ego, torch.Tensor) and ego.dtype != torch.uint8:
-        flat["ego_map"] = ego.to(torch.uint8)
-    elif isinstance(ego, np.ndarray) and ego.dtype != np.uint8:
-        flat["ego_map"] = ego.astype(np.uint8)
-    return flat
+__all__ = ["FlattenGleamObservation", "EpisodeCoverageAUC", "FixedStartWrapper", "fixed_start_pose"]
 
 
 class FlattenGleamObservation(gym.ObservationWrapper):
