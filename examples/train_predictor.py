@@ -21,7 +21,7 @@ from typing import Optional
 import torch
 
 from gleam_ms.cli_errors import add_debug_flag, run_cli
-from gleam_ms.predictors.rollout_data import RolloutDataConfig, generate_shards, load_shards
+from gleam_ms.predictor_data.rollouts import RolloutDataConfig, generate_shards, load_shards
 from gleam_ms.predictors.training import TrainConfig, train_predictors
 
 
@@ -82,7 +82,7 @@ def main(argv: list[str]) -> Optional[int]:
 
 def print_held_out_table(weights: str, scenes: str, episodes: int) -> None:
     """A markdown table: IoU over unseen cells of ``weights`` and of trivial predictors in ``scenes``."""
-    from gleam_ms.predictors.held_out import held_out_samples, iou_rows
+    from gleam_ms.predictor_data.held_out import held_out_samples, iou_rows
     from gleam_ms.predictors.occupancy_net import load_predictors
 
     models = load_predictors(weights)

@@ -21,7 +21,7 @@ from gleam_ms.policies import FrontierPolicy, RandomPolicy
 from gleam_ms.predictors.egocentric_input import crop_grid, crop_window, local_map_input, paste_grid
 from gleam_ms.predictors.occupancy_net import (OccupancyNet, NetConfig, anticipate_global_map, load_predictors,
                                                predict_probabilities, save_predictors)
-from gleam_ms.predictors.rollout_data import (RolloutDataConfig, check_training_scenes, generate_shards,
+from gleam_ms.predictor_data.rollouts import (RolloutDataConfig, check_training_scenes, generate_shards,
                                               load_shards, scene_targets, target_crop)
 from gleam_ms.predictors.training import TrainConfig, masked_bce, train_predictors
 

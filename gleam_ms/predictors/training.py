@@ -116,7 +116,7 @@ def _epoch(model: OccupancyNet, optimiser: torch.optim.Optimizer, data: dict, or
 
 def train_predictors(data: dict, out: str, cfg: TrainConfig, meta: Optional[dict] = None,
                      progress: bool = True) -> list[OccupancyNet]:
-    """Train ``cfg.members`` predictors on ``data`` (see :func:`~gleam_ms.predictors.rollout_data.load_shards`).
+    """Train ``cfg.members`` predictors on ``data`` (see :func:`~gleam_ms.predictor_data.rollouts.load_shards`).
 
     Writes ``out`` (:func:`~gleam_ms.predictors.occupancy_net.save_predictors`) at the end and the resumable
     progress file after every epoch.

@@ -1,6 +1,6 @@
 """How well the predictors anticipate unseen cells on houses they were not trained on, against trivial predictors.
 
-Samples are collected as :mod:`~gleam_ms.predictors.rollout_data` collects them (FBE and Random episodes, a few
+Samples are collected as :mod:`~gleam_ms.predictor_data.rollouts` collects them (FBE and Random episodes, a few
 keyframes each), from any scene spec, the test split included (this only measures). The score is the IoU of
 predicted (P > 0.5) against true occupancy over the valid cells the input has not seen.
 """
@@ -14,7 +14,7 @@ import torch
 from scipy import ndimage
 
 from gleam_ms.predictors.occupancy_net import OccupancyNet, predict_probabilities
-from gleam_ms.predictors.rollout_data import RolloutDataConfig, _episode, _make_env
+from gleam_ms.predictor_data.rollouts import RolloutDataConfig, _episode, _make_env
 from gleam_ms.predictors.training import unseen_iou
 
 __all__ = ["held_out_samples", "iou_rows"]
