@@ -17,7 +17,7 @@ from scipy import ndimage
 from gleam_ms.scene_builders import awkward_meshes
 from gleam_ms.scene_builders.awkward_meshes import AWKWARD_SHAPES, awkward_mesh_file, build_awkward_mesh
 from gleam_ms.scene_builders.catalog import MESH_EXTENSIONS, TEST_SEED_OFFSET, resolve_scenes
-from gleam_ms.scene_builders.check import check_scene
+from gleam_ms.tools.scene_check import check_scene
 from gleam_ms.scene_builders.diverse import FAMILIES
 
 REPO = Path(__file__).resolve().parents[1]

@@ -16,7 +16,7 @@ from scipy import ndimage
 
 from awkward_meshes import ALL, write_mesh
 from gleam_ms.scene_builders.catalog import resolve_scenes
-from gleam_ms.scene_builders.check import check_scene, sweep_viewpoints
+from gleam_ms.tools.scene_check import check_scene, sweep_viewpoints
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, compute_maps_2d
 from gleam_ms.scene_builders.room_programs import PROGRAMS
 
@@ -143,7 +143,7 @@ def test_env_interior_point_and_check_cli(mesh_dir, tmp_path):
     import gymnasium as gym
 
     import gleam_ms  # noqa: F401
-    from gleam_ms.scene_builders.check import main
+    from gleam_ms.tools.scene_check import main
 
     source = resolve_scenes(mesh_dir["office_pockets"])[0]
     default = compute_maps_2d(source.geometry(), GroundTruthConfig())
@@ -172,7 +172,7 @@ def test_env_interior_point_and_check_cli(mesh_dir, tmp_path):
 
 def test_check_cli_and_config_reject_bad_input():
     from gleam_ms.core.config import ExploreConfig
-    from gleam_ms.scene_builders.check import main
+    from gleam_ms.tools.scene_check import main
 
     with pytest.raises(ValueError, match="--spacing"):
         main(["procthor-4-room:test:1", "--spacing", "0"])

@@ -1,1 +1,2 @@
-"""Tools around the task: scene previews, plots, the renderer check, frame drawing and video layouts."""
+"""Tools around the task: the scene check (oracle sweep), scene previews, plots, the renderer check and video
+layouts. Frame drawing itself is :mod:`gleam_ms.ops.drawing`, below the task that renders with it."""

@@ -1,6 +1,6 @@
 """Scene check for users: does a scene load, where can the drone fly, and can its coverage target be reached?
 
-``python -m gleam_ms.scene_builders.check SPEC [--json FILE] [--png FILE] [--spacing 1.0]``
+``python -m gleam_ms.tools.scene_check SPEC [--json FILE] [--png FILE] [--spacing 1.0]``
 
 For each scene of ``SPEC`` (any scene spec the task accepts) it reports the bounds, the areas of ``inside``,
 ``fence`` (the building the task keeps navigation in), ``navigable`` and ``start_area`` (m^2), the number of layout cells, ``observable_share`` (the share of the
@@ -155,7 +155,7 @@ def _png_path(base: Path, name: str, many: bool) -> Path:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m gleam_ms.scene_builders.check", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m gleam_ms.tools.scene_check", description=__doc__.split("\n")[0])
     parser.add_argument("spec", help="scene spec: 'procthor-4-room:test:2', a mesh file or folder, a ProcTHOR .json ...")
     parser.add_argument("--json", type=Path, help="write the reports (a list, one per scene) to this file")
     parser.add_argument("--png", type=Path, help="write a top-down picture (one per scene: NAME is appended)")
