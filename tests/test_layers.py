@@ -1,11 +1,16 @@
-"""The layers the tree shows hold: the simulator-free packages import, and work, with SAPIEN and ManiSkill absent."""
+"""The layers the tree shows hold: imports go down the layer order of docs/design.md (import-linter, the contract
+in pyproject.toml), and the simulator-free packages import, and work, with SAPIEN and ManiSkill absent."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import textwrap
+import tomllib
 from pathlib import Path
+
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -73,3 +78,43 @@ def test_the_task_layer_needs_the_simulator():
             print("needs", err.name.split(".")[0])
     """)
     assert result.returncode == 0 and "needs " in result.stdout, result.stderr[-2000:]
+
+
+def _installed_layout(target: Path) -> Path:
+    """The package's Python files as an install lays them out: [tool.setuptools.package-dir] puts tasks/,
+    scene_builders/ and checkpoints/ under gleam_ms/. An editable install maps them only at import time, which
+    import-linter's scan of the gleam_ms folder does not see."""
+    def not_python(folder: str, names: list[str]) -> set[str]:
+        return {n for n in names if n == "__pycache__" or (not n.endswith(".py") and not (Path(folder) / n).is_dir())}
+
+    package_dir = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
+    for package, folder in sorted(package_dir.items()):  # gleam_ms first, then the packages mapped into it
+        shutil.copytree(REPO / folder, target / package.replace(".", "/"), ignore=not_python, dirs_exist_ok=True)
+    return target
+
+
+def _lint_imports(layout: Path) -> subprocess.CompletedProcess:
+    """``lint-imports`` with the repository's contracts over ``layout`` (which it puts first on the path)."""
+    try:
+        import importlinter  # noqa: F401
+    except ModuleNotFoundError:  # a dev dependency: a missing one must not pass as a skipped check
+        pytest.fail("import-linter is missing: pip install -e '.[dev]' (or make setup)")
+    code = ("import sys; from importlinter.cli import lint_imports; "
+            "sys.exit(lint_imports(config_filename=sys.argv[1], no_cache=True, no_logo=True))")
+    return subprocess.run([sys.executable, "-c", code, str(REPO / "pyproject.toml")], cwd=layout, capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_imports_go_down_the_layers(tmp_path):
+    result = _lint_imports(_installed_layout(tmp_path))
+    assert result.returncode == 0, result.stdout[-4000:] + result.stderr[-2000:]
+    assert "0 broken" in result.stdout, result.stdout[-2000:]
+
+
+def test_an_upward_import_breaks_the_contract(tmp_path):
+    """The check is not vacuous: core importing the task is reported, with the line."""
+    layout = _installed_layout(tmp_path)
+    constants = layout / "gleam_ms" / "core" / "constants.py"
+    constants.write_text(constants.read_text() + "\nfrom gleam_ms.tasks import explore  # noqa\n")
+    result = _lint_imports(layout)
+    assert result.returncode != 0 and "gleam_ms.core.constants -> gleam_ms.tasks" in result.stdout, result.stdout[-4000:]
