@@ -8,8 +8,3 @@ ENV_ID = "GLEAM-Explore-v0"
 def register_envs() -> None:
     """Import the task modules; their ``@register_env`` decorators do the registration."""
     import gleam_ms.tasks  # noqa: F401  (import registers)
-
-
-def register_gymnasium_envs() -> None:
-    """Entry point for gymnasium's ``gymnasium.envs`` plugin group."""
-    register_envs()

@@ -4,7 +4,7 @@ Every definition below is one function of this module. All grids are ``[i, j]``,
 ``(i, j)`` spans ``origin_xy + [i, i+1) * cell`` (:class:`MapFrame`). ``h`` is the flight height, ``band`` the
 half height of the drone's band, ``r`` the drone radius.
 
-``occupancy`` (:func:`band_occupancy`)
+``occupancy`` (:func:`box_band_occupancy` | :func:`mesh_band_occupancy`)
     Geometry other than floor and ceiling boxes that intersects ``z in [h - band, h + band]``, solid. Boxes: a
     cell is occupied when a box's xy rectangle overlaps its square with positive area. Meshes: triangles are cut
     at 5 heights across the band (plus triangles lying inside it), the cuts rasterised, and enclosed free pockets
@@ -71,7 +71,7 @@ from gleam_ms.scene_builders.observable_surface import RigVisibility, observable
 from gleam_ms.scene_builders.surfaces import SceneSurfaces, box_minmax
 
 __all__ = ["GroundTruthConfig", "MapFrame", "env_ground_truth_config", "compute_ground_truth", "compute_maps_2d", "config_hash", "GT_VERSION",
-           "band_occupancy", "near_band_boxes", "floor_support", "drone_centre_space", "navigable_space", "reachable_free_space",
+           "box_band_occupancy", "mesh_band_occupancy", "near_band_boxes", "floor_support", "drone_centre_space", "navigable_space", "reachable_free_space",
            "interior", "navigation_fence", "observable_layout", "reference_layout", "start_area", "largest_component"]
 
 GT_VERSION = 4
@@ -349,12 +349,6 @@ def mesh_band_occupancy(surfaces: SceneSurfaces, frame: MapFrame, cfg: GroundTru
         solid[border] = False
         occ |= solid[labels]
     return occ
-
-
-def band_occupancy(geometry: SceneGeometry, frame: MapFrame, cfg: GroundTruthConfig,
-                   surfaces: SceneSurfaces) -> np.ndarray:
-    """``occupancy``: boxes and mesh together."""
-    return box_band_occupancy(geometry, frame, cfg) | mesh_band_occupancy(surfaces, frame, cfg)
 
 
 def near_band_boxes(geometry: SceneGeometry, frame: MapFrame, flight_height_m: float, height_band_m: float,
