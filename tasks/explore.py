@@ -181,9 +181,6 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         return gym.spaces.Discrete(self.cfg.ego_map_size ** 2)
 
     # ------------------------------------------------------------------ scene
-    def _load_agent(self, options: dict):
-        super()._load_agent(options)  # robot_uids="none" -> self.agent = None
-
     def _scene(self, idx: int) -> Scene:
         if idx not in self._loaded_scenes:
             self._loaded_scenes[idx] = self.scene_sources[idx].load(gt_config=self.gt_config)
@@ -209,8 +206,6 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         scenes = [self._scene(i) for i in used]
         self.scene_builder = GleamSceneBuilder(self, scenes)
         self.scene_builder.build([used.index(i) for i in self.scene_idxs])
-        bounds = np.stack([s.geometry.bounds for s in scenes])
-        self._scene_extent_xy = (bounds[:, 1, :2] - bounds[:, 0, :2]).max(0)
 
         height = self.cfg.flight_height_m
         rig_builder = self.scene.create_actor_builder()
