@@ -68,6 +68,13 @@ class MovePlan:
     """(B,) float planned path length in cells (0 where not accepted)."""
 
 
+def free_cells_clear_of(state: torch.Tensor, hazard: torch.Tensor, inflate_cells: int) -> torch.Tensor:
+    """(B, H, W) bool: known-free cells of ``state`` outside the disc of ``inflate_cells`` around every ``hazard``
+    cell (:func:`inflate_obstacles`): the planner's rule, and the baselines' with unknown cells as hazards too."""
+    blocked = inflate_obstacles(hazard, inflate_cells) if inflate_cells > 0 else hazard
+    return (state == FREE) & ~blocked
+
+
 def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cells: int,
                       narrow: bool = False) -> torch.Tensor:
     """(B, H, W) bool: known-free cells farther than ``inflate_cells`` from known obstacles.
@@ -83,13 +90,12 @@ def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cel
     them) would be stuck for the rest of the episode, so for it the way out is added as well
     (:func:`_escape_cells`); every other env's cells are exactly the definition above.
     """
-    occupied = state == OCCUPIED
     if inflate_cells > 0 and narrow:
         not_free = (state != FREE)[:, None].float()
         blocked = F.max_pool2d(not_free, 2 * inflate_cells + 1, stride=1, padding=inflate_cells)[:, 0] > 0
+        traversable = (state == FREE) & ~blocked
     else:
-        blocked = inflate_obstacles(occupied, inflate_cells) if inflate_cells > 0 else occupied
-    traversable = (state == FREE) & ~blocked
+        traversable = free_cells_clear_of(state, state == OCCUPIED, inflate_cells)
     env = torch.arange(state.shape[0], device=state.device)
     traversable[env, start_cell[:, 0], start_cell[:, 1]] = True
     if inflate_cells > 0:
@@ -125,14 +131,13 @@ def _escape_cells(state: torch.Tensor, traversable: torch.Tensor, start_cell: to
     """
     B, H, W = state.shape
     occupied = state == OCCUPIED
-    free = state == FREE
     env = torch.arange(B, device=state.device)
     target = traversable.clone()
     target[env, start_cell[:, 0], start_cell[:, 1]] = False
     escape = torch.zeros_like(traversable)
     pending = torch.ones(B, dtype=torch.bool, device=state.device)
     for clearance in range(inflate_cells - 1, -1, -1):
-        band = free & ~(inflate_obstacles(occupied, clearance) if clearance > 0 else occupied) & ~target
+        band = free_cells_clear_of(state, occupied, clearance) & ~target
         ball = torch.zeros_like(traversable)
         ball[env, start_cell[:, 0], start_cell[:, 1]] = True
         ball &= pending[:, None, None]

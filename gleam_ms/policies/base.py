@@ -122,23 +122,22 @@ def world_goal_to_action(env: Any, goal_xy: torch.Tensor, turn_rad: Optional[tor
 def own_traversable(env: Any, extra_clearance_m: float = 0.0, unknown_is_obstacle: bool = False) -> torch.Tensor:
     """(B, H, W) bool cells of the agents' *own* maps a baseline considers safe to fly through.
 
-    With the defaults this is exactly the task planner's traversable set (known-free cells farther than
-    the planner's clearance, drone radius + ``planning_margin_m``, from known obstacles).
+    With the defaults these are the task planner's cells (known-free cells farther than the planner's clearance,
+    drone radius + ``planning_margin_m``, from known obstacles) without the planner's way out for a trapped agent
+    (:func:`gleam_ms.ops.navigation.traversable_cells`; :func:`planner_cells` has it).
     ``extra_clearance_m`` keeps that much more distance; ``unknown_is_obstacle`` keeps the same clearance
     from unknown cells too (an unknown cell next to free space is often an obstacle the cameras have not
     seen, and the task's collision check uses the real scene). Each agent's own cell always counts as
     traversable.
     """
-    from gleam_ms.core.constants import FREE, OCCUPIED, UNKNOWN
-    from gleam_ms.ops.planning import inflate_obstacles
+    from gleam_ms.core.constants import OCCUPIED, UNKNOWN
+    from gleam_ms.ops.navigation import free_cells_clear_of
 
     state = env.map_state()
     hazard = state == OCCUPIED
     if unknown_is_obstacle:
         hazard = hazard | (state == UNKNOWN)
-    radius = inflation_cells(env, extra_clearance_m)
-    blocked = inflate_obstacles(hazard, radius) if radius > 0 else hazard
-    traversable = (state == FREE) & ~blocked
+    traversable = free_cells_clear_of(state, hazard, inflation_cells(env, extra_clearance_m))
     cells = env.agent_cells()
     traversable[torch.arange(state.shape[0], device=state.device), cells[:, 0], cells[:, 1]] = True
     return traversable
