@@ -123,7 +123,7 @@ def map_record(args: Args) -> dict:
     """What the checkpoint records about the map its policy reads (OccAntPolicy loads the weights named here)."""
     if not args.anticipation:
         return {"source": "observed"}
-    from gleam_ms.policies.ans import file_sha256
+    from gleam_ms.core.file_digest import file_sha256
 
     path = Path(args.anticipation).resolve()
     shown = path.relative_to(REPO) if path.is_relative_to(REPO) else path

@@ -59,6 +59,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 
 from gleam_ms.core.atomic import atomic_path
+from gleam_ms.core.file_digest import file_sha256
 from gleam_ms.core.scene import Scene, SceneGeometry, SceneGroundTruth
 from gleam_ms.scene_builders.awkward_meshes import AWKWARD_SHAPES, awkward_mesh_file
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, compute_ground_truth, config_hash
@@ -119,14 +120,6 @@ def split_seeds(program: str, split: str, count: Optional[int] = None,
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def _file_digest(path: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def geometry_hash(geometry: SceneGeometry) -> str:
     """Content hash of everything the ground truth depends on."""
     h = hashlib.sha256()
@@ -135,7 +128,7 @@ def geometry_hash(geometry: SceneGeometry) -> str:
     h.update(np.ascontiguousarray(np.asarray(geometry.bounds, np.float32)).tobytes())
     h.update(json.dumps(geometry.metadata.get("footprint_rects"), default=float).encode())
     for p in (geometry.mesh_path, geometry.ceiling_mesh_path):
-        h.update(b"|mesh:" + (_file_digest(p).encode() if p else b"-"))
+        h.update(b"|mesh:" + (file_sha256(p).encode() if p else b"-"))
     return h.hexdigest()
 
 

@@ -23,7 +23,6 @@ reported as a warning and skipped (:func:`load_mesh_folder`).
 
 from __future__ import annotations
 
-import hashlib
 import warnings
 from pathlib import Path
 from typing import Optional, Union
@@ -31,6 +30,7 @@ from typing import Optional, Union
 import numpy as np
 
 from gleam_ms.core.atomic import atomic_path
+from gleam_ms.core.file_digest import file_sha256
 from gleam_ms.core.scene import SceneGeometry
 
 __all__ = [
@@ -195,15 +195,6 @@ def _atomic_export(mesh, path: Path) -> None:
         mesh.export(tmp)
 
 
-def _digest(path: Path, extra: str) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    h.update(extra.encode())
-    return h.hexdigest()[:16]
-
-
 def load_mesh_geometry(path: Union[str, Path], cache_dir: Union[str, Path, None] = None, name: Optional[str] = None,
                        up_axis: str = "auto", units: Union[str, float] = "auto", split_ceiling_mesh: bool = True,
                        flight_height_m: float = 1.5, check_navigable: bool = True) -> SceneGeometry:
@@ -216,7 +207,7 @@ def load_mesh_geometry(path: Union[str, Path], cache_dir: Union[str, Path, None]
         raise _err(path, "file not found", "check the path (relative paths are relative to the working directory)")
     cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     stem = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in (name or path.stem))
-    key = _digest(path, f"{PREPROCESS_VERSION}|{up_axis}|{units}|{split_ceiling_mesh}|{flight_height_m}")
+    key = file_sha256(path, f"{PREPROCESS_VERSION}|{up_axis}|{units}|{split_ceiling_mesh}|{flight_height_m}")[:16]
     out_dir = cache / "meshes"
     main_p = out_dir / f"{stem}-{key}.ply"
     ceil_p = out_dir / f"{stem}-{key}-ceiling.ply"

@@ -21,7 +21,6 @@ mirrors the plan, which is harmless for geometry: every box stays axis aligned.)
 
 from __future__ import annotations
 
-import hashlib
 import importlib.util
 import json
 import math
@@ -31,6 +30,7 @@ from typing import Optional, Union
 
 import numpy as np
 
+from gleam_ms.core.file_digest import file_sha256
 from gleam_ms.core.scene import SceneGeometry
 
 __all__ = ["load_procthor_json", "house_to_geometry", "procthor_asset_sizes", "ProcthorAssetsUnavailable"]
@@ -245,6 +245,6 @@ def load_procthor_json(path: Union[str, Path], name: Optional[str] = None, **kwa
         raise ValueError(f"{path}: not valid JSON ({e}). Fix: pass a ProcTHOR house JSON file") from e
     if isinstance(data, list):
         data = data[index]
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()[:8]
+    digest = file_sha256(path)[:8]
     stem = name or path.stem
     return house_to_geometry(data, name=f"{stem}-{digest}", **kwargs)

@@ -285,7 +285,8 @@ def test_occant_trains_on_the_anticipated_map_and_records_its_weights(env, tmp_p
     occupancy_net = pytest.importorskip("gleam_ms.predictors.occupancy_net")
     from stable_baselines3 import PPO
 
-    from gleam_ms.policies.ans import OccAntPolicy, file_sha256
+    from gleam_ms.core.file_digest import file_sha256
+    from gleam_ms.policies.ans import OccAntPolicy
 
     torch.manual_seed(0)
     weights = tmp_path / "anticipation.pt"

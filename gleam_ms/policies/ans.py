@@ -20,7 +20,6 @@ the zip, says which map it was trained on (``{"source": "observed"}`` or ``{"sou
 
 from __future__ import annotations
 
-import hashlib
 import os
 import warnings
 from typing import Any, Optional
@@ -35,13 +34,13 @@ from stable_baselines3.common.policies import ActorCriticCnnPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from gleam_ms import checkpoints
+from gleam_ms.core.file_digest import file_sha256
 from gleam_ms.policies.base import EnvIndex, ExplorationPolicy, as_env_index
 from gleam_ms.policies.feature_slice import FeatureSlice
 from gleam_ms.policies.global_goal import AnticipatedMap, MapSource, global_goal_action, observed_map
 from gleam_ms.policies.global_map import CHANNELS, VisitedTrace, global_grid, global_map_observation
 
-__all__ = ["GlobalGoalCNN", "GlobalGoalPolicy", "global_policy_kwargs", "ANSPolicy", "OccAntPolicy",
-           "file_sha256"]
+__all__ = ["GlobalGoalCNN", "GlobalGoalPolicy", "global_policy_kwargs", "ANSPolicy", "OccAntPolicy"]
 
 
 
@@ -113,15 +112,6 @@ def global_policy_kwargs(features_dim: int = 256, channels: int = 32) -> dict[st
                 features_extractor_kwargs=dict(features_dim=features_dim, channels=channels),
                 share_features_extractor=True, net_arch=[], ortho_init=False, normalize_images=False,
                 optimizer_class=torch.optim.Adam, optimizer_kwargs=dict(eps=1e-5))
-
-
-def file_sha256(path: str) -> str:
-    """Hex SHA-256 of a file (identifies the anticipation weights a checkpoint was trained with)."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def _load_ppo(path: str):
