@@ -12,6 +12,7 @@ from typing import Optional
 import numpy as np
 from scipy import ndimage
 
+from gleam_ms.scene_builders.grid_shift import shift_grid
 from gleam_ms.scene_builders.room_programs import _Leaf, _leaves
 
 _DIRS = ((1, 0), (-1, 0), (0, 1), (0, -1))
@@ -125,7 +126,7 @@ def _grow(region: np.ndarray, ratios: np.ndarray, rng: np.random.Generator) -> O
         for c in range(k):
             mine = lab == c
             for dx, dy in _DIRS:
-                cand = _shift(mine, dx, dy) & free
+                cand = shift_grid(mine, dx, dy) & free
                 n = int(cand.sum())
                 if n:
                     options.append((c, cand, n))
@@ -138,15 +139,6 @@ def _grow(region: np.ndarray, ratios: np.ndarray, rng: np.random.Generator) -> O
         free &= ~cand
         area[c] += n
     return lab
-
-
-def _shift(m: np.ndarray, dx: int, dy: int) -> np.ndarray:
-    """out[i, j] = m[i - dx, j - dy] (zero fill, no wrap)."""
-    out = np.zeros_like(m)
-    nx, ny = m.shape
-    out[max(dx, 0) : nx + min(dx, 0), max(dy, 0) : ny + min(dy, 0)] = m[max(-dx, 0) : nx + min(-dx, 0),
-                                                                        max(-dy, 0) : ny + min(-dy, 0)]
-    return out
 
 
 def _shape_cost(mask: np.ndarray) -> float:

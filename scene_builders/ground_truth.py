@@ -67,6 +67,7 @@ import numpy as np
 from scipy import ndimage
 
 from gleam_ms.core.scene import SceneGeometry, SceneGroundTruth
+from gleam_ms.scene_builders.grid_shift import shift_grid
 from gleam_ms.scene_builders.observable_surface import RigVisibility, observable_voxels
 from gleam_ms.scene_builders.surfaces import SceneSurfaces, box_minmax
 
@@ -193,15 +194,6 @@ class MapFrame:
         return slice(i0, max(i0, i1)), slice(j0, max(j0, j1))
 
 
-def _shift(m: np.ndarray, dx: int, dy: int, fill=False) -> np.ndarray:
-    """out[i, j] = m[i - dx, j - dy], ``fill`` outside."""
-    out = np.full_like(m, fill)
-    nx, ny = m.shape
-    out[max(dx, 0) : nx + min(dx, 0), max(dy, 0) : ny + min(dy, 0)] = m[max(-dx, 0) : nx + min(-dx, 0),
-                                                                        max(-dy, 0) : ny + min(-dy, 0)]
-    return out
-
-
 _N4 = ((1, 0), (-1, 0), (0, 1), (0, -1))
 _N8 = _N4 + ((1, 1), (1, -1), (-1, 1), (-1, -1))
 
@@ -209,14 +201,14 @@ _N8 = _N4 + ((1, 1), (1, -1), (-1, 1), (-1, -1))
 def _any_neighbour(mask: np.ndarray, offsets) -> np.ndarray:
     out = np.zeros_like(mask)
     for (dx, dy) in offsets:
-        out |= _shift(mask, dx, dy)
+        out |= shift_grid(mask, dx, dy)
     return out
 
 
 def _all_neighbours(mask: np.ndarray, offsets) -> np.ndarray:
     out = np.ones_like(mask)
     for (dx, dy) in offsets:
-        out &= _shift(mask, dx, dy)
+        out &= shift_grid(mask, dx, dy)
     return out
 
 
