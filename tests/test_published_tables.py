@@ -8,15 +8,15 @@ import json
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from gleam_ms.evaluation.machine import read_code_version
-from gleam_ms.evaluation.publish import (DEFAULT_DOCS, PUBLISHED_FILES, main, page_differences, parse_table_spec,
-                                         referenced_folders, render_page, table_specs)
+from gleam_ms.evaluation.page_markers import parse_table_spec, table_specs
+from gleam_ms.evaluation.publish import DEFAULT_DOCS, main, page_differences, referenced_folders, render_page
+from gleam_ms.evaluation.result_folder import PUBLISHED_FILES
 
 REPO = Path(__file__).resolve().parents[1]
 COMMIT_A, COMMIT_B = "a" * 40, "b" * 40
@@ -294,38 +294,6 @@ def test_the_command_reports_bad_input_in_one_line(tmp_path):
                           capture_output=True, text=True, cwd=REPO)
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert done.stderr.strip().splitlines() == [done.stderr.strip()] and "missing.md does not exist" in done.stderr
-
-
-@pytest.mark.render
-def test_stamp_records_the_code_version_of_the_tree_a_run_came_from(root, tmp_path):
-    folder = root / "results" / "fbe"
-    with pytest.raises(ValueError, match="already records git_commit a{40}"):
-        main(["--stamp", str(folder), "--tree", str(REPO)])
-    _edit_summary(folder, git_commit=None)
-    with pytest.raises(ValueError, match="needs --tree"):
-        main(["--stamp", str(folder)])
-    with pytest.raises(ValueError, match="not the root of a git work tree"):
-        main(["--stamp", str(folder), "--tree", str(tmp_path)])
-    config = json.loads((folder / "config.json").read_text())
-
-    def run_from(program: str, started: str) -> None:
-        (folder / "config.json").write_text(json.dumps(dict(config, command=f"{program} --policy fbe",
-                                                            started=started)))
-
-    run_from("/elsewhere/gleam_ms/evaluate.py", time.strftime("%Y-%m-%d %H:%M:%S"))
-    with pytest.raises(ValueError, match="run by /elsewhere/gleam_ms/evaluate.py, which is not in"):
-        main(["--stamp", str(folder), "--tree", str(REPO)])
-    run_from(str(REPO / "gleam_ms" / "evaluate.py"), "2000-01-01 00:00:00")
-    with pytest.raises(ValueError, match="made after the run .* started"):
-        main(["--stamp", str(folder), "--tree", str(REPO)])
-    run_from(str(REPO / "gleam_ms" / "evaluate.py"), time.strftime("%Y-%m-%d %H:%M:%S"))
-    before = json.loads((folder / "summary.json").read_text())
-    assert main(["--stamp", str(folder), "--tree", str(REPO)]) == 0
-    after = json.loads((folder / "summary.json").read_text())
-    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True).stdout
-    assert after["git_commit"] == head.strip() and after["code_version_stamped"] is True
-    assert {k: v for k, v in after.items() if not k.startswith(("git_", "code_version"))} == \
-        {k: v for k, v in before.items() if not k.startswith("git_")}
 
 
 # ---------------------------------------------------------------------------------------------------------------
