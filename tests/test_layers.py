@@ -14,11 +14,11 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
-SIMULATOR_FREE = ("gleam_ms.core.config", "gleam_ms.core.constants", "gleam_ms.core.scene",
-                  "gleam_ms.core.atomic", "gleam_ms.ops.depth", "gleam_ms.ops.mapping", "gleam_ms.ops.mapping_depth",
-                  "gleam_ms.ops.padded_grid", "gleam_ms.ops.frontier", "gleam_ms.ops.egocentric",
-                  "gleam_ms.ops.planning", "gleam_ms.ops.navigation", "gleam_ms.ops.metrics",
-                  "gleam_ms.scene_builders.catalog", "gleam_ms.scene_builders.ground_truth",
+SIMULATOR_FREE = ("gleam_ms.core.config", "gleam_ms.core.presets", "gleam_ms.core.constants", "gleam_ms.core.scene",
+                  "gleam_ms.core.atomic", "gleam_ms.core.file_digest", "gleam_ms.ops.depth", "gleam_ms.ops.mapping",
+                  "gleam_ms.ops.mapping_depth", "gleam_ms.ops.padded_grid", "gleam_ms.ops.frontier",
+                  "gleam_ms.ops.egocentric", "gleam_ms.ops.planning", "gleam_ms.ops.navigation", "gleam_ms.ops.metrics",
+                  "gleam_ms.ops.drawing", "gleam_ms.scene_builders.catalog", "gleam_ms.scene_builders.ground_truth",
                   "gleam_ms.scene_builders.scene_tensors")
 
 
