@@ -47,7 +47,7 @@ PRESETS: dict[str, ProtocolPreset] = {
     "gleam-ms": ProtocolPreset("gleam-ms", dict(_GLEAM_MS_ENV), dict(_PAPER_TRAINING)),
     "paper": ProtocolPreset("paper", dict(
         _GLEAM_MS_ENV, coverage_target="surface", count_start_keyframe=True, goal_viability="terminate",
-        stagnation_keyframes=10,
+        stagnation_keyframes=10, pose_noise_model="observation",
     ), dict(_PAPER_TRAINING)),
     "reference": ProtocolPreset("reference", dict(
         _GLEAM_MS_ENV, coverage_protocol="reference", coverage_tolerance_m=0.0,

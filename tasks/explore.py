@@ -241,6 +241,13 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         gts = [self._scene(i).ground_truth for i in self.scene_idxs]
         self._env_ground_truths = gts
         self.surface_coverage = SurfaceCoverage3D(b, SurfaceCoverage3D.grid_shape_for(gts), device=device)
+        # Under the "observation" noise model the noisy inputs build the policy's maps and the true ones are scored:
+        # a second map and 3D grid keep the two apart (None otherwise: one map is both).
+        self.truth_map: Optional[OccupancyGrid] = None
+        self.reconstruction_3d: Optional[SurfaceCoverage3D] = None
+        if self.scores_true_sensor:
+            self.truth_map = OccupancyGrid(b, self.gt.shape, cell_size_m=cfg.map_cell_size_m, device=device)
+            self.reconstruction_3d = SurfaceCoverage3D(b, SurfaceCoverage3D.grid_shape_for(gts), device=device)
         self.pose_noise = PoseNoise(b, std_xy_m=cfg.pose_noise_std_m, mode=cfg.pose_noise_mode, device=device,
                                     model=cfg.pose_noise_model)
         self.episode = EpisodeState.allocate(b, self.gt.shape, cfg.pose_history_length, cfg.stagnation_keyframes,
@@ -280,9 +287,11 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             else:
                 xy, yaw = self._sample_starts(env_idx)
             self.episode.reset(env_idx, xy, wrap_angle(yaw))
-            self.map.reset(env_idx, self.gt.origin_xy[env_idx])
-            self.surface_coverage.reset_from_ground_truth(env_idx, [self._env_ground_truths[i] for i in env_idx.tolist()],
-                                                          target=self.cfg.coverage_3d_voxels)
+            env_gts = [self._env_ground_truths[i] for i in env_idx.tolist()]
+            for grid in self._occupancy_grids():
+                grid.reset(env_idx, self.gt.origin_xy[env_idx])
+            for surface in self._surface_grids():
+                surface.reset_from_ground_truth(env_idx, env_gts, target=self.cfg.coverage_3d_voxels)
             self.pose_noise.reset(env_idx)
             self._set_rig_pose(env_idx)
 
@@ -448,34 +457,73 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         # On GPU ManiSkill already expresses mounted-camera poses in each sub-scene's own frame.
         return depth_m, intrinsic, cam2world
 
-    def _integrate_keyframe(self) -> None:
-        """Render at the current poses and fuse the images into the maps of the dirty envs."""
-        dirty = self.episode.dirty.clone()
-        depth_m, intrinsic, cam2world = self._render_rays()
-        if self.cfg.depth_noise_std_m > 0:
-            depth_m = add_depth_noise(depth_m, self.cfg.depth_noise_std_m)
+    @property
+    def scores_true_sensor(self) -> bool:
+        """Whether coverage is scored from the true images at the true pose while the policy's maps are fused
+        from noisy ones (the "observation" noise model with some noise on)."""
+        cfg = self.cfg
+        return cfg.pose_noise_model == "observation" and (cfg.pose_noise_std_m > 0 or cfg.depth_noise_std_m > 0)
+
+    def _occupancy_grids(self) -> list[OccupancyGrid]:
+        return [self.map] if self.truth_map is None else [self.map, self.truth_map]
+
+    def _surface_grids(self) -> list[SurfaceCoverage3D]:
+        return [self.surface_coverage] if self.reconstruction_3d is None else [self.surface_coverage,
+                                                                               self.reconstruction_3d]
+
+    @property
+    def surface_reconstruction(self) -> SurfaceCoverage3D:
+        """The 3D voxels the mapper's inputs hit (its 3D reconstruction, what the 3D Chamfer distance measures):
+        :attr:`surface_coverage` itself unless the noisy inputs and the scored ones differ."""
+        return self.surface_coverage if self.reconstruction_3d is None else self.reconstruction_3d
+
+    def _corrupt_for_mapper(self, depth_m: torch.Tensor, cam2world: torch.Tensor,
+                            dirty: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The images as the mapper receives them: (depth_m, cam2world, sensor_xy), with depth noise and at the
+        believed pose; the inputs themselves (and the true sensor position) when the noise is off."""
+        cfg = self.cfg
+        if cfg.depth_noise_std_m > 0:
+            depth_m = add_depth_noise(depth_m, cfg.depth_noise_std_m, model=cfg.depth_noise_model)
         sensor_xy = self.agent_xy
-        if self.cfg.pose_noise_std_m > 0:
+        if cfg.pose_noise_std_m > 0:
             # The mapper fuses the images at the pose it believes, not the true one.
             self.pose_noise.step(dirty)
             cam2world = self.pose_noise.apply_to_cam2world(cam2world, self.agent_xy)
             sensor_xy, _ = self.pose_noise.apply_to_pose(self.agent_xy, self.agent_yaw)
             # A drifted belief can leave the map near its border; rays then start from the nearest
             # border cell (points beyond the grid are handled by the mapper).
-            cell = self.cfg.map_cell_size_m
+            cell = cfg.map_cell_size_m
             low = self.map.origin_xy + 0.5 * cell
             high = self.map.origin_xy + (torch.tensor(self.map.shape, device=self.device) - 0.5) * cell
             sensor_xy = torch.minimum(torch.maximum(sensor_xy, low), high)
-        self._keyframe_rays = (depth_m, intrinsic, cam2world)  # what the mapper fuses (keyframe_rays())
-        self.map.integrate_depth(depth_m, intrinsic, cam2world, sensor_xy, self.cfg.flight_height_m,
-                                 band_m=self.cfg.map_height_band_m, env_mask=dirty, far_m=self.cfg.camera_far_m)
+        return depth_m, cam2world, sensor_xy
+
+    def _fuse(self, grid: OccupancyGrid, surface: SurfaceCoverage3D, depth_m: torch.Tensor, intrinsic: torch.Tensor,
+              cam2world: torch.Tensor, sensor_xy: torch.Tensor, dirty: torch.Tensor) -> None:
+        """Fuse one keyframe's images into a 2D map and a 3D voxel grid."""
+        cfg = self.cfg
+        grid.integrate_depth(depth_m, intrinsic, cam2world, sensor_xy, cfg.flight_height_m,
+                             band_m=cfg.map_height_band_m, env_mask=dirty, far_m=cfg.camera_far_m)
         # 3D coverage needs world points, but only of every stride-th pixel.
-        points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=self.cfg.camera_far_m,
-                                        stride=self.cfg.coverage_3d_pixel_stride)
-        self.surface_coverage.update(points, valid, env_mask=dirty)
+        points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=cfg.camera_far_m,
+                                        stride=cfg.coverage_3d_pixel_stride)
+        surface.update(points, valid, env_mask=dirty)
+
+    def _integrate_keyframe(self) -> None:
+        """Render at the current poses and fuse the images into the maps of the dirty envs."""
+        dirty = self.episode.dirty.clone()
+        true_depth_m, intrinsic, true_cam2world = self._render_rays()
+        depth_m, cam2world, sensor_xy = self._corrupt_for_mapper(true_depth_m, true_cam2world, dirty)
+        self._keyframe_rays = (depth_m, intrinsic, cam2world)  # what the mapper fuses (keyframe_rays())
+        if self.truth_map is None:
+            self._fuse(self.map, self.surface_coverage, depth_m, intrinsic, cam2world, sensor_xy, dirty)
+        else:
+            self._fuse(self.map, self.reconstruction_3d, depth_m, intrinsic, cam2world, sensor_xy, dirty)
+            self._fuse(self.truth_map, self.surface_coverage, true_depth_m, intrinsic, true_cam2world,
+                       self.agent_xy, dirty)
         self._refresh_map_codes()  # the maps only change here and on reset: cache the codes
         # Tolerant matching: a wall face off the cell grid is often mapped into the neighbouring cell.
-        covered_now = near_cells(self._state == OCCUPIED, self.cfg.coverage_tolerance_cells) & self.gt.layout
+        covered_now = near_cells(self._scored_state == OCCUPIED, self.cfg.coverage_tolerance_cells) & self.gt.layout
         self.covered |= covered_now & dirty[:, None, None]
         previous = self.coverage.clone()
         coverage = layout_coverage(self.covered, self.gt.layout)
@@ -636,6 +684,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def _task_state_parts(self) -> state_io.TaskStateParts:
         return state_io.TaskStateParts(
             episode=self.episode, grid=self.map, surface=self.surface_coverage, pose_noise=self.pose_noise,
+            truth_grid=self.truth_map, reconstruction=self.reconstruction_3d,
             elapsed_steps=self._elapsed_steps, scene_idxs=self.scene_idxs,
             path_capacity=state_io.path_capacity(self.cfg.max_path_length_m, self.cfg.map_cell_size_m))
 
@@ -666,12 +715,14 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         return self._policy_state
 
     def observed_map_state(self) -> torch.Tensor:
-        """(B, H, W) uint8 codes of the map as the cameras built it, without the fence (what metrics score)."""
+        """(B, H, W) uint8 codes of the map as the mapper built it, without the fence (the reconstruction that
+        the Chamfer distance measures; coverage scores the same map unless :attr:`scores_true_sensor`)."""
         return self._state
 
     def _refresh_map_codes(self) -> None:
         """Cache the map's codes (raw, and fenced for the policies); the maps change only at keyframes and resets."""
         self._state = self.map.state()
+        self._scored_state = self._state if self.truth_map is None else self.truth_map.state()
         self._policy_state = self._state
         if self.cfg.fence_to_interior:
             out_of_bounds = ~self.gt.fence & (self._state != UNKNOWN)

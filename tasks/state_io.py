@@ -10,6 +10,8 @@ them into the ``state["task"]`` entry and back:
 - ``surface/hit_bits``: the 3D coverage's observed voxels, eight to a byte (the grid is ~2 MB of bools per
   env, and RecordEpisode stores a state per step); its targets come with the scene;
 - ``pose_noise/offset_xy``, ``pose_noise/offset_yaw``: the current pose error;
+- ``truth_map``, ``reconstruction`` (only under the "observation" noise model with noise on): the map of the
+  true images that coverage scores, and the 3D voxels of the noisy ones;
 - ``elapsed_steps``: ManiSkill's step counter (the time limit and the end-of-episode bonus read it);
 - ``scene_idxs``: which scene each env holds; a state restores only into the same scenes.
 
@@ -58,6 +60,11 @@ class TaskStateParts:
     """The scene of each env."""
     path_capacity: int
     """Width ``episode/last_path`` is padded to."""
+    truth_grid: Optional[OccupancyGrid] = None
+    """The map of the true images that coverage scores, where it is kept apart from ``grid`` (noise model
+    "observation"); None otherwise."""
+    reconstruction: Optional[SurfaceCoverage3D] = None
+    """The 3D voxels of the noisy images, where kept apart from ``surface``; None otherwise."""
 
 
 def path_capacity(max_path_length_m: float, cell_size_m: float) -> int:
@@ -70,14 +77,33 @@ def capture(parts: TaskStateParts) -> dict[str, Any]:
     episode = {name: getattr(parts.episode, name).clone() for name in EpisodeState.field_names()}
     episode["last_path"] = _pad_paths(parts.episode.last_path, parts.episode.last_path_lengths, parts.path_capacity)
     device = parts.elapsed_steps.device
-    return dict(
+    state = dict(
         episode=episode,
-        map=dict(log_odds=parts.grid.log_odds.clone(), origin_xy=parts.grid.origin_xy.clone()),
+        map=_capture_grid(parts.grid),
         surface=dict(hit_bits=_pack_bits(parts.surface.hit)),
         pose_noise=dict(offset_xy=parts.pose_noise.offset_xy.clone(), offset_yaw=parts.pose_noise.offset_yaw.clone()),
         elapsed_steps=parts.elapsed_steps.clone(),
         scene_idxs=torch.tensor(parts.scene_idxs, dtype=torch.long, device=device),
     )
+    if parts.truth_grid is not None:
+        state["truth_map"] = _capture_grid(parts.truth_grid)
+    if parts.reconstruction is not None:
+        state["reconstruction"] = dict(hit_bits=_pack_bits(parts.reconstruction.hit))
+    return state
+
+
+def _capture_grid(grid: OccupancyGrid) -> dict[str, torch.Tensor]:
+    return dict(log_odds=grid.log_odds.clone(), origin_xy=grid.origin_xy.clone())
+
+
+def _restore_grid(grid: OccupancyGrid, saved: Mapping[str, Any], rows: torch.Tensor, name: str) -> None:
+    grid.log_odds[rows] = _rows(saved["log_odds"], grid.log_odds, len(rows), f"{name}/log_odds")
+    grid.origin_xy[rows] = _rows(saved["origin_xy"], grid.origin_xy, len(rows), f"{name}/origin_xy")
+
+
+def _restore_hits(surface: SurfaceCoverage3D, saved: Mapping[str, Any], rows: torch.Tensor, name: str) -> None:
+    hit_bits = _tensor(saved["hit_bits"], torch.uint8, rows.device)
+    surface.load_hits(rows, _unpack_bits(hit_bits, surface.grid_shape, f"{name}/hit_bits"))
 
 
 def restore(parts: TaskStateParts, state: Mapping[str, Any], env_idx: Optional[torch.Tensor] = None) -> None:
@@ -100,10 +126,15 @@ def restore(parts: TaskStateParts, state: Mapping[str, Any], env_idx: Optional[t
         buf[rows] = _rows(saved[name], buf, len(rows), f"episode/{name}")
         setattr(episode, name, buf)
     _restore_paths(episode, _tensor(saved["last_path"], torch.long, device), rows, parts.path_capacity)
-    parts.grid.log_odds[rows] = _rows(state["map"]["log_odds"], parts.grid.log_odds, len(rows), "map/log_odds")
-    parts.grid.origin_xy[rows] = _rows(state["map"]["origin_xy"], parts.grid.origin_xy, len(rows), "map/origin_xy")
-    hit_bits = _tensor(state["surface"]["hit_bits"], torch.uint8, device)
-    parts.surface.load_hits(rows, _unpack_bits(hit_bits, parts.surface.grid_shape))
+    _restore_grid(parts.grid, state["map"], rows, "map")
+    _restore_hits(parts.surface, state["surface"], rows, "surface")
+    for part, key, restore_part in ((parts.truth_grid, "truth_map", _restore_grid),
+                                    (parts.reconstruction, "reconstruction", _restore_hits)):
+        if (part is None) != (key not in state):
+            raise ValueError(f"state entry task/{key} is {'missing' if part is not None else 'present'}, and this "
+                             "env's noise settings need the opposite: restore into an env of the same config")
+        if part is not None:
+            restore_part(part, state[key], rows, key)
     noise = parts.pose_noise
     noise.offset_xy = noise.offset_xy.clone()  # _draw rebinds these; never write into a tensor a caller holds
     noise.offset_yaw = noise.offset_yaw.clone()
@@ -137,11 +168,11 @@ def _pack_bits(mask: torch.Tensor) -> torch.Tensor:
     return (flat * _BIT_WEIGHTS.to(flat.device)).sum(-1, dtype=torch.uint8)
 
 
-def _unpack_bits(bits: torch.Tensor, shape: tuple[int, ...]) -> torch.Tensor:
+def _unpack_bits(bits: torch.Tensor, shape: tuple[int, ...], name: str = "surface/hit_bits") -> torch.Tensor:
     """Inverse of :func:`_pack_bits`: (n, ceil(N / 8)) uint8 -> (n, *shape) bool."""
     cells = math.prod(shape)
     if bits.dim() != 2 or bits.shape[1] != (cells + 7) // 8:
-        raise ValueError(f"state entry task/surface/hit_bits has shape {tuple(bits.shape)}, this env needs "
+        raise ValueError(f"state entry task/{name} has shape {tuple(bits.shape)}, this env needs "
                          f"(n, {(cells + 7) // 8})")
     unpacked = (bits[..., None] & _BIT_WEIGHTS.to(bits.device)) != 0
     return unpacked.reshape(bits.shape[0], -1)[:, :cells].reshape(bits.shape[0], *shape)

@@ -136,13 +136,21 @@ class ExploreConfig:
 
     # --- sensor noise (evaluation of robustness) ---------------------------------------------
     depth_noise_std_m: float = 0.0
+    """Depth noise standard deviation in metres (not a variance; docs/evaluation.md, "Noise")."""
+    depth_noise_model: str = "gaussian"
+    """"gaussian": N(0, std^2) on every valid pixel, the paper's table. "range-relative": a stereo sensor's
+    error, growing with the square of the range; ``depth_noise_std_m`` is its std at 4 m (a RealSense D455,
+    "< 2 % at 4 m", is about 0.08)."""
     pose_noise_std_m: float = 0.0
+    """Pose noise standard deviation in metres per draw (not a variance)."""
     pose_noise_mode: str = "cumulative"
     """"cumulative" (the error is a random walk over the episode) or "per-step" (fresh each keyframe)."""
     pose_noise_model: str = "belief-drift"
-    """Where the pose error goes. "belief-drift": the mapper fuses the images at a believed pose that is
-    off by the error (the drone flies where it means to). "actuation": the drone arrives off its goal by the
-    error and knows where it is (maps use the true pose; the extra flight is collision-checked)."""
+    """Where the noise goes and what is scored. "observation" (the paper's): the mapper fuses noisy depth at
+    a believed pose that is off by the error, and everything the policy sees comes from that map, while
+    coverage scores what the true cameras saw from the true pose. "belief-drift": the same corrupted map,
+    and coverage is scored from it too. "actuation": the drone arrives off its goal by the error and knows
+    where it is (maps use the true pose; the extra flight is collision-checked)."""
 
     def __post_init__(self) -> None:
         self.validate()
@@ -172,7 +180,8 @@ class ExploreConfig:
             raise ValueError(f"coverage_tolerance_m must be >= 0 (0 = exact matching), got {self.coverage_tolerance_m}")
         if self.pose_noise_mode not in ("cumulative", "per-step"):
             raise ValueError(f"pose_noise_mode must be 'cumulative' or 'per-step', got {self.pose_noise_mode!r}")
-        choices = dict(pose_noise_model=("belief-drift", "actuation"), coverage_target=("layout", "surface"),
+        choices = dict(pose_noise_model=("observation", "belief-drift", "actuation"),
+                       depth_noise_model=("gaussian", "range-relative"), coverage_target=("layout", "surface"),
                        coverage_3d_voxels=("observable", "all"),
                        auc_definition=("budget", "reference"), trajectory_length_mode=("path", "straight"),
                        goal_viability=("stay", "terminate", "reference"))

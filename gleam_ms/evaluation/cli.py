@@ -50,9 +50,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pose noise standard deviation, metres (the paper's table labels its values sigma^2 yet gives "
                         "metres: see docs/evaluation.md)")
     p.add_argument("--pose-noise-mode", choices=("cumulative", "per-step"), default=d.pose_noise_mode)
-    p.add_argument("--pose-noise-model", choices=("belief-drift", "actuation"), default=None,
-                   help="belief-drift: the map is fused at a drifting believed pose; actuation: the drone arrives "
-                        "off its goal and knows where it is (default: the protocol's, belief-drift)")
+    p.add_argument("--pose-noise-model", choices=("observation", "belief-drift", "actuation"), default=None,
+                   help="observation: the policy's map is fused from noisy depth at a drifting believed pose and "
+                        "coverage scores what the true cameras saw; belief-drift: the same map, and coverage scored "
+                        "from it; actuation: the drone arrives off its goal and knows where it is (default: the "
+                        "protocol's: observation for paper, belief-drift otherwise)")
     p.add_argument("--depth-noise", type=float, default=0.0, help="depth noise standard deviation, metres")
     p.add_argument("--stagnation", action=argparse.BooleanOptionalAction, default=None,
                    help="end episodes after 10 keyframes with < 1 point of coverage gain (default: the protocol's: "

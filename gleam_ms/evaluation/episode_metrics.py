@@ -69,7 +69,7 @@ def episode_chamfer(env: Any, b: int) -> tuple[float, float]:
     """(2D, 3D) Chamfer distances of env ``b``'s current maps (metres).
 
     2D: GT layout cell centres -> centres of the cells the agent's map holds as occupied.
-    3D: GT surface points -> centres of the voxels the agent has observed.
+    3D: GT surface points -> centres of the voxels the agent's (possibly noisy) images hit.
     """
     from gleam_ms.core.constants import OCCUPIED
 
@@ -78,12 +78,8 @@ def episode_chamfer(env: Any, b: int) -> tuple[float, float]:
     layout = torch.nonzero(env.gt.layout[b]).float()
     occupied = torch.nonzero(env.observed_map_state()[b] == OCCUPIED).float()
     cd_2d = _chamfer(origin + (layout + 0.5) * cell, origin + (occupied + 0.5) * cell)
-    coverage3d = env.surface_coverage
-    try:
-        gt_points = coverage3d.surface_points(b)
-        seen = coverage3d.observed_voxel_centres(b)
-    except AttributeError:  # pragma: no cover - depends on the metrics module's API
-        return cd_2d, float("nan")
+    gt_points = env.surface_coverage.surface_points(b)
+    seen = env.surface_reconstruction.observed_voxel_centres(b)  # the noisy inputs' voxels under "observation"
     cd_3d = _chamfer(gt_points, seen)
     return cd_2d, cd_3d
 

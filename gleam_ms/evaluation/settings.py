@@ -42,9 +42,10 @@ class EvalSettings:
     """Standard deviation (m) of the Gaussian pose noise (ExploreConfig.pose_noise_std_m)."""
     pose_noise_mode: str = "cumulative"
     pose_noise_model: Optional[str] = None
-    """"belief-drift" or "actuation" (ExploreConfig.pose_noise_model); None: the protocol's."""
+    """"observation", "belief-drift" or "actuation" (ExploreConfig.pose_noise_model); None: the protocol's."""
     depth_noise: float = 0.0
-    """Standard deviation (m) of the Gaussian depth noise (ExploreConfig.depth_noise_std_m)."""
+    """Standard deviation (m) of the depth noise (ExploreConfig.depth_noise_std_m; its shape:
+    ``config={"depth_noise_model": ...}``)."""
     stagnation: Optional[bool] = None
     """End episodes that stagnate; None: as the protocol does (on for "paper")."""
     stagnation_keyframes: Optional[int] = None
@@ -97,8 +98,10 @@ class EvalSettings:
             raise ValueError("noise standard deviations must be >= 0")
         if self.pose_noise_mode not in ("cumulative", "per-step"):
             raise ValueError(f"pose_noise_mode must be 'cumulative' or 'per-step', got {self.pose_noise_mode!r}")
-        if self.pose_noise_model not in ("belief-drift", "actuation"):
-            raise ValueError(f"pose_noise_model must be 'belief-drift' or 'actuation', got {self.pose_noise_model!r}")
+        from gleam_ms.ops.depth import PoseNoise
+
+        if self.pose_noise_model not in PoseNoise.MODELS:
+            raise ValueError(f"pose_noise_model must be one of {list(PoseNoise.MODELS)}, got {self.pose_noise_model!r}")
         if self.device not in ("auto", "cpu", "gpu"):
             raise ValueError(f"device must be 'auto', 'cpu' or 'gpu', got {self.device!r}")
 

@@ -9,6 +9,7 @@ Outputs keep a fixed size with a validity mask, so the whole batch stays one ten
 Paper (Table "robustness"): Gaussian noise N(0, sigma^2), in metres, on depth and on pose, the pose
 noise either cumulative (drift) or fresh at every keyframe. The pose error has two models here
 (:class:`PoseNoise`): an error of the believed pose the mapper uses, or an error of where the drone arrives.
+The depth error is the table's plain Gaussian or one that grows with range (:func:`add_depth_noise`).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Optional, Union
 
 import torch
 
-__all__ = ["depth_to_points", "pixel_ray_terms", "add_depth_noise", "PoseNoise"]
+__all__ = ["depth_to_points", "pixel_ray_terms", "add_depth_noise", "PoseNoise", "RANGE_RELATIVE_REFERENCE_M"]
 
 # OpenCV camera axes (x right, y down, z forward) to OpenGL camera axes (x right, y up, z backward).
 _CV_TO_GL_SIGN = (1.0, -1.0, -1.0)
@@ -104,19 +105,28 @@ def depth_to_points(
     return world.view(3, batch, n).permute(1, 2, 0), valid.view(batch, n)
 
 
+RANGE_RELATIVE_REFERENCE_M = 4.0
+"""The range at which a ``"range-relative"`` depth noise has the standard deviation it is given (the
+RealSense D455 datasheet states its error at 4 m)."""
+
+
 def add_depth_noise(
     depth_m: torch.Tensor,
     std_m: Union[float, torch.Tensor],
     generator: Optional[torch.Generator] = None,
     min_depth_m: float = 1e-3,
+    model: str = "gaussian",
 ) -> torch.Tensor:
-    """Add Gaussian noise N(0, std_m^2) to the valid (> 0) pixels of a depth image.
+    """Add zero-mean Gaussian noise to the valid (> 0) pixels of a depth image.
 
     Args:
         depth_m: (B, ...) float depth in metres; pixels <= 0 (no return) are left unchanged.
         std_m: noise standard deviation in metres, a float or a (B,) tensor (one per env).
         generator: optional torch.Generator on ``depth_m``'s device, for reproducible noise.
         min_depth_m: noisy valid pixels are clamped to at least this, so they stay valid returns.
+        model: ``"gaussian"``: N(0, std_m^2) everywhere (the paper's table). ``"range-relative"``: the
+            standard deviation grows with the square of the depth, as a stereo camera's does, and is
+            ``std_m`` at :data:`RANGE_RELATIVE_REFERENCE_M`.
 
     Returns:
         Noisy depth, same shape and dtype as ``depth_m``.
@@ -132,6 +142,10 @@ def add_depth_noise(
         raise ValueError("std_m must be a float or a (B,) tensor")
     if bool((std < 0).any()):
         raise ValueError("std_m must be non-negative")
+    if model == "range-relative":
+        std = std * (depth_m / RANGE_RELATIVE_REFERENCE_M) ** 2
+    elif model != "gaussian":
+        raise ValueError(f"depth noise model must be 'gaussian' or 'range-relative', got {model!r}")
     noise = torch.randn(depth_m.shape, generator=generator, device=depth_m.device, dtype=depth_m.dtype)
     noisy = (depth_m + noise * std).clamp_min(min_depth_m)
     return torch.where(depth_m > 0, noisy, depth_m)
@@ -144,7 +158,8 @@ class PoseNoise:
     persists until :meth:`reset` (a random walk, as odometry drift).
     ``mode="per-step"``: every draw is a fresh, independent error (non-cumulative).
 
-    ``model="belief-drift"``: the error is in the pose the mapper believes. Per keyframe,
+    ``model="belief-drift"`` and ``model="observation"``: the error is in the pose the mapper believes (the
+    two differ in what the task scores, not here). Per keyframe,
     ``noise.step(env_mask)`` draws it, then ``noise.apply_to_pose(xy, yaw)`` (the believed pose) or
     ``noise.apply_to_cam2world(c2w, xy)`` (the cameras as the mapper believes them, so depth points land
     where the noisy pose puts them); :meth:`arrive` leaves goals alone.
@@ -154,7 +169,7 @@ class PoseNoise:
     """
 
     MODES = ("cumulative", "per-step")
-    MODELS = ("belief-drift", "actuation")
+    MODELS = ("observation", "belief-drift", "actuation")
 
     def __init__(
         self,
@@ -208,7 +223,7 @@ class PoseNoise:
         """A flight to ``goal_xy`` (B, 2) ends for the envs in ``env_mask`` ((B,) bool): where does it end?
 
         ``model="actuation"`` draws the error of those envs and returns ``goal_xy + offset_xy`` for them
-        (``goal_xy`` elsewhere); ``model="belief-drift"`` returns ``goal_xy`` (the drone flies true).
+        (``goal_xy`` elsewhere); the believed-pose models return ``goal_xy`` (the drone flies true).
         """
         if self.model != "actuation":
             return goal_xy
