@@ -571,6 +571,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             fail=fail,
             coverage=self.coverage.clone(),
             coverage_3d=self.coverage_3d.clone(),
+            coverage_2d=layout_coverage(self.covered, self.gt.layout),  # the layout's, whatever the target
             coverage_gain=self.coverage_gain.clone(),
             collision=self.collision.clone(),
             rejected_goal=rejected,

@@ -42,7 +42,7 @@ def _row(scene, group, episode, coverage, **kw):
     row = dict(policy="fbe", scene=scene, group=group, scene_index=0, episode=episode, episode_seed=1, start_x=0.0,
                start_y=0.0, start_yaw=0.0, coverage=coverage, coverage_3d=coverage / 2, auc=coverage * 0.8,
                chamfer=1.0, chamfer_3d=float("nan"), keyframes=50, trajectory_length=20.0, collisions=0,
-               rejected_goals=1, success=False, end_reason="budget", wall_time_s=10.0, frontiers_left=0)
+               rejected_goals=1, success=False, end_reason="budget", wall_time_s=10.0, frontiers_left=0, coverage_2d=coverage)
     row.update(kw)
     return row
 

@@ -104,7 +104,8 @@ def final_metrics(env: Any, info: dict, i: int, curve: list[float], collisions: 
         reason = "success"
     else:
         reason = stall_reason("budget", frontiers_left, trajectory_lengths)
-    return dict(coverage=float(info["coverage"][i]), coverage_3d=float(info["coverage_3d"][i]), chamfer=cd_2d,
+    return dict(coverage=float(info["coverage"][i]), coverage_3d=float(info["coverage_3d"][i]),
+                coverage_2d=float(info["coverage_2d"][i]), chamfer=cd_2d,
                 chamfer_3d=cd_3d, keyframes=int(info["keyframes"][i]),
                 trajectory_length=float(info["trajectory_length"][i]), collisions=int(collisions),
                 rejected_goals=int(rejected), success=success, end_reason=reason, frontiers_left=frontiers_left,

@@ -152,7 +152,7 @@ class EpisodeRunner:
                    auc=episode_auc(r["curve"], settings.budget, self.base.cfg, r["end_reason"]),
                    **{k: r[k] for k in ("coverage", "coverage_3d", "chamfer", "chamfer_3d", "keyframes",
                                         "trajectory_length", "collisions", "rejected_goals", "success",
-                                        "end_reason", "frontiers_left")})
+                                        "end_reason", "frontiers_left", "coverage_2d")})
         held = np.full(settings.budget + 1, r["curve"][-1])
         held[: len(r["curve"])] = r["curve"][: settings.budget + 1]
         return EpisodeResult(row=row, curve=held)

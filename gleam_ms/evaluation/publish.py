@@ -34,6 +34,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
+from gleam_ms.evaluation.paper_tables import paper_main_table, paper_noise_table
 from gleam_ms.evaluation.machine import read_code_version
 from gleam_ms.evaluation.result_files import write_json_atomic, write_text_atomic, read_episodes
 from gleam_ms.evaluation.summary import summarize
@@ -224,10 +225,14 @@ TABLE_KINDS: dict[str, Callable[..., str]] = {
     "short": _column_table(_SHORT_COLUMNS, "policy"),
     "noise": _column_table(_NOISE_COLUMNS, "noise"),
     "endings": _endings_table,
+    "paper": paper_main_table,
+    "paper_noise": paper_noise_table,
 }
 """Marker kind -> table: ``main`` (the paper's main table, per scene group), ``details`` (episodes, 3D metrics,
 keyframes, trajectory, collisions, success, wall time), ``short`` (the README's one-line-per-method table),
-``noise`` (the noise-robustness table), ``endings`` (end reasons, rejected goals, episodes without a move)."""
+``noise`` (the noise-robustness table), ``endings`` (end reasons, rejected goals, episodes without a move),
+``paper`` / ``paper_noise`` (ours beside the paper's main / noise table, with paired standard errors:
+:mod:`gleam_ms.evaluation.paper_tables`)."""
 
 
 def _row(cells: Sequence[str]) -> str:

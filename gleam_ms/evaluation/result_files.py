@@ -17,7 +17,7 @@ from gleam_ms.core.atomic import atomic_path
 EPISODE_FIELDS = (
     "policy", "scene", "group", "scene_index", "episode", "episode_seed", "start_x", "start_y", "start_yaw",
     "coverage", "coverage_3d", "auc", "chamfer", "chamfer_3d", "keyframes", "trajectory_length", "collisions",
-    "rejected_goals", "success", "end_reason", "wall_time_s", "frontiers_left",
+    "rejected_goals", "success", "end_reason", "wall_time_s", "frontiers_left", "coverage_2d",
 )
 """Columns of ``episodes.csv``, in order (documented in docs/evaluation.md; append new ones at the end)."""
 
@@ -42,7 +42,7 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-_OPTIONAL_FIELDS = ("end_reason", "frontiers_left")
+_OPTIONAL_FIELDS = ("end_reason", "frontiers_left", "coverage_2d")
 
 
 def _parse_row(row: dict) -> Optional[dict]:
@@ -52,6 +52,8 @@ def _parse_row(row: dict) -> Optional[dict]:
     out: dict[str, Any] = dict(row)
     # Files written before a column existed lack it: empty, not an incomplete row.
     out["frontiers_left"] = int(float(row["frontiers_left"])) if row.get("frontiers_left") not in (None, "") else ""
+    # The layout's coverage under every target (``coverage`` is the target's); NaN in files that predate it.
+    out["coverage_2d"] = float(row["coverage_2d"]) if row.get("coverage_2d") not in (None, "") else float("nan")
     try:
         for key in ("scene_index", "episode", "episode_seed", "keyframes", "collisions", "rejected_goals"):
             out[key] = int(float(row[key]))

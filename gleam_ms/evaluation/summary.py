@@ -6,7 +6,7 @@ from typing import Sequence
 
 import numpy as np
 
-SUMMARY_METRICS = ("coverage", "coverage_3d", "auc", "chamfer", "chamfer_3d", "keyframes", "trajectory_length",
+SUMMARY_METRICS = ("coverage", "coverage_2d", "coverage_3d", "auc", "chamfer", "chamfer_3d", "keyframes", "trajectory_length",
                    "collisions", "rejected_goals", "success", "wall_time_s")
 """Per-episode numbers averaged in ``summary.json``."""
 
@@ -27,7 +27,7 @@ def summarize(rows: Sequence[dict]) -> dict:
     of the mean and ``n`` says how many values counted.
     """
     def block(subset: Sequence[dict]) -> dict:
-        return {m: _stats([float(r[m]) for r in subset]) for m in SUMMARY_METRICS}
+        return {m: _stats([float(r.get(m, float("nan"))) for r in subset]) for m in SUMMARY_METRICS}
 
     groups: dict[str, list[dict]] = {}
     for r in rows:
