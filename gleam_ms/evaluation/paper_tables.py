@@ -14,6 +14,7 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from gleam_ms.evaluation.paper_numbers import PAPER_MAIN, paper_method, paper_noise_row
+from gleam_ms.evaluation.summary import layout_coverage_mean
 
 __all__ = ["paired_difference", "paper_main_table", "paper_noise_table", "WITHIN_NOISE_SE"]
 
@@ -100,7 +101,7 @@ def paper_main_table(rows: Rows, head: str = "") -> str:
                 paper_gap = paper.coverage - PAPER_MAIN[above_method].coverage
         lines.append(_row([
             label, str(folder.summary["num_episodes"]), _pct(_mean(folder, "coverage_3d")),
-            _pct(_mean(folder, "coverage_2d")), _pct(_mean(folder, "auc")),
+            _pct(layout_coverage_mean(folder.summary)), _pct(_mean(folder, "auc")),
             f"{_mean(folder, 'chamfer_3d'):.2f} m", f"{_mean(folder, 'keyframes'):.1f}",
             _pct(_mean(folder, "success"), 0),
             _pct(paper.coverage) if paper else "-", _pct(paper.auc) if paper else "-",
@@ -152,7 +153,7 @@ def paper_noise_table(rows: Rows, head: str = "") -> str:
         paper = paper_noise_row(pose, per_step, depth)
         lines.append(_row([
             label, f"{pose:g}{'*' if per_step and pose > 0 else ''}", f"{depth:g}", model if noisy else "-",
-            str(folder.summary["num_episodes"]), _pct(_mean(folder, "coverage_3d")), _pct(_mean(folder, "coverage_2d")),
+            str(folder.summary["num_episodes"]), _pct(_mean(folder, "coverage_3d")), _pct(layout_coverage_mean(folder.summary)),
             f"{_mean(folder, 'chamfer_3d'):.2f} m", f"{_mean(folder, 'keyframes'):.1f}",
             f"{_mean(folder, 'trajectory_length'):.1f}", str(collisions), loss, collision_part, rest,
             _pct(paper.coverage) if paper else "-",

@@ -37,7 +37,7 @@ from typing import Callable, Optional, Sequence
 from gleam_ms.evaluation.paper_tables import paper_main_table, paper_noise_table
 from gleam_ms.evaluation.machine import read_code_version
 from gleam_ms.evaluation.result_files import write_json_atomic, write_text_atomic, read_episodes
-from gleam_ms.evaluation.summary import summarize
+from gleam_ms.evaluation.summary import layout_coverage_mean, summarize
 from gleam_ms.evaluation.tables import details_table, main_table
 
 PUBLISHED_FILES = ("summary.json", "episodes.csv", "config.json", "starts.json")
@@ -172,16 +172,19 @@ class _Column:
     def cell(self, folder: ResultFolder) -> str:
         if self.metric == "episodes":
             return str(folder.summary["num_episodes"])
+        if self.metric == "coverage_2d":
+            return self.fmt(layout_coverage_mean(folder.summary))
         return self.fmt(folder.summary["overall"][self.metric]["mean"])
 
 
+
 _SHORT_COLUMNS = (
-    _Column("coverage", "coverage", _fmt_pct(1)), _Column("AUC", "auc", _fmt_pct(1)),
-    _Column("Chamfer (2D)", "chamfer", _fmt_num(2, " m")), _Column("3D coverage", "coverage_3d", _fmt_pct(1)),
+    _Column("2D coverage", "coverage_2d", _fmt_pct(1)), _Column("3D coverage", "coverage_3d", _fmt_pct(1)),
+    _Column("AUC (of the target)", "auc", _fmt_pct(1)), _Column("Chamfer (2D)", "chamfer", _fmt_num(2, " m")),
     _Column("keyframes", "keyframes", _fmt_num(1)), _Column("collisions / ep.", "collisions", _fmt_num(2)),
     _Column("success", "success", _fmt_pct(1)))
 _NOISE_COLUMNS = (
-    _Column("episodes", "episodes", str), _Column("Cov.", "coverage", _fmt_pct(1)),
+    _Column("episodes", "episodes", str), _Column("Cov. 2D", "coverage_2d", _fmt_pct(1)),
     _Column("AUC", "auc", _fmt_pct(1)), _Column("CD", "chamfer", _fmt_num(2, "m")),
     _Column("Cov. 3D", "coverage_3d", _fmt_pct(1)), _Column("collisions / ep.", "collisions", _fmt_num(2)),
     _Column("success", "success", _fmt_pct(0)))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -39,3 +40,13 @@ def summarize(rows: Sequence[dict]) -> dict:
         "groups": {g: block(v) for g, v in groups.items()},
         "scenes_per_group": {g: len({r["scene"] for r in v}) for g, v in groups.items()},
     }
+
+
+def layout_coverage_mean(summary: dict) -> float:
+    """The mean 2D (layout) coverage of a run: its ``coverage_2d``, or, in runs that predate that column, its
+    ``coverage`` where the target was the layout (NaN otherwise)."""
+    value = summary["overall"].get("coverage_2d", {}).get("mean", float("nan"))
+    if math.isfinite(value):
+        return value
+    target = summary.get("resolved_config", {}).get("coverage_target", "layout")
+    return summary["overall"]["coverage"]["mean"] if target == "layout" else float("nan")
