@@ -19,7 +19,8 @@ DIR = Path(__file__).resolve().parent
 """The folder holding the files (inside the installed package, or ``checkpoints/`` of a checkout)."""
 
 SHIPPED = {
-    "gleam": "gleam_ppo_cell_diverse_cpu.zip",
+    "gleam": "gleam_ppo_cell_paper3d_cpu.zip",
+    "gleam_2d": "gleam_ppo_cell_diverse_cpu.zip",
     "gleam_cell": "gleam_ppo_cell_cpu.zip",
     "ans": "ans_cpu.pt",
     "occant": "occant_cpu.pt",
