@@ -67,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--stochastic", action="store_true",
                    help="trained policies sample actions from their distribution (default: the mean action)")
+    p.add_argument("--goal-mask", action="store_true",
+                   help="a GLEAM (SB3 goal_cell) policy chooses only among goals it can reach safely "
+                        "(gleam_ms.policies.goal_mask)")
     p.add_argument("--fail-fast", action="store_true",
                    help="stop at the first episode that raises (default: report it, leave it out, go on)")
     p.add_argument("--compare", nargs="+", metavar="DIR", default=None,
@@ -119,7 +122,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             protocol_preset=args.protocol, pose_noise_model=args.pose_noise_model,
                             control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
                             config=parse_overrides(args.set), progress=not args.no_progress,
-                            skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic,
+                            skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic, goal_mask=args.goal_mask,
                             workers=args.workers, ray_address=args.ray_address)
     summary = evaluate(settings)
     print((Path(settings.out) / "table.md").read_text())

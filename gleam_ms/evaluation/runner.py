@@ -185,7 +185,8 @@ def _run_here(settings: EvalSettings, sources: list, starts: StartPoses, starts_
             return
         if policy is None:
             policy = load_policy(settings.policy, env.unwrapped, seed=settings.seed,
-                                 deterministic=not settings.stochastic)
+                                 deterministic=not settings.stochastic,
+                                 goal_mask=settings.goal_mask)
         runner = EpisodeRunner(settings, env, policy, pool, starts, starts_path)
         n_envs = env.unwrapped.num_envs
         while queue:

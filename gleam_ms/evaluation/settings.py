@@ -9,10 +9,12 @@ from typing import Optional
 import torch
 
 PROTOCOL_KEYS = ("policy", "scenes", "budget", "seed", "pose_noise", "pose_noise_mode", "depth_noise", "stagnation",
-                 "stagnation_keyframes", "control_mode", "config", "stochastic", "protocol_preset", "pose_noise_model")
+                 "stagnation_keyframes", "control_mode", "config", "stochastic", "protocol_preset", "pose_noise_model",
+                 "goal_mask")
 """Settings that define the results; ``resume`` refuses a folder written with different ones (the number of
 scenes and episodes per scene may grow: the extra episodes are simply added)."""
-PROTOCOL_ADDED_LATER = {"stochastic": False, "protocol_preset": "gleam-ms", "pose_noise_model": "belief-drift"}
+PROTOCOL_ADDED_LATER = {"stochastic": False, "protocol_preset": "gleam-ms", "pose_noise_model": "belief-drift",
+                        "goal_mask": False}
 """Keys that older result folders lack, with the value they were evaluated with."""
 
 
@@ -61,6 +63,8 @@ class EvalSettings:
     progress: bool = True
     stochastic: bool = False
     """Trained (SB3) policies sample their actions instead of acting with the mean (no effect on baselines)."""
+    goal_mask: bool = False
+    """A GLEAM (SB3 goal_cell) policy chooses only among reachable, safe goals (gleam_ms.policies.goal_mask)."""
     skip_failed_episodes: bool = True
     """An episode whose env step raises is reported (stderr, ``summary.json["failed_episodes"]``) and left
     out instead of ending the run; ``--resume`` retries it. False: the exception propagates."""

@@ -45,7 +45,8 @@ class EvalWorker:
         self.failed_scenes: dict[str, str] = {}
         env, pool = make_env_skipping_broken(settings, sources, self.failed_scenes)
         self.names = {src.name: k for k, src in enumerate(pool)}
-        policy = load_policy(settings.policy, env.unwrapped, seed=settings.seed, deterministic=not settings.stochastic)
+        policy = load_policy(settings.policy, env.unwrapped, seed=settings.seed, deterministic=not settings.stochastic,
+                                 goal_mask=settings.goal_mask)
         self.runner = EpisodeRunner(settings, env, policy, pool, starts, starts_path=None)
 
     def ready(self) -> dict[str, str]:

@@ -85,7 +85,7 @@ def split_policy_name(name_or_path: str) -> tuple[str, Optional[str]]:
 
 
 def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, deterministic: bool = True,
-                **kwargs: Any) -> ExplorationPolicy:
+                goal_mask: bool = False, **kwargs: Any) -> ExplorationPolicy:
     """A policy by baseline name, or an SB3 checkpoint by path.
 
     Args:
@@ -95,19 +95,23 @@ def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, determi
             observation and action spaces.
         seed: seed of the policy's random draws.
         deterministic: trained models act greedily (the reference evaluation's ``deterministic=True``).
+        goal_mask: an SB3 ``goal_cell`` model chooses only among reachable, safe goals
+            (:mod:`gleam_ms.policies.goal_mask`); other policies refuse it.
         kwargs: baseline constructor options (e.g. ``std`` for random).
     """
     env = getattr(env, "unwrapped", env)
     key = str(name_or_path).lower()
+    learned, weights = split_policy_name(name_or_path)
+    if goal_mask and (key in BASELINES or learned in LEARNED_BASELINES):
+        raise ValueError(f"--goal-mask is for GLEAM (SB3 goal_cell) checkpoints, not {name_or_path!r}")
     if key in BASELINES:
         return BASELINES[key](seed=seed, **kwargs)
-    learned, weights = split_policy_name(name_or_path)
     if learned in LEARNED_BASELINES:
         return LEARNED_BASELINES[learned].load(weights, env, seed, deterministic)
     path = sb3_path(name_or_path)
     if path.endswith(".zip") or os.path.exists(path):
         from gleam_ms.policies.sb3_policy import load_sb3_policy
 
-        return load_sb3_policy(path, env, deterministic=deterministic, seed=seed)
+        return load_sb3_policy(path, env, deterministic=deterministic, seed=seed, goal_mask=goal_mask)
     raise ValueError(f"unknown policy {name_or_path!r}: use one of {policy_names()}, "
                      f"NAME:PATH for a learned baseline's weights, or the path of an SB3 .zip")

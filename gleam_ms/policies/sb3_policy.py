@@ -62,12 +62,16 @@ def _to_numpy(x: Any) -> np.ndarray:
 class SB3Policy(ExplorationPolicy):
     """Wraps a loaded SB3 model; ``act`` converts the observation and calls ``model.predict``."""
 
-    def __init__(self, model: Any, deterministic: bool = True, name: str = "sb3", seed: Optional[int] = None) -> None:
+    def __init__(self, model: Any, deterministic: bool = True, name: str = "sb3", seed: Optional[int] = None,
+                 goal_mask: bool = False) -> None:
         super().__init__(seed)
         self.model = model
         self.deterministic = deterministic
         self.name = name
         self.observation_space = model.observation_space
+        self.goal_mask = goal_mask
+        """In ``goal_cell``: choose only among the goals of :func:`gleam_ms.policies.goal_mask.reachable_goal_mask`
+        (the arg-max, or a sample, of the policy's distribution renormalised over them)."""
 
     def check_compatible(self, env: Any) -> None:
         """Raise ValueError unless the model's observation and action spaces fit ``env``'s."""
@@ -96,15 +100,33 @@ class SB3Policy(ExplorationPolicy):
         for key, space in self.observation_space.spaces.items():
             value = _to_numpy(flat[key])
             batch[key] = value.reshape((value.shape[0],) + tuple(space.shape)).astype(space.dtype, copy=False)
-        action, _ = self.model.predict(batch, deterministic=self.deterministic)
+        if self.goal_mask and env.control_mode == "goal_cell":
+            action = self._masked_goal_cells(batch, env)
+        else:
+            action, _ = self.model.predict(batch, deterministic=self.deterministic)
         action = torch.as_tensor(np.asarray(action), device=env.device)
         if env.control_mode == "goal_se2":
             return action.float().reshape(env.num_envs, -1)
         return action.long().reshape(env.num_envs)
 
 
+    def _masked_goal_cells(self, batch: dict, env: Any) -> np.ndarray:
+        from gleam_ms.policies.goal_mask import reachable_goal_mask
+
+        policy = self.model.policy
+        policy.set_training_mode(False)
+        obs, _ = policy.obs_to_tensor(batch)
+        with torch.no_grad():
+            logits = policy.get_distribution(obs).distribution.logits
+        mask = reachable_goal_mask(env).to(logits.device)
+        logits = logits.masked_fill(~mask, float("-inf"))
+        if self.deterministic:
+            return logits.argmax(-1).cpu().numpy()
+        return torch.distributions.Categorical(logits=logits).sample().cpu().numpy()
+
+
 def load_sb3_policy(path: str, env: Any, deterministic: bool = True, seed: Optional[int] = None,
-                    device: Optional[str] = None) -> SB3Policy:
+                    device: Optional[str] = None, goal_mask: bool = False) -> SB3Policy:
     """Load an SB3 PPO checkpoint (``.zip``) and check that it fits ``env``."""
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no checkpoint at {path!r} (expected an SB3 .zip saved by model.save)")
@@ -116,6 +138,9 @@ def load_sb3_policy(path: str, env: Any, deterministic: bool = True, seed: Optio
         model = PPO.load(path, device=device)
     except Exception as error:  # corrupt file, other algorithm, missing custom classes
         raise ValueError(f"could not load {path!r} as a stable-baselines3 PPO model: {error}") from error
-    policy = SB3Policy(model, deterministic=deterministic, name=f"ppo:{os.path.basename(path)}", seed=seed)
+    if goal_mask and not isinstance(model.action_space, gym.spaces.Discrete):
+        raise ValueError(f"goal masking needs a goal_cell checkpoint; {path!r} acts in {model.action_space}")
+    policy = SB3Policy(model, deterministic=deterministic, name=f"ppo:{os.path.basename(path)}", seed=seed,
+                       goal_mask=goal_mask)
     policy.check_compatible(env)
     return policy

@@ -1,0 +1,48 @@
+"""Goal masking for goal-cell policies: every goal it allows is one the task's planner accepts, on a real
+render of the two-room scene; the masked policy only ever picks allowed cells."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from gleam_ms.ops.navigation import decode_goal_cell, plan_moves
+from gleam_ms.policies import load_policy
+from gleam_ms.policies.goal_mask import reachable_goal_mask
+
+from test_policies import START_A, make_test_env
+
+
+@pytest.mark.render
+def test_every_allowed_goal_is_accepted_by_the_planner_and_the_masked_policy_keeps_to_them():
+    env = make_test_env(control_mode="goal_cell", max_episode_steps=4)
+    try:
+        obs, _ = env.reset(seed=0, options={"start_pose": START_A})
+        base = env.unwrapped
+        mask = reachable_goal_mask(base)[0]
+        allowed = torch.nonzero(mask)[:, 0]
+        assert 0 < len(allowed) < mask.numel()
+        rng = np.random.default_rng(0)
+        picks = torch.as_tensor(rng.choice(allowed.numpy(), size=min(40, len(allowed)), replace=False))
+        goal_xy, _ = decode_goal_cell(picks, base.agent_xy.expand(len(picks), 2), base.agent_yaw.expand(len(picks)),
+                                      base.cfg.ego_map_size, base.cfg.ego_cell_size_m)
+        cfg = base.cfg
+        for xy in goal_xy:  # the task's own planner, one goal at a time
+            plan = plan_moves(base.map_state(), base.agent_cells(), base._cell_of(xy[None], clip=False),
+                              inflate_cells=base._planning_inflation_cells(),
+                              max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m,
+                              connectivity=cfg.path_connectivity, narrow_inflate_cells=base.narrow_inflation_cells())
+            assert bool(plan.accepted[0]), int(plan.reason[0])
+        policy = load_policy("gleam", base, seed=0, deterministic=False, goal_mask=True)
+        policy.reset(base)
+        for _ in range(3):
+            allowed_now = reachable_goal_mask(base)[0]
+            action = policy.act(obs, base)
+            assert bool(allowed_now[int(action[0])])
+            obs, _, _, _, info = env.step(action)
+            assert int(info["rejected_goal"][0]) == 0
+        with pytest.raises(ValueError, match="goal-mask"):
+            load_policy("fbe", base, goal_mask=True)
+    finally:
+        env.close()
