@@ -58,8 +58,9 @@ class ExploreConfig:
     # --- maps --------------------------------------------------------------------------------
     map_cell_size_m: float = 0.1
     """Cell size of the global probabilistic map."""
-    map_height_band_m: float = 0.25
-    """Depth points within +-band of the flight height are obstacle hits (see gleam_ms.ops.mapping)."""
+    map_height_band_m: float = 0.1
+    """Depth points within +-band of the flight height are obstacle hits (see gleam_ms.ops.mapping); the drone's
+    own band (``height_band_m``), so a ray that passes over an obstacle the drone would hit cannot clear it."""
     ego_map_size: int = 128
     ego_cell_size_m: float = 0.1
     frontier_variant: str = "yamauchi"
