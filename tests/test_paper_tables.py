@@ -11,7 +11,7 @@ from types import SimpleNamespace
 import pytest
 
 from gleam_ms.evaluation.paper_numbers import PAPER_MAIN, paper_method, paper_noise_row
-from gleam_ms.evaluation.paper_tables import paired_difference, paper_main_table, paper_noise_table
+from gleam_ms.evaluation.paper_tables import paired_difference, paired_table, paper_main_table, paper_noise_table
 from gleam_ms.evaluation.summary import layout_coverage_mean, summarize
 
 
@@ -72,3 +72,11 @@ def test_layout_coverage_of_runs_from_before_the_column():
     assert math.isnan(layout_coverage_mean(old_3d))
     new = {"overall": {"coverage": {"mean": 0.7}, "coverage_2d": {"mean": 0.9}}}
     assert layout_coverage_mean(new) == 0.9
+
+
+def test_paired_table_gaps_are_against_the_first_row():
+    fbe = _folder([0.8, 0.9, 0.7, 0.85])
+    other = _folder([0.9, 0.95, 0.75, 0.85], ends=["success", "collision", "stagnation", "unviable_goal"])
+    row = paired_table([("FBE", fbe), ("GLEAM", other)]).splitlines()[3].split(" | ")
+    mean, se, _ = paired_difference(other, fbe, "coverage_3d")
+    assert row[4] == f"{100 * mean:+.1f} ± {100 * se:.1f}" and row[7].rstrip(" |") == "1 / 1 / 1 / 1"

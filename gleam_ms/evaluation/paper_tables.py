@@ -16,7 +16,7 @@ import numpy as np
 from gleam_ms.evaluation.paper_numbers import PAPER_MAIN, paper_method, paper_noise_row
 from gleam_ms.evaluation.summary import layout_coverage_mean
 
-__all__ = ["paired_difference", "paper_main_table", "paper_noise_table", "WITHIN_NOISE_SE"]
+__all__ = ["paired_difference", "paired_table", "paper_main_table", "paper_noise_table", "WITHIN_NOISE_SE"]
 
 WITHIN_NOISE_SE = 2.0
 """A paired gap below this many standard errors is "within noise"."""
@@ -119,12 +119,13 @@ def _noise_setting(folder: Any) -> tuple[float, bool, float, str]:
 
 
 def _noiseless_partner(folder: Any, rows: Rows) -> Optional[Any]:
-    """The row of the same policy (and action sampling) without noise."""
+    """The row of the same policy (and action sampling and goal masking) without noise."""
     s = folder.summary["settings"]
     for _, other in rows:
         o = other.summary["settings"]
         pose, _, depth, _ = _noise_setting(other)
-        if pose == 0 and depth == 0 and o["policy"] == s["policy"] and o.get("stochastic") == s.get("stochastic"):
+        same_policy = all(o.get(k) == s.get(k) for k in ("policy", "stochastic", "goal_mask"))
+        if pose == 0 and depth == 0 and same_policy:
             return other
     return None
 
@@ -171,3 +172,26 @@ def _subset_loss(clean: Any, noisy: Any, predicate: Callable[[dict], bool]) -> t
 
     mean, se, _ = paired_difference(clean, noisy, "coverage_3d", subset=in_subset)
     return mean, se
+
+
+def paired_table(rows: Rows, head: str = "") -> str:
+    """Every row against the first (the reference, e.g. FBE): 3D and 2D coverage, the paired gaps to the reference
+    with their standard errors, whether each 3D gap is within noise, and how the episodes ended."""
+    header = [head or "policy", "episodes", "3D cov.", "2D cov.", "3D gap (paired ± SE)", "2D gap (paired ± SE)",
+              "3D gap within noise", "success / collision / stagnation / rejected-goal ends"]
+    lines = [_row(header), "|" + "---|" * len(header)]
+    reference = rows[0][1] if rows else None
+    for k, (label, folder) in enumerate(rows):
+        gap3 = gap2 = "-"
+        noise = "-"
+        if k > 0:
+            m3, se3, _ = paired_difference(folder, reference, "coverage_3d")
+            m2, se2, _ = paired_difference(folder, reference, "coverage_2d")
+            gap3, gap2 = _gap(m3, se3), _gap(m2, se2)
+            noise = "yes" if _within_noise(m3, se3) else "no"
+        ends = [sum(r.get("end_reason") == e for r in folder.episodes)
+                for e in ("success", "collision", "stagnation", "unviable_goal")]
+        lines.append(_row([label, str(folder.summary["num_episodes"]), _pct(_mean(folder, "coverage_3d")),
+                           _pct(layout_coverage_mean(folder.summary)), gap3, gap2, noise,
+                           " / ".join(str(n) for n in ends)]))
+    return "\n".join(lines) + "\n"

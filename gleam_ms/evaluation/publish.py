@@ -34,7 +34,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
-from gleam_ms.evaluation.paper_tables import paper_main_table, paper_noise_table
+from gleam_ms.evaluation.paper_tables import paired_table, paper_main_table, paper_noise_table
 from gleam_ms.evaluation.machine import read_code_version
 from gleam_ms.evaluation.result_files import write_json_atomic, write_text_atomic, read_episodes
 from gleam_ms.evaluation.summary import layout_coverage_mean, summarize
@@ -230,11 +230,13 @@ TABLE_KINDS: dict[str, Callable[..., str]] = {
     "endings": _endings_table,
     "paper": paper_main_table,
     "paper_noise": paper_noise_table,
+    "paired": paired_table,
 }
 """Marker kind -> table: ``main`` (the paper's main table, per scene group), ``details`` (episodes, 3D metrics,
 keyframes, trajectory, collisions, success, wall time), ``short`` (the README's one-line-per-method table),
 ``noise`` (the noise-robustness table), ``endings`` (end reasons, rejected goals, episodes without a move),
-``paper`` / ``paper_noise`` (ours beside the paper's main / noise table, with paired standard errors:
+``paper`` / ``paper_noise`` (ours beside the paper's main / noise table), ``paired`` (every row against the
+first), all with paired standard errors (
 :mod:`gleam_ms.evaluation.paper_tables`)."""
 
 
