@@ -340,27 +340,36 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def _step_action(self, action):
         action = self._validate_action(action)
         cfg = self.cfg
+        # The agent decodes and plans from the pose it believes, on its own map (the true pose without noise,
+        # or under models that keep the belief out of planning).
+        plan_xy, plan_yaw = self.believed_xy, self.believed_yaw
         if self._control_mode_name == "goal_se2":
-            goal_xy, goal_yaw = decode_goal_se2(action, self.agent_xy, self.agent_yaw, cfg.translation_range_m,
+            goal_xy, goal_yaw = decode_goal_se2(action, plan_xy, plan_yaw, cfg.translation_range_m,
                                                 cfg.rotation_range_rad)
         else:
-            goal_xy, goal_yaw = decode_goal_cell(action, self.agent_xy, self.agent_yaw, cfg.ego_map_size,
-                                                 cfg.ego_cell_size_m)
-        self.goal_xy = goal_xy
+            goal_xy, goal_yaw = decode_goal_cell(action, plan_xy, plan_yaw, cfg.ego_map_size, cfg.ego_cell_size_m)
         state = self.map_state()
-        start_cell = self._cell_of(self.agent_xy)
+        start_cell = self._cell_of(plan_xy)
         plan = plan_moves(state, start_cell, self._cell_of(goal_xy, clip=False),
                           inflate_cells=self._planning_inflation_cells(),
                           max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m,
                           connectivity=cfg.path_connectivity, narrow_inflate_cells=self.narrow_inflation_cells())
-        hit_at = first_collision(plan.paths, plan.lengths, self.gt.collision)
+        flown_paths = plan.paths
+        if self.plans_in_belief:
+            # The drone flies the planned displacement from where it truly is.
+            shift = self.agent_xy - plan_xy
+            goal_xy, goal_yaw = goal_xy + shift, goal_yaw + (self.agent_yaw - plan_yaw)
+            flown_paths = self._shift_cells(plan.paths, shift)
+        self.goal_xy = goal_xy
+        hit_at = first_collision(flown_paths, plan.lengths, self.gt.collision)
         collided = plan.accepted & (hit_at >= 0)
         moved = plan.accepted & ~collided
 
         # A colliding flight ends at the last safe cell before the obstacle.
         env = torch.arange(self.num_envs, device=self.device)
         safe_idx = (hit_at - 1).clamp(min=0)
-        crash_cell = plan.paths[env, safe_idx.clamp(max=max(plan.paths.shape[1] - 1, 0))] if plan.paths.shape[1] else start_cell
+        crash_cell = flown_paths[env, safe_idx.clamp(max=max(flown_paths.shape[1] - 1, 0))] if flown_paths.shape[1] \
+            else self._cell_of(self.agent_xy)
         crash_xy = self.gt.origin_xy + (crash_cell.float() + 0.5) * cfg.map_cell_size_m
         new_xy = torch.where(moved[:, None], goal_xy, torch.where(collided[:, None], crash_xy, self.agent_xy))
         new_yaw = torch.where(moved, goal_yaw, self.agent_yaw)
@@ -385,6 +394,13 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.episode.dirty[:] = True
         self._after_control_step()
         return action
+
+    def _shift_cells(self, paths: torch.Tensor, shift_xy: torch.Tensor) -> torch.Tensor:
+        """(B, L, 2) map cells moved by ``shift_xy`` (B, 2) metres (cell centres shifted, then floored); -1 padding kept."""
+        cell = self.cfg.map_cell_size_m
+        centres = self.gt.origin_xy[:, None] + (paths.float() + 0.5) * cell + shift_xy[:, None]
+        shifted = torch.floor((centres - self.gt.origin_xy[:, None]) / cell).long()
+        return torch.where(paths >= 0, shifted, paths)
 
     def _actuation_arrival(self, goal_xy: torch.Tensor, moved: torch.Tensor
                            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -622,10 +638,10 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
 
         Computed once per keyframe and pose (the observation and the rendered frame share it).
         """
-        key = (self._state, self.agent_xy, self.agent_yaw)
+        key = (self._state, self.agent_xy, self.agent_yaw, self.pose_noise.offset_xy)
         if self._ego_cache is None or any(a is not b for a, b in zip(self._ego_cache[0], key)):
-            ego = egocentric_map(self.map_state(), self.gt.origin_xy, self.cfg.map_cell_size_m, self.agent_xy,
-                                 self.agent_yaw, size=self.cfg.ego_map_size, ego_cell_size_m=self.cfg.ego_cell_size_m,
+            ego = egocentric_map(self.map_state(), self.gt.origin_xy, self.cfg.map_cell_size_m, self.believed_xy,
+                                 self.believed_yaw, size=self.cfg.ego_map_size, ego_cell_size_m=self.cfg.ego_cell_size_m,
                                  frontier_variant=self.cfg.frontier_variant)
             self._ego_cache = (key, ego)
         return self._ego_cache[1]
@@ -732,7 +748,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def planner_traversable(self, narrow: bool = False) -> torch.Tensor:
         """(B, H, W) bool: the cells the planner may route through (what policies should plan on); with
         ``narrow``, those of its second search at the drone radius alone (the first's when that is off)."""
-        return planner_cells_of(self.map_state(), self.agent_cells(), self.cfg, narrow)
+        return planner_cells_of(self.map_state(), self.believed_cells(), self.cfg, narrow)
 
     def observe_from(self, xy: torch.Tensor, yaw: torch.Tensor) -> None:
         """Privileged: put every env's rig at world ``xy`` (B, 2) / ``yaw`` (B,) and fuse one keyframe there.
@@ -764,5 +780,31 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         return list(self._env_ground_truths)
 
     def agent_cells(self) -> torch.Tensor:
-        """(B, 2) long global-map cells of the agents."""
+        """(B, 2) long global-map cells of the agents (their true poses)."""
         return self._cell_of(self.agent_xy)
+
+    @property
+    def plans_in_belief(self) -> bool:
+        """Whether the agent acts from a believed pose that differs from its true one: the "observation" noise
+        model with pose noise on. Its map was fused at believed poses, so it decodes goals, plans and crops its
+        egocentric map there, and the drone flies the planned displacement from its true pose."""
+        return self.cfg.pose_noise_model == "observation" and self.cfg.pose_noise_std_m > 0
+
+    @property
+    def believed_xy(self) -> torch.Tensor:
+        """(B, 2) where the agents believe they are: what policies plan from (:attr:`agent_xy` unless
+        :attr:`plans_in_belief`)."""
+        if not self.plans_in_belief:
+            return self.agent_xy
+        return self.pose_noise.apply_to_pose(self.agent_xy, self.agent_yaw)[0]
+
+    @property
+    def believed_yaw(self) -> torch.Tensor:
+        """(B,) the headings the agents believe (:attr:`agent_yaw` unless :attr:`plans_in_belief`)."""
+        if not self.plans_in_belief:
+            return self.agent_yaw
+        return self.pose_noise.apply_to_pose(self.agent_xy, self.agent_yaw)[1]
+
+    def believed_cells(self) -> torch.Tensor:
+        """(B, 2) long global-map cells of :attr:`believed_xy`, the cells policies plan from."""
+        return self._cell_of(self.believed_xy)

@@ -224,7 +224,11 @@ def test_anm_goals_are_valid_for_the_task(env):
         if bool(terminated[0]) or bool(truncated[0]):
             break
     assert coverage[-1] > coverage[0] + 0.2, coverage  # it explores: room B gets mapped
-    assert (base.agent_xy[0, 0] > 4.0) or coverage[-1] > 0.95
+    gt = base.scene_ground_truths()[0]
+    layout = np.argwhere(gt.layout)
+    in_b = layout[gt.cell_centre(layout)[:, 0] > 5.2]  # room B's walls, seen through the door or from inside
+    seen_b = base.covered[0].cpu().numpy()[in_b[:, 0], in_b[:, 1]].mean()
+    assert (base.agent_xy[0, 0] > 4.0) or seen_b > 0.5, seen_b
 
 
 # ---------------------------------------------------------------------------------------------------------------

@@ -112,3 +112,35 @@ def test_depth_noise_has_the_given_spread_on_a_rendered_wall(model):
         assert abs(float(residual.mean())) < 4.0 * sigma / np.sqrt(n)
     finally:
         env.close()
+
+
+@pytest.mark.render
+def test_observation_model_plans_from_the_believed_pose_and_flies_from_the_true_one():
+    from gleam_ms.ops.egocentric import egocentric_map  # the task's crop
+
+    env = make_env("paper", 5, pose_noise_model="observation", pose_noise_std_m=0.3)
+    try:
+        torch.manual_seed(0)
+        env.reset(seed=0, options={"start_pose": START_A})
+        base = env.unwrapped
+        assert base.plans_in_belief
+        base.pose_noise.std_xy_m = 0.0
+        base.pose_noise.offset_xy[:] = torch.tensor([0.3, -0.2])  # cumulative with zero increments: it stays
+        start = base.agent_xy[0].clone()
+        assert torch.allclose(base.believed_xy[0], start + torch.tensor([0.3, -0.2]))
+        _, _, terminated, _, info = env.step(torch.tensor([[0.2, 0.0, 0.0]]))  # 1.28 m forward (+x)
+        assert not bool(info["collision"][0]) and int(info["rejected_goal"][0]) == 0
+        # the drone flew the planned displacement from its true pose ...
+        assert torch.allclose(base.agent_xy[0], start + torch.tensor([1.28, 0.0]), atol=1e-5)
+        # ... planned from the believed cell on its map ...
+        believed_start = torch.floor((start + torch.tensor([0.3, -0.2]) - base.gt.origin_xy[0]) / base.cfg.map_cell_size_m)
+        assert base.last_path[0, 0].tolist() == believed_start.long().tolist()
+        # ... and sees its map around the pose it believes
+        cfg = base.cfg
+        expected = egocentric_map(base.map_state(), base.gt.origin_xy, cfg.map_cell_size_m, base.believed_xy,
+                                  base.believed_yaw, size=cfg.ego_map_size, ego_cell_size_m=cfg.ego_cell_size_m,
+                                  frontier_variant=cfg.frontier_variant)
+        assert torch.equal(base.ego_map(), expected)
+        assert not torch.equal(base.believed_xy, base.agent_xy)
+    finally:
+        env.close()

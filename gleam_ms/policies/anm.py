@@ -235,7 +235,7 @@ class ANMPolicy(ExplorationPolicy):
         self._blacklist_done_targets(env)
         frontiers = frontier_targets(env, inflation_cells(env, self.settings.goal.extra_clearance_m) + 1)
         safe, distance = safe_reachable_cells(env, self.settings.goal.extra_clearance_m, targets=frontiers)
-        start = env.agent_cells()
+        start = env.believed_cells()
         target, has_goal = self.choose_targets(env, distance)
         candidates, valid = self._path_waypoints(env, safe, distance, start, target)
         waypoint, found, _ = first_safe_goal(env, candidates, valid & has_goal[:, None], safe)
@@ -245,7 +245,7 @@ class ANMPolicy(ExplorationPolicy):
         moving = has_goal & found
         self.target_cell = torch.where(moving[:, None], target, torch.full_like(target, -1))
         goal_xy = env.gt.origin_xy + (waypoint.float() + 0.5) * env.cfg.map_cell_size_m
-        goal_xy = torch.where(moving[:, None], goal_xy, env.agent_xy)  # nothing worth seeing: stay
+        goal_xy = torch.where(moving[:, None], goal_xy, env.believed_xy)  # nothing worth seeing: stay
         return world_goal_to_action(env, goal_xy)
 
     def update_fields(self, env: Any) -> None:
@@ -290,7 +290,7 @@ class ANMPolicy(ExplorationPolicy):
         dist_m = distance * cell
         ok = lattice & torch.isfinite(dist_m) & (dist_m <= cfg.max_path_length_m - cell) & \
             (dist_m >= g.min_goal_distance_m) & ~self.blacklist
-        target, has = env.agent_cells().clone(), torch.zeros(b, dtype=torch.bool, device=distance.device)
+        target, has = env.believed_cells().clone(), torch.zeros(b, dtype=torch.bool, device=distance.device)
         self.last_gain = torch.zeros(b, device=distance.device)
         for i in range(b):
             mean, variance = self.uncertainty_grid(env, i)
@@ -313,7 +313,7 @@ class ANMPolicy(ExplorationPolicy):
     def _blacklist_done_targets(self, env: Any) -> None:
         """Blacklist last step's target where the task rejected the goal or the agent has reached it."""
         had = self.target_cell[:, 0] >= 0
-        near = (env.agent_cells() - self.target_cell).float().norm(dim=1) * env.cfg.map_cell_size_m
+        near = (env.believed_cells() - self.target_cell).float().norm(dim=1) * env.cfg.map_cell_size_m
         done = had & ((env.rejected_goal != 0) | (near <= self.settings.goal.min_goal_distance_m))
         if bool(done.any()):
             self._blacklist_around(self.target_cell, done, env.cfg.map_cell_size_m)
@@ -336,8 +336,8 @@ class ANMPolicy(ExplorationPolicy):
             return start[:, None], torch.zeros(b, 1, dtype=torch.bool, device=safe.device)
         env_ix = torch.arange(b, device=safe.device)
         valid = (torch.arange(steps, device=safe.device)[None] < lengths[:, None]) & (paths[..., 0] >= 0)
-        delta = env.gt.origin_xy[:, None] + (paths.float() + 0.5) * cfg.map_cell_size_m - env.agent_xy[:, None]
-        c, s = torch.cos(env.agent_yaw)[:, None], torch.sin(env.agent_yaw)[:, None]
+        delta = env.gt.origin_xy[:, None] + (paths.float() + 0.5) * cfg.map_cell_size_m - env.believed_xy[:, None]
+        c, s = torch.cos(env.believed_yaw)[:, None], torch.sin(env.believed_yaw)[:, None]
         forward, left = c * delta[..., 0] + s * delta[..., 1], -s * delta[..., 0] + c * delta[..., 1]
         h, w = safe.shape[1:]
         along = distance[env_ix[:, None], paths[..., 0].clamp(0, h - 1), paths[..., 1].clamp(0, w - 1)]

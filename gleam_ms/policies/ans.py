@@ -185,7 +185,7 @@ class ANSPolicy(ExplorationPolicy):
     def act(self, obs: Any, env: Any) -> torch.Tensor:
         visited = self.trace.update(env)
         state = self.map_source(env)
-        x = global_map_observation(state, env.agent_cells(), visited, self.size)
+        x = global_map_observation(state, env.believed_cells(), visited, self.size)
         cells, _ = self.model.predict(x.cpu().numpy(), deterministic=self.deterministic)
         grid = global_grid(tuple(state.shape[-2:]), self.size)
         return global_goal_action(env, torch.as_tensor(np.asarray(cells), device=state.device).reshape(-1), grid)

@@ -15,7 +15,8 @@ A policy drives all ``B`` sub-environments of one (batched) ``GLEAM-Explore-v0``
             break
 
 ``env`` is always the *unwrapped* :class:`~gleam_ms.tasks.explore.GleamExploreEnv`. Heuristic baselines
-read its public state (``map_state()``, ``agent_xy``, ``agent_yaw``, ``gt.origin_xy``, ``cfg``,
+read its public state (``map_state()``, ``believed_xy``, ``believed_yaw``, ``believed_cells()``: the pose the agent
+believes, the true one unless pose noise under the "observation" model moves it; ``gt.origin_xy``, ``cfg``,
 ``rejected_goal``); learned policies read only ``obs``. Actions come back as torch tensors on
 ``env.device`` and are valid for ``env.control_mode``.
 """
@@ -92,7 +93,7 @@ def world_goal_to_action(env: Any, goal_xy: torch.Tensor, turn_rad: Optional[tor
     """Encode world-frame goals as actions of ``env.control_mode`` (the inverse of the env's decoding).
 
     Args:
-        env: the unwrapped GleamExploreEnv (reads ``agent_xy``, ``agent_yaw``, ``cfg``, ``control_mode``).
+        env: the unwrapped GleamExploreEnv (reads ``believed_xy``, ``believed_yaw``, ``cfg``, ``control_mode``).
         goal_xy: (B, 2) world goals, metres.
         turn_rad: (B,) heading change at the goal (``goal_se2`` only; zero when None).
 
@@ -102,8 +103,8 @@ def world_goal_to_action(env: Any, goal_xy: torch.Tensor, turn_rad: Optional[tor
         the ego map; the heading is kept by that control mode).
     """
     cfg = env.cfg
-    agent_xy = env.agent_xy.to(goal_xy.device)
-    yaw = env.agent_yaw.to(goal_xy.device)
+    agent_xy = env.believed_xy.to(goal_xy.device)  # actions are relative to the pose the agent believes
+    yaw = env.believed_yaw.to(goal_xy.device)
     delta = goal_xy.float() - agent_xy
     c, s = torch.cos(yaw), torch.sin(yaw)
     forward = c * delta[:, 0] + s * delta[:, 1]
@@ -139,7 +140,7 @@ def own_traversable(env: Any, extra_clearance_m: float = 0.0, unknown_is_obstacl
     radius = inflation_cells(env, extra_clearance_m)
     blocked = inflate_obstacles(hazard, radius) if radius > 0 else hazard
     traversable = (state == FREE) & ~blocked
-    cells = env.agent_cells()
+    cells = env.believed_cells()
     traversable[torch.arange(state.shape[0], device=state.device), cells[:, 0], cells[:, 1]] = True
     return traversable
 
@@ -165,7 +166,7 @@ def safe_reachable_cells(env: Any, extra_clearance_m: float, fall_back_to_planne
     """
     from gleam_ms.ops.planning import geodesic_distance
 
-    start = env.agent_cells()
+    start = env.believed_cells()
     connectivity = env.cfg.path_connectivity
     safe = own_traversable(env, extra_clearance_m, unknown_is_obstacle=True)
     distance = geodesic_distance(safe, start, connectivity=connectivity)
@@ -230,7 +231,7 @@ def planner_cells(env: Any, narrow: bool = False) -> torch.Tensor:
     second search; the first's when that is off), for any host of the policy interface."""
     from gleam_ms.ops.navigation import planner_cells_of
 
-    return planner_cells_of(env.map_state(), env.agent_cells(), env.cfg, narrow)
+    return planner_cells_of(env.map_state(), env.believed_cells(), env.cfg, narrow)
 
 
 def inflation_cells(env: Any, extra_clearance_m: float = 0.0) -> int:
@@ -253,7 +254,7 @@ def task_paths(env: Any):
 
     cfg = env.cfg
     state = env.map_state()
-    start = env.agent_cells()
+    start = env.believed_cells()
     max_cells = cfg.max_path_length_m / cfg.map_cell_size_m
     tiers = [(planner_inflation_cells(env), False)]
     narrow = narrow_inflation_cells(env)
@@ -305,7 +306,7 @@ def first_safe_goal(env: Any, candidates: torch.Tensor, valid: torch.Tensor,
         (B, 2) long chosen cell (the agent's cell where none qualifies), (B,) bool found and (B,) long index
         of the chosen candidate (-1 where none).
     """
-    start = env.agent_cells()
+    start = env.believed_cells()
     b, h, w = safe.shape
     device = safe.device
     env_ix = torch.arange(b, device=device)

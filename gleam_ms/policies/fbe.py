@@ -125,7 +125,7 @@ class FrontierPolicy(ExplorationPolicy):
             self._blacklist_around(self.target_cell, rejected, cell_m, self.blacklist, self._approach_radius)
             self._blacklist_around(self.target_cell, rejected, cell_m, self.close_blacklist, self._approach_radius)
 
-        start = env.agent_cells()
+        start = env.believed_cells()
         frontier = frontier_mask(state, self.frontier_variant)
         clusters = frontier_clusters(frontier, connectivity=8, min_size=self.min_cluster_cells)
         in_cluster = clusters.labels > 0
@@ -186,7 +186,7 @@ class FrontierPolicy(ExplorationPolicy):
         self.waypoint_cell = torch.where(moving[:, None], waypoint, start)
 
         goal_xy = env.gt.origin_xy + (waypoint.float() + 0.5) * cell_m
-        goal_xy = torch.where(moving[:, None], goal_xy, env.agent_xy)  # nothing to do: stay exactly
+        goal_xy = torch.where(moving[:, None], goal_xy, env.believed_xy)  # nothing to do: stay exactly
         return world_goal_to_action(env, goal_xy)
 
     def _frontier_cost(self, env: Any, frontier: torch.Tensor, start: torch.Tensor, distance: torch.Tensor,
@@ -258,8 +258,8 @@ class FrontierPolicy(ExplorationPolicy):
             return start[:, None], torch.zeros(b, 1, dtype=torch.bool, device=paths.device)
         valid = (torch.arange(steps, device=paths.device)[None] < lengths[:, None]) & (paths[..., 0] >= 0)
         centre = env.gt.origin_xy[:, None] + (paths.float() + 0.5) * cfg.map_cell_size_m  # (B, L, 2)
-        delta = centre - env.agent_xy[:, None]
-        c, s = torch.cos(env.agent_yaw)[:, None], torch.sin(env.agent_yaw)[:, None]
+        delta = centre - env.believed_xy[:, None]
+        c, s = torch.cos(env.believed_yaw)[:, None], torch.sin(env.believed_yaw)[:, None]
         forward = c * delta[..., 0] + s * delta[..., 1]
         left = -s * delta[..., 0] + c * delta[..., 1]
         along = distance[env_ix[:, None], paths[..., 0].clamp(0, h - 1), paths[..., 1].clamp(0, w - 1)]

@@ -29,8 +29,8 @@ def ego_goal_cells(env: Any) -> torch.Tensor:
     cfg = env.cfg
     b, n = env.num_envs, cfg.ego_map_size ** 2
     actions = torch.arange(n, device=env.device).repeat(b)
-    xy = env.agent_xy.repeat_interleave(n, 0)
-    yaw = env.agent_yaw.repeat_interleave(n, 0)
+    xy = env.believed_xy.repeat_interleave(n, 0)
+    yaw = env.believed_yaw.repeat_interleave(n, 0)
     goal_xy, _ = decode_goal_cell(actions, xy, yaw, cfg.ego_map_size, cfg.ego_cell_size_m)
     cells = torch.floor((goal_xy - env.gt.origin_xy.repeat_interleave(n, 0)) / cfg.map_cell_size_m).long()
     return cells.reshape(b, n, 2)

@@ -229,9 +229,9 @@ class UPENPolicy(ExplorationPolicy):
         limit -= cfg.map_cell_size_m
         steps = torch.arange(self.crop_size, device=env.device).float()
         origin = env.gt.origin_xy + (top_left.float() + 0.5) * cfg.map_cell_size_m  # centre of crop cell (0, 0)
-        dx = origin[:, 0, None, None] + steps[None, :, None] * cfg.map_cell_size_m - env.agent_xy[:, 0, None, None]
-        dy = origin[:, 1, None, None] + steps[None, None, :] * cfg.map_cell_size_m - env.agent_xy[:, 1, None, None]
-        c, s = torch.cos(env.agent_yaw)[:, None, None], torch.sin(env.agent_yaw)[:, None, None]
+        dx = origin[:, 0, None, None] + steps[None, :, None] * cfg.map_cell_size_m - env.believed_xy[:, 0, None, None]
+        dy = origin[:, 1, None, None] + steps[None, None, :] * cfg.map_cell_size_m - env.believed_xy[:, 1, None, None]
+        c, s = torch.cos(env.believed_yaw)[:, None, None], torch.sin(env.believed_yaw)[:, None, None]
         return ((c * dx + s * dy).abs() <= limit) & ((-s * dx + c * dy).abs() <= limit)
 
     def _random_goal(self, env: Any) -> torch.Tensor:
@@ -240,7 +240,7 @@ class UPENPolicy(ExplorationPolicy):
         top_left = crop_window(env, size)
         reachable = crop_grid(env.planner_traversable(), top_left, size, fill=False) & \
             self._in_action_range(env, top_left)
-        goal = env.agent_cells().clone()
+        goal = env.believed_cells().clone()
         for e in range(env.num_envs):
             cells = torch.nonzero(reachable[e]).cpu().numpy()
             if len(cells):

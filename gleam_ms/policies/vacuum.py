@@ -105,7 +105,7 @@ class VacuumPolicy(ExplorationPolicy):
         headings = heading_now[:, None] + turns[None]
         safe_map = own_traversable(env, self.extra_clearance_m, unknown_is_obstacle=True)
         reach = cfg.translation_range_m  # forward-only moves always fit in the action box
-        runs = straight_run_lengths(safe_map, env.gt.origin_xy, cfg.map_cell_size_m, env.agent_xy, headings, reach,
+        runs = straight_run_lengths(safe_map, env.gt.origin_xy, cfg.map_cell_size_m, env.believed_xy, headings, reach,
                                     step_m=cfg.map_cell_size_m / 2)
         safe = runs >= self.min_forward_m  # (B, K)
 
@@ -129,22 +129,22 @@ class VacuumPolicy(ExplorationPolicy):
         fractions = torch.tensor([1.0, 0.7, 0.45, 0.25], device=device)
         lengths = torch.cat([distance[:, None] * fractions[None],
                              torch.full((b, 1), cfg.map_cell_size_m, device=device).minimum(distance[:, None])], 1)
-        points = env.agent_xy[:, None] + lengths[..., None] * direction[:, None]
+        points = env.believed_xy[:, None] + lengths[..., None] * direction[:, None]
         cells = torch.floor((points - env.gt.origin_xy[:, None]) / cfg.map_cell_size_m).long()
         _, found, index = first_safe_goal(env, cells, (lengths > 0) & (distance[:, None] > 0), safe_map)
         flown = torch.where(found, lengths[env_ix, index.clamp(min=0)], torch.zeros_like(distance))
         self._force_turn = (distance > 0) & ~found  # no safe way ahead: pick a new direction next time
-        goal = env.agent_xy + flown[:, None] * direction
+        goal = env.believed_xy + flown[:, None] * direction
         self._pending_heading = heading
         return world_goal_to_action(env, goal, turn)
 
     def reset(self, env: Any, env_idx=None, seed: Optional[int] = None) -> None:
         super().reset(env, env_idx, seed)
         if self._heading is None or env_idx is None or self._heading.shape[0] != env.num_envs:
-            self._heading = env.agent_yaw.clone()
+            self._heading = env.believed_yaw.clone()
         else:
             idx = as_env_index(env_idx, env.num_envs, env.device)
-            self._heading[idx] = env.agent_yaw[idx]
+            self._heading[idx] = env.believed_yaw[idx]
         self._pending_heading = None
         self._force_turn = False
 
@@ -152,9 +152,9 @@ class VacuumPolicy(ExplorationPolicy):
         """The direction "straight ahead": the agent's heading, or, with ``goal_cell`` actions (which keep the
         heading), the direction of the last accepted move."""
         if env.control_mode == "goal_se2":
-            return env.agent_yaw
+            return env.believed_yaw
         if getattr(self, "_heading", None) is None or self._heading.shape[0] != env.num_envs:
-            self._heading = env.agent_yaw.clone()
+            self._heading = env.believed_yaw.clone()
         if self._pending_heading is not None:
             accepted = env.rejected_goal == 0
             self._heading = torch.where(accepted, self._pending_heading, self._heading)

@@ -20,12 +20,12 @@ def crop_window(env: Any, size: int) -> torch.Tensor:
     """(B, 2) long global cells of the crops' top-left corners (may be negative or past the map).
 
     Args:
-        env: the unwrapped GleamExploreEnv (reads ``agent_cells()``).
+        env: the unwrapped GleamExploreEnv (reads ``believed_cells()``).
         size: crop edge in cells.
     """
     if int(size) < 1:
         raise ValueError(f"crop size must be >= 1 cell, got {size}")
-    return env.agent_cells() - int(size) // 2
+    return env.believed_cells() - int(size) // 2
 
 
 def crop_grid(grid: torch.Tensor, top_left: torch.Tensor, size: int, fill: float = 0) -> torch.Tensor:
@@ -75,7 +75,7 @@ def local_map_input(env: Any, size: int = 64) -> torch.Tensor:
     """(B, 2, size, size) float network input: known-occupied and known-free cells of the agent's map.
 
     Args:
-        env: the unwrapped GleamExploreEnv (reads ``map_state()`` and ``agent_cells()``).
+        env: the unwrapped GleamExploreEnv (reads ``map_state()`` and ``believed_cells()``).
         size: crop edge in global-map cells (0.1 m each by default).
 
     Returns:

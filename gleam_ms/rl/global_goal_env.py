@@ -90,15 +90,15 @@ def path_waypoints(env: Any, goal: torch.Tensor, traversable: torch.Tensor, dist
     """
     cfg = env.cfg
     b, h, w = traversable.shape
-    start = env.agent_cells()
+    start = env.believed_cells()
     env_ix = torch.arange(b, device=goal.device)
     paths, lengths, _ = shortest_path(traversable, start, goal, connectivity=cfg.path_connectivity, distance=distance)
     if paths.shape[1] < 2:
         return start[:, None].expand(b, count, 2), torch.zeros(b, count, dtype=torch.bool, device=goal.device)
     on_path = (torch.arange(paths.shape[1], device=goal.device)[None] < lengths[:, None]) & (paths[..., 0] >= 0)
     cells = paths.clamp(min=0)
-    delta = env.gt.origin_xy[:, None] + (cells.float() + 0.5) * cfg.map_cell_size_m - env.agent_xy[:, None]
-    c, s = torch.cos(env.agent_yaw)[:, None], torch.sin(env.agent_yaw)[:, None]
+    delta = env.gt.origin_xy[:, None] + (cells.float() + 0.5) * cfg.map_cell_size_m - env.believed_xy[:, None]
+    c, s = torch.cos(env.believed_yaw)[:, None], torch.sin(env.believed_yaw)[:, None]
     forward, left = c * delta[..., 0] + s * delta[..., 1], -s * delta[..., 0] + c * delta[..., 1]
     along = distance[env_ix[:, None], cells[..., 0], cells[..., 1]]
     limit = cfg.translation_range_m - 0.5 * cfg.map_cell_size_m
@@ -194,7 +194,7 @@ class GlobalGoalEnv(gym.Wrapper):
         return float(known_area_m2(state, cell)[0])
 
     def _observation(self, base: Any, state: torch.Tensor) -> np.ndarray:
-        obs = global_map_observation(state, base.agent_cells(), self.trace.cells, self.size)
+        obs = global_map_observation(state, base.believed_cells(), self.trace.cells, self.size)
         return obs[0].cpu().numpy()
 
 

@@ -160,7 +160,7 @@ class VisitedTrace:
         return self.cells
 
     def _mark_agent(self, env: Any) -> None:
-        cells = env.agent_cells()
+        cells = env.believed_cells()
         self.cells[torch.arange(cells.shape[0], device=cells.device), cells[:, 0], cells[:, 1]] = True
 
 
