@@ -236,6 +236,13 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         gts = [self._scene(i).ground_truth for i in self.scene_idxs]
         self._env_ground_truths = gts
         self.surface_coverage = SurfaceCoverage3D(b, SurfaceCoverage3D.grid_shape_for(gts), device=device)
+        # Under the "observation" noise model the noisy inputs build the policy's maps and the true ones are scored:
+        # a second map and 3D grid keep the two apart (None otherwise: one map is both).
+        self.truth_map: Optional[OccupancyGrid] = None
+        self.reconstruction_3d: Optional[SurfaceCoverage3D] = None
+        if self.scores_true_sensor:
+            self.truth_map = OccupancyGrid(b, self.gt.shape, cell_size_m=cfg.map_cell_size_m, device=device)
+            self.reconstruction_3d = SurfaceCoverage3D(b, SurfaceCoverage3D.grid_shape_for(gts), device=device)
         self.pose_noise = PoseNoise(b, std_xy_m=cfg.pose_noise_std_m, mode=cfg.pose_noise_mode, device=device,
                                     model=cfg.pose_noise_model)
         self.episode = EpisodeState.allocate(b, self.gt.shape, cfg.pose_history_length, cfg.stagnation_keyframes,
@@ -275,9 +282,11 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             else:
                 xy, yaw = self._sample_starts(env_idx)
             self.episode.reset(env_idx, xy, wrap_angle(yaw))
-            self.map.reset(env_idx, self.gt.origin_xy[env_idx])
-            self.surface_coverage.reset_from_ground_truth(env_idx, [self._env_ground_truths[i] for i in env_idx.tolist()],
-                                                          target=self.cfg.coverage_3d_voxels)
+            env_gts = [self._env_ground_truths[i] for i in env_idx.tolist()]
+            for grid in self._occupancy_grids():
+                grid.reset(env_idx, self.gt.origin_xy[env_idx])
+            for surface in self._surface_grids():
+                surface.reset_from_ground_truth(env_idx, env_gts, target=self.cfg.coverage_3d_voxels)
             self.pose_noise.reset(env_idx)
             self._set_rig_pose(env_idx)
 
@@ -326,27 +335,36 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def _step_action(self, action):
         action = self._validate_action(action)
         cfg = self.cfg
+        # The agent decodes and plans from the pose it believes, on its own map (the true pose without noise,
+        # or under models that keep the belief out of planning).
+        plan_xy, plan_yaw = self.believed_xy, self.believed_yaw
         if self._control_mode_name == "goal_se2":
-            goal_xy, goal_yaw = decode_goal_se2(action, self.agent_xy, self.agent_yaw, cfg.translation_range_m,
+            goal_xy, goal_yaw = decode_goal_se2(action, plan_xy, plan_yaw, cfg.translation_range_m,
                                                 cfg.rotation_range_rad)
         else:
-            goal_xy, goal_yaw = decode_goal_cell(action, self.agent_xy, self.agent_yaw, cfg.ego_map_size,
-                                                 cfg.ego_cell_size_m)
-        self.goal_xy = goal_xy
+            goal_xy, goal_yaw = decode_goal_cell(action, plan_xy, plan_yaw, cfg.ego_map_size, cfg.ego_cell_size_m)
         state = self.map_state()
-        start_cell = self._cell_of(self.agent_xy)
+        start_cell = self._cell_of(plan_xy)
         plan = plan_moves(state, start_cell, self._cell_of(goal_xy, clip=False),
                           inflate_cells=self._planning_inflation_cells(),
                           max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m,
                           connectivity=cfg.path_connectivity, narrow_inflate_cells=self.narrow_inflation_cells())
-        hit_at = first_collision(plan.paths, plan.lengths, self.gt.collision)
+        flown_paths = plan.paths
+        if self.plans_in_belief:
+            # The drone flies the planned displacement from where it truly is.
+            shift = self.agent_xy - plan_xy
+            goal_xy, goal_yaw = goal_xy + shift, goal_yaw + (self.agent_yaw - plan_yaw)
+            flown_paths = self._shift_cells(plan.paths, shift)
+        self.goal_xy = goal_xy
+        hit_at = first_collision(flown_paths, plan.lengths, self.gt.collision)
         collided = plan.accepted & (hit_at >= 0)
         moved = plan.accepted & ~collided
 
         # A colliding flight ends at the last safe cell before the obstacle.
         env = torch.arange(self.num_envs, device=self.device)
         safe_idx = (hit_at - 1).clamp(min=0)
-        crash_cell = plan.paths[env, safe_idx.clamp(max=max(plan.paths.shape[1] - 1, 0))] if plan.paths.shape[1] else start_cell
+        crash_cell = flown_paths[env, safe_idx.clamp(max=max(flown_paths.shape[1] - 1, 0))] if flown_paths.shape[1] \
+            else self._cell_of(self.agent_xy)
         crash_xy = self.gt.origin_xy + (crash_cell.float() + 0.5) * cfg.map_cell_size_m
         new_xy = torch.where(moved[:, None], goal_xy, torch.where(collided[:, None], crash_xy, self.agent_xy))
         new_yaw = torch.where(moved, goal_yaw, self.agent_yaw)
@@ -371,6 +389,13 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.episode.dirty[:] = True
         self._after_control_step()
         return action
+
+    def _shift_cells(self, paths: torch.Tensor, shift_xy: torch.Tensor) -> torch.Tensor:
+        """(B, L, 2) map cells moved by ``shift_xy`` (B, 2) metres (cell centres shifted, then floored); -1 padding kept."""
+        cell = self.cfg.map_cell_size_m
+        centres = self.gt.origin_xy[:, None] + (paths.float() + 0.5) * cell + shift_xy[:, None]
+        shifted = torch.floor((centres - self.gt.origin_xy[:, None]) / cell).long()
+        return torch.where(paths >= 0, shifted, paths)
 
     def _actuation_arrival(self, goal_xy: torch.Tensor, moved: torch.Tensor
                            ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -443,34 +468,73 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         # On GPU ManiSkill already expresses mounted-camera poses in each sub-scene's own frame.
         return depth_m, intrinsic, cam2world
 
-    def _integrate_keyframe(self) -> None:
-        """Render at the current poses and fuse the images into the maps of the dirty envs."""
-        dirty = self.episode.dirty.clone()
-        depth_m, intrinsic, cam2world = self._render_rays()
-        if self.cfg.depth_noise_std_m > 0:
-            depth_m = add_depth_noise(depth_m, self.cfg.depth_noise_std_m)
+    @property
+    def scores_true_sensor(self) -> bool:
+        """Whether coverage is scored from the true images at the true pose while the policy's maps are fused
+        from noisy ones (the "observation" noise model with some noise on)."""
+        cfg = self.cfg
+        return cfg.pose_noise_model == "observation" and (cfg.pose_noise_std_m > 0 or cfg.depth_noise_std_m > 0)
+
+    def _occupancy_grids(self) -> list[OccupancyGrid]:
+        return [self.map] if self.truth_map is None else [self.map, self.truth_map]
+
+    def _surface_grids(self) -> list[SurfaceCoverage3D]:
+        return [self.surface_coverage] if self.reconstruction_3d is None else [self.surface_coverage,
+                                                                               self.reconstruction_3d]
+
+    @property
+    def surface_reconstruction(self) -> SurfaceCoverage3D:
+        """The 3D voxels the mapper's inputs hit (its 3D reconstruction, what the 3D Chamfer distance measures):
+        :attr:`surface_coverage` itself unless the noisy inputs and the scored ones differ."""
+        return self.surface_coverage if self.reconstruction_3d is None else self.reconstruction_3d
+
+    def _corrupt_for_mapper(self, depth_m: torch.Tensor, cam2world: torch.Tensor,
+                            dirty: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The images as the mapper receives them: (depth_m, cam2world, sensor_xy), with depth noise and at the
+        believed pose; the inputs themselves (and the true sensor position) when the noise is off."""
+        cfg = self.cfg
+        if cfg.depth_noise_std_m > 0:
+            depth_m = add_depth_noise(depth_m, cfg.depth_noise_std_m, model=cfg.depth_noise_model)
         sensor_xy = self.agent_xy
-        if self.cfg.pose_noise_std_m > 0:
+        if cfg.pose_noise_std_m > 0:
             # The mapper fuses the images at the pose it believes, not the true one.
             self.pose_noise.step(dirty)
             cam2world = self.pose_noise.apply_to_cam2world(cam2world, self.agent_xy)
             sensor_xy, _ = self.pose_noise.apply_to_pose(self.agent_xy, self.agent_yaw)
             # A drifted belief can leave the map near its border; rays then start from the nearest
             # border cell (points beyond the grid are handled by the mapper).
-            cell = self.cfg.map_cell_size_m
+            cell = cfg.map_cell_size_m
             low = self.map.origin_xy + 0.5 * cell
             high = self.map.origin_xy + (torch.tensor(self.map.shape, device=self.device) - 0.5) * cell
             sensor_xy = torch.minimum(torch.maximum(sensor_xy, low), high)
-        self._keyframe_rays = (depth_m, intrinsic, cam2world)  # what the mapper fuses (keyframe_rays())
-        self.map.integrate_depth(depth_m, intrinsic, cam2world, sensor_xy, self.cfg.flight_height_m,
-                                 band_m=self.cfg.map_height_band_m, env_mask=dirty, far_m=self.cfg.camera_far_m)
+        return depth_m, cam2world, sensor_xy
+
+    def _fuse(self, grid: OccupancyGrid, surface: SurfaceCoverage3D, depth_m: torch.Tensor, intrinsic: torch.Tensor,
+              cam2world: torch.Tensor, sensor_xy: torch.Tensor, dirty: torch.Tensor) -> None:
+        """Fuse one keyframe's images into a 2D map and a 3D voxel grid."""
+        cfg = self.cfg
+        grid.integrate_depth(depth_m, intrinsic, cam2world, sensor_xy, cfg.flight_height_m,
+                             band_m=cfg.map_height_band_m, env_mask=dirty, far_m=cfg.camera_far_m)
         # 3D coverage needs world points, but only of every stride-th pixel.
-        points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=self.cfg.camera_far_m,
-                                        stride=self.cfg.coverage_3d_pixel_stride)
-        self.surface_coverage.update(points, valid, env_mask=dirty)
+        points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=cfg.camera_far_m,
+                                        stride=cfg.coverage_3d_pixel_stride)
+        surface.update(points, valid, env_mask=dirty)
+
+    def _integrate_keyframe(self) -> None:
+        """Render at the current poses and fuse the images into the maps of the dirty envs."""
+        dirty = self.episode.dirty.clone()
+        true_depth_m, intrinsic, true_cam2world = self._render_rays()
+        depth_m, cam2world, sensor_xy = self._corrupt_for_mapper(true_depth_m, true_cam2world, dirty)
+        self._keyframe_rays = (depth_m, intrinsic, cam2world)  # what the mapper fuses (keyframe_rays())
+        if self.truth_map is None:
+            self._fuse(self.map, self.surface_coverage, depth_m, intrinsic, cam2world, sensor_xy, dirty)
+        else:
+            self._fuse(self.map, self.reconstruction_3d, depth_m, intrinsic, cam2world, sensor_xy, dirty)
+            self._fuse(self.truth_map, self.surface_coverage, true_depth_m, intrinsic, true_cam2world,
+                       self.agent_xy, dirty)
         self._refresh_map_codes()  # the maps only change here and on reset: cache the codes
         # Tolerant matching: a wall face off the cell grid is often mapped into the neighbouring cell.
-        covered_now = near_cells(self._state == OCCUPIED, self.cfg.coverage_tolerance_cells) & self.gt.layout
+        covered_now = near_cells(self._scored_state == OCCUPIED, self.cfg.coverage_tolerance_cells) & self.gt.layout
         self.covered |= covered_now & dirty[:, None, None]
         previous = self.coverage.clone()
         coverage = layout_coverage(self.covered, self.gt.layout)
@@ -518,6 +582,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             fail=fail,
             coverage=self.coverage.clone(),
             coverage_3d=self.coverage_3d.clone(),
+            coverage_2d=layout_coverage(self.covered, self.gt.layout),  # the layout's, whatever the target
             coverage_gain=self.coverage_gain.clone(),
             collision=self.collision.clone(),
             rejected_goal=rejected,
@@ -568,10 +633,10 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
 
         Computed once per keyframe and pose (the observation and the rendered frame share it).
         """
-        key = (self._state, self.agent_xy, self.agent_yaw)
+        key = (self._state, self.agent_xy, self.agent_yaw, self.pose_noise.offset_xy)
         if self._ego_cache is None or any(a is not b for a, b in zip(self._ego_cache[0], key)):
-            ego = egocentric_map(self.map_state(), self.gt.origin_xy, self.cfg.map_cell_size_m, self.agent_xy,
-                                 self.agent_yaw, size=self.cfg.ego_map_size, ego_cell_size_m=self.cfg.ego_cell_size_m,
+            ego = egocentric_map(self.map_state(), self.gt.origin_xy, self.cfg.map_cell_size_m, self.believed_xy,
+                                 self.believed_yaw, size=self.cfg.ego_map_size, ego_cell_size_m=self.cfg.ego_cell_size_m,
                                  frontier_variant=self.cfg.frontier_variant)
             self._ego_cache = (key, ego)
         return self._ego_cache[1]
@@ -631,6 +696,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def _task_state_parts(self) -> state_io.TaskStateParts:
         return state_io.TaskStateParts(
             episode=self.episode, grid=self.map, surface=self.surface_coverage, pose_noise=self.pose_noise,
+            truth_grid=self.truth_map, reconstruction=self.reconstruction_3d,
             elapsed_steps=self._elapsed_steps, scene_idxs=self.scene_idxs,
             path_capacity=state_io.path_capacity(self.cfg.max_path_length_m, self.cfg.map_cell_size_m))
 
@@ -661,12 +727,14 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         return self._policy_state
 
     def observed_map_state(self) -> torch.Tensor:
-        """(B, H, W) uint8 codes of the map as the cameras built it, without the fence (what metrics score)."""
+        """(B, H, W) uint8 codes of the map as the mapper built it, without the fence (the reconstruction that
+        the Chamfer distance measures; coverage scores the same map unless :attr:`scores_true_sensor`)."""
         return self._state
 
     def _refresh_map_codes(self) -> None:
         """Cache the map's codes (raw, and fenced for the policies); the maps change only at keyframes and resets."""
         self._state = self.map.state()
+        self._scored_state = self._state if self.truth_map is None else self.truth_map.state()
         self._policy_state = self._state
         if self.cfg.fence_to_interior:
             out_of_bounds = ~self.gt.fence & (self._state != UNKNOWN)
@@ -675,7 +743,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def planner_traversable(self, narrow: bool = False) -> torch.Tensor:
         """(B, H, W) bool: the cells the planner may route through (what policies should plan on); with
         ``narrow``, those of its second search at the drone radius alone (the first's when that is off)."""
-        return planner_cells_of(self.map_state(), self.agent_cells(), self.cfg, narrow)
+        return planner_cells_of(self.map_state(), self.believed_cells(), self.cfg, narrow)
 
     def observe_from(self, xy: torch.Tensor, yaw: torch.Tensor) -> None:
         """Privileged: put every env's rig at world ``xy`` (B, 2) / ``yaw`` (B,) and fuse one keyframe there.
@@ -707,5 +775,31 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         return list(self._env_ground_truths)
 
     def agent_cells(self) -> torch.Tensor:
-        """(B, 2) long global-map cells of the agents."""
+        """(B, 2) long global-map cells of the agents (their true poses)."""
         return self._cell_of(self.agent_xy)
+
+    @property
+    def plans_in_belief(self) -> bool:
+        """Whether the agent acts from a believed pose that differs from its true one: the "observation" noise
+        model with pose noise on. Its map was fused at believed poses, so it decodes goals, plans and crops its
+        egocentric map there, and the drone flies the planned displacement from its true pose."""
+        return self.cfg.pose_noise_model == "observation" and self.cfg.pose_noise_std_m > 0
+
+    @property
+    def believed_xy(self) -> torch.Tensor:
+        """(B, 2) where the agents believe they are: what policies plan from (:attr:`agent_xy` unless
+        :attr:`plans_in_belief`)."""
+        if not self.plans_in_belief:
+            return self.agent_xy
+        return self.pose_noise.apply_to_pose(self.agent_xy, self.agent_yaw)[0]
+
+    @property
+    def believed_yaw(self) -> torch.Tensor:
+        """(B,) the headings the agents believe (:attr:`agent_yaw` unless :attr:`plans_in_belief`)."""
+        if not self.plans_in_belief:
+            return self.agent_yaw
+        return self.pose_noise.apply_to_pose(self.agent_xy, self.agent_yaw)[1]
+
+    def believed_cells(self) -> torch.Tensor:
+        """(B, 2) long global-map cells of :attr:`believed_xy`, the cells policies plan from."""
+        return self._cell_of(self.believed_xy)

@@ -50,9 +50,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pose noise standard deviation, metres (the paper's table labels its values sigma^2 yet gives "
                         "metres: see docs/evaluation.md)")
     p.add_argument("--pose-noise-mode", choices=("cumulative", "per-step"), default=d.pose_noise_mode)
-    p.add_argument("--pose-noise-model", choices=("belief-drift", "actuation"), default=None,
-                   help="belief-drift: the map is fused at a drifting believed pose; actuation: the drone arrives "
-                        "off its goal and knows where it is (default: the protocol's, belief-drift)")
+    p.add_argument("--pose-noise-model", choices=("observation", "belief-drift", "actuation"), default=None,
+                   help="observation: the policy's map is fused from noisy depth at a drifting believed pose and "
+                        "coverage scores what the true cameras saw; belief-drift: the same map, and coverage scored "
+                        "from it; actuation: the drone arrives off its goal and knows where it is (default: the "
+                        "protocol's: observation for paper, belief-drift otherwise)")
     p.add_argument("--depth-noise", type=float, default=0.0, help="depth noise standard deviation, metres")
     p.add_argument("--stagnation", action=argparse.BooleanOptionalAction, default=None,
                    help="end episodes after 10 keyframes with < 1 point of coverage gain (default: the protocol's: "
@@ -65,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--stochastic", action="store_true",
                    help="trained policies sample actions from their distribution (default: the mean action)")
+    p.add_argument("--goal-mask", action="store_true",
+                   help="a GLEAM (SB3 goal_cell) policy chooses only among goals it can reach safely "
+                        "(gleam_ms.policies.goal_mask)")
     p.add_argument("--fail-fast", action="store_true",
                    help="stop at the first episode that raises (default: report it, leave it out, go on)")
     p.add_argument("--compare", nargs="+", metavar="DIR", default=None,
@@ -117,7 +122,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             protocol_preset=args.protocol, pose_noise_model=args.pose_noise_model,
                             control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
                             config=parse_overrides(args.set), progress=not args.no_progress,
-                            skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic,
+                            skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic, goal_mask=args.goal_mask,
                             workers=args.workers, ray_address=args.ray_address)
     summary = evaluate(settings)
     print((Path(settings.out) / "table.md").read_text())

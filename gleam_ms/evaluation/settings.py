@@ -11,10 +11,12 @@ import torch
 from gleam_ms.core.presets import DEFAULT_PROTOCOL
 
 PROTOCOL_KEYS = ("policy", "scenes", "budget", "seed", "pose_noise", "pose_noise_mode", "depth_noise", "stagnation",
-                 "stagnation_keyframes", "control_mode", "config", "stochastic", "protocol_preset", "pose_noise_model")
+                 "stagnation_keyframes", "control_mode", "config", "stochastic", "protocol_preset", "pose_noise_model",
+                 "goal_mask")
 """Settings that define the results; ``resume`` refuses a folder written with different ones (the number of
 scenes and episodes per scene may grow: the extra episodes are simply added)."""
-PROTOCOL_ADDED_LATER = {"stochastic": False, "protocol_preset": "gleam-ms", "pose_noise_model": "belief-drift"}
+PROTOCOL_ADDED_LATER = {"stochastic": False, "protocol_preset": "gleam-ms", "pose_noise_model": "belief-drift",
+                        "goal_mask": False}
 """Keys that older result folders lack, with the value they were evaluated with."""
 
 
@@ -44,9 +46,10 @@ class EvalSettings:
     """Standard deviation (m) of the Gaussian pose noise (ExploreConfig.pose_noise_std_m)."""
     pose_noise_mode: str = "cumulative"
     pose_noise_model: Optional[str] = None
-    """"belief-drift" or "actuation" (ExploreConfig.pose_noise_model); None: the protocol's."""
+    """"observation", "belief-drift" or "actuation" (ExploreConfig.pose_noise_model); None: the protocol's."""
     depth_noise: float = 0.0
-    """Standard deviation (m) of the Gaussian depth noise (ExploreConfig.depth_noise_std_m)."""
+    """Standard deviation (m) of the depth noise (ExploreConfig.depth_noise_std_m; its shape:
+    ``config={"depth_noise_model": ...}``)."""
     stagnation: Optional[bool] = None
     """End episodes that stagnate; None: as the protocol does (on for "paper")."""
     stagnation_keyframes: Optional[int] = None
@@ -62,6 +65,8 @@ class EvalSettings:
     progress: bool = True
     stochastic: bool = False
     """Trained (SB3) policies sample their actions instead of acting with the mean (no effect on baselines)."""
+    goal_mask: bool = False
+    """A GLEAM (SB3 goal_cell) policy chooses only among reachable, safe goals (gleam_ms.policies.goal_mask)."""
     skip_failed_episodes: bool = True
     """An episode whose env step raises is reported (stderr, ``summary.json["failed_episodes"]``) and left
     out instead of ending the run; ``--resume`` retries it. False: the exception propagates."""
@@ -99,8 +104,10 @@ class EvalSettings:
             raise ValueError("noise standard deviations must be >= 0")
         if self.pose_noise_mode not in ("cumulative", "per-step"):
             raise ValueError(f"pose_noise_mode must be 'cumulative' or 'per-step', got {self.pose_noise_mode!r}")
-        if self.pose_noise_model not in ("belief-drift", "actuation"):
-            raise ValueError(f"pose_noise_model must be 'belief-drift' or 'actuation', got {self.pose_noise_model!r}")
+        from gleam_ms.ops.depth import PoseNoise
+
+        if self.pose_noise_model not in PoseNoise.MODELS:
+            raise ValueError(f"pose_noise_model must be one of {list(PoseNoise.MODELS)}, got {self.pose_noise_model!r}")
         if self.device not in ("auto", "cpu", "gpu"):
             raise ValueError(f"device must be 'auto', 'cpu' or 'gpu', got {self.device!r}")
 

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
 
-SUMMARY_METRICS = ("coverage", "coverage_3d", "auc", "chamfer", "chamfer_3d", "keyframes", "trajectory_length",
+SUMMARY_METRICS = ("coverage", "coverage_2d", "coverage_3d", "auc", "chamfer", "chamfer_3d", "keyframes", "trajectory_length",
                    "collisions", "rejected_goals", "success", "wall_time_s")
 """Per-episode numbers averaged in ``summary.json``."""
 
@@ -27,7 +28,7 @@ def summarize(rows: Sequence[dict]) -> dict:
     of the mean and ``n`` says how many values counted.
     """
     def block(subset: Sequence[dict]) -> dict:
-        return {m: _stats([float(r[m]) for r in subset]) for m in SUMMARY_METRICS}
+        return {m: _stats([float(r.get(m, float("nan"))) for r in subset]) for m in SUMMARY_METRICS}
 
     groups: dict[str, list[dict]] = {}
     for r in rows:
@@ -39,3 +40,13 @@ def summarize(rows: Sequence[dict]) -> dict:
         "groups": {g: block(v) for g, v in groups.items()},
         "scenes_per_group": {g: len({r["scene"] for r in v}) for g, v in groups.items()},
     }
+
+
+def layout_coverage_mean(summary: dict) -> float:
+    """The mean 2D (layout) coverage of a run: its ``coverage_2d``, or, in runs that predate that column, its
+    ``coverage`` where the target was the layout (NaN otherwise)."""
+    value = summary["overall"].get("coverage_2d", {}).get("mean", float("nan"))
+    if math.isfinite(value):
+        return value
+    target = summary.get("resolved_config", {}).get("coverage_target", "layout")
+    return summary["overall"]["coverage"]["mean"] if target == "layout" else float("nan")

@@ -7,7 +7,9 @@ import math
 from collections import Counter
 from typing import Callable, Sequence
 
+from gleam_ms.evaluation.paper_tables import paired_table, paper_main_table, paper_noise_table
 from gleam_ms.evaluation.result_folder import ResultFolder
+from gleam_ms.evaluation.summary import layout_coverage_mean
 from gleam_ms.evaluation.tables import details_table, main_table
 
 __all__ = ["TABLE_KINDS"]
@@ -31,16 +33,18 @@ class _Column:
     def cell(self, folder: ResultFolder) -> str:
         if self.metric == "episodes":
             return str(folder.summary["num_episodes"])
+        if self.metric == "coverage_2d":
+            return self.fmt(layout_coverage_mean(folder.summary))
         return self.fmt(folder.summary["overall"][self.metric]["mean"])
 
 
 _SHORT_COLUMNS = (
-    _Column("coverage", "coverage", _fmt_pct(1)), _Column("AUC", "auc", _fmt_pct(1)),
-    _Column("Chamfer (2D)", "chamfer", _fmt_num(2, " m")), _Column("3D coverage", "coverage_3d", _fmt_pct(1)),
+    _Column("2D coverage", "coverage_2d", _fmt_pct(1)), _Column("3D coverage", "coverage_3d", _fmt_pct(1)),
+    _Column("AUC (of the target)", "auc", _fmt_pct(1)), _Column("Chamfer (2D)", "chamfer", _fmt_num(2, " m")),
     _Column("keyframes", "keyframes", _fmt_num(1)), _Column("collisions / ep.", "collisions", _fmt_num(2)),
     _Column("success", "success", _fmt_pct(1)))
 _NOISE_COLUMNS = (
-    _Column("episodes", "episodes", str), _Column("Cov.", "coverage", _fmt_pct(1)),
+    _Column("episodes", "episodes", str), _Column("Cov. 2D", "coverage_2d", _fmt_pct(1)),
     _Column("AUC", "auc", _fmt_pct(1)), _Column("CD", "chamfer", _fmt_num(2, "m")),
     _Column("Cov. 3D", "coverage_3d", _fmt_pct(1)), _Column("collisions / ep.", "collisions", _fmt_num(2)),
     _Column("success", "success", _fmt_pct(0)))
@@ -84,10 +88,15 @@ TABLE_KINDS: dict[str, Callable[..., str]] = {
     "short": _column_table(_SHORT_COLUMNS, "policy"),
     "noise": _column_table(_NOISE_COLUMNS, "noise"),
     "endings": _endings_table,
+    "paper": paper_main_table,
+    "paper_noise": paper_noise_table,
+    "paired": paired_table,
 }
 """Marker kind -> table: ``main`` (the paper's main table, per scene group), ``details`` (episodes, 3D metrics,
 keyframes, trajectory, collisions, success, wall time), ``short`` (the README's one-line-per-method table),
-``noise`` (the noise-robustness table), ``endings`` (end reasons, rejected goals, episodes without a move)."""
+``noise`` (the noise-robustness table), ``endings`` (end reasons, rejected goals, episodes without a move),
+``paper`` / ``paper_noise`` (ours beside the paper's main / noise table) and ``paired`` (every row against the
+first), with paired standard errors (:mod:`gleam_ms.evaluation.paper_tables`)."""
 
 
 def _row(cells: Sequence[str]) -> str:

@@ -92,7 +92,7 @@ class GlobalGoalEnv(gym.Wrapper):
         return float(known_area_m2(state, cell)[0])
 
     def _observation(self, base: Any, state: torch.Tensor) -> np.ndarray:
-        obs = global_map_observation(state, base.agent_cells(), self.trace.cells, self.size)
+        obs = global_map_observation(state, base.believed_cells(), self.trace.cells, self.size)
         return obs[0].cpu().numpy()
 
 
