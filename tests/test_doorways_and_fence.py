@@ -51,7 +51,7 @@ def doorway_env(request, tmp_path_factory):
     """The four-doorway house, straight or turned, and its room centres in the scene's frame."""
     mesh, rooms = doorway_row(request.param)
     path = write(mesh, tmp_path_factory.mktemp("doors"), f"doorways_{int(request.param)}")
-    env = gym.make("GLEAM-Explore-v0", scenes=path, success_coverage=1.01, max_episode_steps=100, **CAMERA)
+    env = gym.make("GLEAM-Explore-v0", scenes=path, success_coverage=1.0, success_strictly_above=True, max_episode_steps=100, **CAMERA)
     env.reset(seed=0)
     yield env, np.asarray(rooms) + _scene_shift(mesh), request.param
     env.close()
@@ -188,7 +188,7 @@ def test_fbe_parked_behind_a_doorway_it_cannot_plan_through_ends_as_stalled(tmp_
     mesh, rooms = doorway_row(0.0)
     path = write(mesh, tmp_path, "doorways_stall")
     env = gym.make("GLEAM-Explore-v0", scenes=path, narrow_passage_fallback=narrow_passage_fallback,
-                   max_episode_steps=50, success_coverage=1.01, **CAMERA)
+                   max_episode_steps=50, success_coverage=1.0, success_strictly_above=True, **CAMERA)
     try:
         room = (np.asarray(rooms) + _scene_shift(mesh))[0]
         start = np.asarray([[*room, -np.pi / 2]], np.float32)
