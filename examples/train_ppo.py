@@ -144,8 +144,19 @@ def parse_args(argv: Optional[list[str]] = None) -> Args:
 
     add_dataclass_arguments(parser, Args, globals())
 
+    parser.add_argument("--set", action="append", default=None, metavar="FIELD=VALUE",
+                        help="ExploreConfig override (JSON value), repeatable, e.g. --set pose_history_length=10; "
+                             "merged into --env-kwargs (and wins over it)")
     add_debug_flag(parser)  # read by run_cli, not a training argument
     given = {k: v for k, v in vars(parser.parse_args(argv)).items() if v is not None and k != "debug"}
+    if "set" in given:  # --set FIELD=VALUE joins the env keywords, saved in args.json as --env-kwargs
+        from gleam_ms.core.config import parse_overrides
+
+        try:
+            extra = {**json.loads(given.get("env_kwargs") or "{}"), **parse_overrides(given.pop("set"))}
+        except (ValueError, TypeError) as err:
+            parser.error(f"--set / --env-kwargs: {err}")
+        given["env_kwargs"] = json.dumps(extra)
     # On --resume, the checkpoint's own arguments are the defaults (flags given now still win).
     saved = _checkpoint_args(given["resume"], parser) if given.get("resume") else {}
     protocol = given.get("protocol", saved.get("protocol", Args.protocol))

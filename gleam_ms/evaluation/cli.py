@@ -59,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stagnation", action=argparse.BooleanOptionalAction, default=None,
                    help="end episodes after 10 keyframes with < 1 point of coverage gain (default: the protocol's: "
                         "on for paper, off for gleam-ms and reference)")
+    p.add_argument("--stagnation-keyframes", type=int, default=None, metavar="N",
+                   help="keyframes of the stagnation window (default: the protocol's, else 10)")
     p.add_argument("--control-mode", choices=("goal_se2", "goal_cell"), default=None,
                    help=f"the task's action space (default: the one an SB3 .zip was trained for, else "
                         f"{d.control_mode})")
@@ -98,6 +100,21 @@ def control_mode_for(policy: str, default: str = EvalSettings.control_mode) -> s
     return "goal_cell" if isinstance(space, gym.spaces.Discrete) else default
 
 
+def settings_from_args(args: argparse.Namespace) -> EvalSettings:
+    """The :class:`EvalSettings` of parsed flags (``--set`` values as ExploreConfig overrides)."""
+    return EvalSettings(policy=args.policy, scenes=args.scenes, episodes_per_scene=args.episodes_per_scene,
+                        budget=args.budget, max_scenes=args.max_scenes, seed=args.seed, out=args.out,
+                        num_envs=args.num_envs, starts=args.starts, resume=args.resume,
+                        pose_noise=args.pose_noise, pose_noise_mode=args.pose_noise_mode,
+                        depth_noise=args.depth_noise, stagnation=args.stagnation,
+                        stagnation_keyframes=args.stagnation_keyframes,
+                        protocol_preset=args.protocol, pose_noise_model=args.pose_noise_model,
+                        control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
+                        config=parse_overrides(args.set), progress=not args.no_progress,
+                        skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic, goal_mask=args.goal_mask,
+                        workers=args.workers, ray_address=args.ray_address)
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     from gleam_ms.cli_errors import add_debug_flag
 
@@ -114,16 +131,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     if (args.workers > 1 or args.ray_address) and not ray_installed():
         print(INSTALL_HINT, file=sys.stderr)
         return 2
-    settings = EvalSettings(policy=args.policy, scenes=args.scenes, episodes_per_scene=args.episodes_per_scene,
-                            budget=args.budget, max_scenes=args.max_scenes, seed=args.seed, out=args.out,
-                            num_envs=args.num_envs, starts=args.starts, resume=args.resume,
-                            pose_noise=args.pose_noise, pose_noise_mode=args.pose_noise_mode,
-                            depth_noise=args.depth_noise, stagnation=args.stagnation,
-                            protocol_preset=args.protocol, pose_noise_model=args.pose_noise_model,
-                            control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
-                            config=parse_overrides(args.set), progress=not args.no_progress,
-                            skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic, goal_mask=args.goal_mask,
-                            workers=args.workers, ray_address=args.ray_address)
+    settings = settings_from_args(args)
     summary = evaluate(settings)
     print((Path(settings.out) / "table.md").read_text())
     if summary.get("failed_scenes"):

@@ -19,6 +19,12 @@ PROTOCOL_ADDED_LATER = {"stochastic": False, "protocol_preset": "gleam-ms", "pos
                         "goal_mask": False}
 """Keys that older result folders lack, with the value they were evaluated with."""
 
+FLAG_FIELDS = {"pose_noise_std_m": "--pose-noise", "depth_noise_std_m": "--depth-noise",
+               "pose_noise_mode": "--pose-noise-mode", "pose_noise_model": "--pose-noise-model",
+               "stagnation_keyframes": "--stagnation / --stagnation-keyframes"}
+"""ExploreConfig fields that settings of their own set (``env_config`` writes them over ``config``), with the
+command-line flag: a ``config`` (``--set``) value for one of them would be silently overwritten, so it is refused."""
+
 
 @dataclass
 class EvalSettings:
@@ -102,12 +108,14 @@ class EvalSettings:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         if self.pose_noise < 0 or self.depth_noise < 0:
             raise ValueError("noise standard deviations must be >= 0")
-        if self.pose_noise_mode not in ("cumulative", "per-step"):
-            raise ValueError(f"pose_noise_mode must be 'cumulative' or 'per-step', got {self.pose_noise_mode!r}")
-        from gleam_ms.ops.depth import PoseNoise
+        from gleam_ms.core.config import CHOICES
 
-        if self.pose_noise_model not in PoseNoise.MODELS:
-            raise ValueError(f"pose_noise_model must be one of {list(PoseNoise.MODELS)}, got {self.pose_noise_model!r}")
+        for name, value in (("pose_noise_mode", self.pose_noise_mode), ("pose_noise_model", self.pose_noise_model)):
+            if value not in CHOICES[name]:
+                raise ValueError(f"{name} must be one of {list(CHOICES[name])}, got {value!r}")
+        owned = sorted(set(self.config) & set(FLAG_FIELDS))
+        if owned:
+            raise ValueError(f"--set {owned[0]}: this evaluation sets it with {FLAG_FIELDS[owned[0]]}; use that flag")
         if self.device not in ("auto", "cpu", "gpu"):
             raise ValueError(f"device must be 'auto', 'cpu' or 'gpu', got {self.device!r}")
 
