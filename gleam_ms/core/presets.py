@@ -13,8 +13,13 @@ The tables of docs/evaluation.md list each preset with the source of every value
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any, Mapping
+
+# presets -> config only: config reads this module lazily (in ExploreConfig.from_kwargs), so no import cycle
+# runs at import time.
+from gleam_ms.core.config import ExploreConfig
 
 PROTOCOLS = ("gleam-ms", "paper", "reference")
 DEFAULT_PROTOCOL = "gleam-ms"
@@ -32,34 +37,38 @@ class ProtocolPreset:
     counts them, PPO values, and the stagnation rule used in training (None or 0 = off)."""
 
 
-_GLEAM_MS_ENV = dict(
-    coverage_target="layout", coverage_protocol="layout", coverage_tolerance_m=0.1,
-    success_coverage=0.90, success_strictly_above=False,
-    count_start_keyframe=False, auc_definition="budget", trajectory_length_mode="path",
-    goal_viability="stay", stagnation_keyframes=None, stagnation_min_keyframes=None, stagnation_min_gain=0.01,
-    coverage_reward_scale=100.0, collision_penalty=-1.0, termination_bonus=1.0, termination_bonus_coverage=0.75,
-    terminate_on_collision=True, pose_noise_model="belief-drift",
-)
+PROTOCOL_FIELDS = ("coverage_target", "coverage_protocol", "coverage_tolerance_m", "success_coverage",
+                   "success_strictly_above", "count_start_keyframe", "auc_definition", "trajectory_length_mode",
+                   "goal_viability", "stagnation_keyframes", "stagnation_min_keyframes", "stagnation_min_gain",
+                   "coverage_reward_scale", "collision_penalty", "termination_bonus", "termination_bonus_coverage",
+                   "terminate_on_collision", "pose_noise_model")
+"""The ExploreConfig fields a preset sets: every evaluation choice the paper, the authors' code and gleam-ms make
+differently. The rest of the config (sensor rig, maps, noise levels) is the same under every preset."""
+
+# gleam-ms is ExploreConfig()'s defaults themselves: the values live in the dataclass alone.
+_DEFAULTS = dataclasses.asdict(ExploreConfig())
+_GLEAM_MS_ENV = {name: _DEFAULTS[name] for name in PROTOCOL_FIELDS}
+_PAPER_ENV = dict(coverage_target="surface", count_start_keyframe=True, goal_viability="terminate",
+                  stagnation_keyframes=10, pose_noise_model="observation")
+"""Where the paper departs from gleam-ms."""
+_REFERENCE_ENV = dict(coverage_protocol="reference", coverage_tolerance_m=0.0, success_coverage=0.98,
+                      success_strictly_above=True, count_start_keyframe=True, auc_definition="reference",
+                      trajectory_length_mode="straight", goal_viability="reference", stagnation_min_keyframes=11,
+                      coverage_reward_scale=20.0, collision_penalty=-2.0)
+"""Where the authors' code departs from gleam-ms."""
+assert set(_PAPER_ENV) <= set(PROTOCOL_FIELDS) and set(_REFERENCE_ENV) <= set(PROTOCOL_FIELDS)
 # The paper's hyper-parameter table (appendix "Key Hyperparameters"), which is also gleam-ms' training default.
 _PAPER_TRAINING = dict(max_episode_steps=50, gae_lambda=0.99, n_epochs=4, stagnation_keyframes=10,
                        target_kl=None, clip_range_vf=None)
 
 PRESETS: dict[str, ProtocolPreset] = {
     "gleam-ms": ProtocolPreset("gleam-ms", dict(_GLEAM_MS_ENV), dict(_PAPER_TRAINING)),
-    "paper": ProtocolPreset("paper", dict(
-        _GLEAM_MS_ENV, coverage_target="surface", count_start_keyframe=True, goal_viability="terminate",
-        stagnation_keyframes=10, pose_noise_model="observation",
-    ), dict(_PAPER_TRAINING)),
-    "reference": ProtocolPreset("reference", dict(
-        _GLEAM_MS_ENV, coverage_protocol="reference", coverage_tolerance_m=0.0,
-        success_coverage=0.98, success_strictly_above=True,
-        count_start_keyframe=True, auc_definition="reference", trajectory_length_mode="straight",
-        goal_viability="reference", stagnation_min_keyframes=11,
-        coverage_reward_scale=20.0, collision_penalty=-2.0,
-    ), dict(max_episode_steps=500, gae_lambda=0.95, n_epochs=5, stagnation_keyframes=9, target_kl=0.05,
-            clip_range_vf=0.2)),
+    "paper": ProtocolPreset("paper", {**_GLEAM_MS_ENV, **_PAPER_ENV}, dict(_PAPER_TRAINING)),
+    "reference": ProtocolPreset("reference", {**_GLEAM_MS_ENV, **_REFERENCE_ENV},
+                                dict(max_episode_steps=500, gae_lambda=0.95, n_epochs=5, stagnation_keyframes=9,
+                                     target_kl=0.05, clip_range_vf=0.2)),
 }
-"""The presets. ``gleam-ms`` equals ``ExploreConfig()`` (tested)."""
+"""The presets: ``gleam-ms`` is ``ExploreConfig()``, the others its values plus their differences."""
 
 
 def get_preset(name: str) -> ProtocolPreset:
