@@ -66,6 +66,7 @@ from typing import Optional, Union
 import numpy as np
 from scipy import ndimage
 
+from gleam_ms.core.config import ExploreConfig
 from gleam_ms.core.scene import SceneGeometry, SceneGroundTruth
 from gleam_ms.scene_builders.grid_shift import shift_grid
 from gleam_ms.scene_builders.observable_surface import RigVisibility, observable_voxels
@@ -81,13 +82,25 @@ the navigable component, layout from the reachable free space. 3: the navigation
 target, cubic voxels."""
 
 
+_TASK = ExploreConfig()
+"""The task's defaults: the fields GroundTruthConfig shares with ExploreConfig take their defaults from it."""
+
+
 @dataclass(frozen=True)
 class GroundTruthConfig:
-    cell_size_m: float = 0.1
-    flight_height_m: float = 1.5
-    drone_radius_m: float = 0.1
-    height_band_m: float = 0.1
+    """How a scene's ground truth is computed; the fields shared with the task come from its config
+    (:meth:`from_explore_config`), the others are the ground truth's own. All of it is the cache key."""
+
+    cell_size_m: float = _TASK.map_cell_size_m
+    """Cell size of the 2D maps (the task's ``map_cell_size_m``)."""
+    flight_height_m: float = _TASK.flight_height_m
+    """Height of the drone's band above the floor."""
+    drone_radius_m: float = _TASK.drone_radius_m
+    """Collision radius the navigable space is eroded by."""
+    height_band_m: float = _TASK.height_band_m
     """Half height of the drone's band used for ``occupancy`` (and so for the layout and the collision check)."""
+    start_margin_m: float = _TASK.start_margin_m
+    """Random starts keep this distance from obstacles (on top of the drone radius)."""
     start_margin_m: float = 0.3
     num_surface_points: int = 100_000
     surface_include_floor: bool = True
@@ -100,9 +113,9 @@ class GroundTruthConfig:
     voxel_size_m: Optional[float] = 0.1
     """Cubic voxels of this edge over the bounds (overrides ``voxel_resolution``): 0.1 m, the 2D map's cell, about
     the paper's 128 grid over a GLEAM-Bench house (8-15 cm) but the same in every direction and scene."""
-    camera_near_m: float = 0.05
-    camera_far_m: float = 20.0
-    camera_vfov_rad: float = math.pi / 2
+    camera_near_m: float = _TASK.camera_near_m
+    camera_far_m: float = _TASK.camera_far_m
+    camera_vfov_rad: float = math.pi / 2  # kept literal: the task's rounded camera_vfov_rad differs in the last digits
     """The rig's range and vertical field of view: what the observable 3D target can see."""
     viewpoint_spacing_m: float = 0.5
     """Lattice of the viewpoints the observable 3D target is seen from (:mod:`.observable_surface`)."""
@@ -110,8 +123,9 @@ class GroundTruthConfig:
     """A larger navigable space (over 375 m^2 at 0.5 m) gets a coarser lattice, so that the cost of the target
     stays bounded on office floors of thousands of square metres."""
     layout_protocol: str = "observable"
-    """Informational: which map the task should use as the coverage target ("observable" = ``layout``,
-    "reference" = ``layout_reference``). Both maps are always computed."""
+    """Never read (both maps are always computed; the task picks with ``coverage_protocol``). Kept on purpose: it is
+    part of the cache key, so removing it would change every cached scene's hash (it needs a ``GT_VERSION`` bump
+    and a refill of the whole cache)."""
     solid_fill_max_area_m2: float = 1.0
     """Mesh scenes: enclosed free pockets smaller than this at flight height are treated as solid."""
     interior_point_xy: Optional[tuple] = None
@@ -125,18 +139,24 @@ class GroundTruthConfig:
     free at grazing angles, and must not turn out of bounds (two cells: the coverage tolerance and one more)."""
 
 
-def env_ground_truth_config(cfg) -> GroundTruthConfig:
-    """The ground-truth settings ``GLEAM-Explore-v0`` computes its scenes with, from its
-    :class:`~gleam_ms.core.config.ExploreConfig` (one place, so the task, the evaluator and the cache agree)."""
-    def as_tuple(values):  # the config is frozen and hashed: tuples of floats
-        return None if values is None else tuple(float(v) for v in values)
+    @classmethod
+    def from_explore_config(cls, cfg: ExploreConfig) -> "GroundTruthConfig":
+        """The ground-truth settings ``GLEAM-Explore-v0`` computes its scenes with, from its
+        :class:`~gleam_ms.core.config.ExploreConfig` (one place, so the task, the evaluator and the cache agree)."""
+        def as_tuple(values):  # the config is frozen and hashed: tuples of floats
+            return None if values is None else tuple(float(v) for v in values)
 
-    return GroundTruthConfig(cell_size_m=cfg.map_cell_size_m, flight_height_m=cfg.flight_height_m,
-                             drone_radius_m=cfg.drone_radius_m, height_band_m=cfg.height_band_m,
-                             camera_near_m=cfg.camera_near_m, camera_far_m=cfg.camera_far_m,
-                             camera_vfov_rad=round(cfg.camera_vfov_rad, 9),
-                             start_margin_m=cfg.start_margin_m, interior_point_xy=as_tuple(cfg.interior_point_xy),
-                             interior_region_xy=as_tuple(cfg.interior_region_xy))
+        return cls(cell_size_m=cfg.map_cell_size_m, flight_height_m=cfg.flight_height_m,
+                   drone_radius_m=cfg.drone_radius_m, height_band_m=cfg.height_band_m,
+                   camera_near_m=cfg.camera_near_m, camera_far_m=cfg.camera_far_m,
+                   camera_vfov_rad=round(cfg.camera_vfov_rad, 9),
+                   start_margin_m=cfg.start_margin_m, interior_point_xy=as_tuple(cfg.interior_point_xy),
+                   interior_region_xy=as_tuple(cfg.interior_region_xy))
+
+
+def env_ground_truth_config(cfg: ExploreConfig) -> GroundTruthConfig:
+    """:meth:`GroundTruthConfig.from_explore_config` (the name existing callers import)."""
+    return GroundTruthConfig.from_explore_config(cfg)
 
 
 def config_hash(config: GroundTruthConfig) -> str:
