@@ -64,19 +64,19 @@ class Args:
     gae_lambda: float = field(default=0.95, metadata={"help": "GAE lambda"})
     ent_coef: float = field(default=0.01, metadata={"help": "entropy coefficient"})
     features_dim: int = field(default=256, metadata={"help": "pooled features of the critic / map context"})
+    env_kwargs: Optional[str] = field(default=None, metadata={"help": "extra gym.make keywords as JSON (any "
+                                                                      "ExploreConfig field)"})
 
 
 def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, Optional[list[str]]]:
     """Arguments (a resumed run's saved ones are the defaults) and ``--export SRC DST`` if given."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    kinds = {"int": int, "float": float, "str": str, "Optional[str]": str}
-    for f in dataclasses.fields(Args):
-        flag = "--" + f.name.replace("_", "-")
-        if f.type in ("bool", bool):
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=f.metadata["help"])
-        else:
-            parser.add_argument(flag, type=kinds[str(f.type)], default=None, help=f"{f.metadata['help']} "
-                                                                                  f"(default: {f.default})")
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     epilog="--max-episode-steps is an old name of --budget.")
+    from gleam_ms.cli_common import add_dataclass_arguments, add_overrides, overrides
+
+    add_dataclass_arguments(parser, Args, globals())
+    add_overrides(parser, help="ExploreConfig override (JSON value), repeatable, e.g. --set pose_history_length=10; "
+                               "merged into --env-kwargs (and wins over it)")
     parser.add_argument("--export", nargs=2, metavar=("CHECKPOINT", "OUT"), default=None,
                         help="write an inference copy of CHECKPOINT (no Adam state) to OUT and exit")
     from gleam_ms.cli_errors import add_debug_flag
@@ -85,6 +85,12 @@ def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, Optional[list[st
     parsed = vars(parser.parse_args(argv))
     export = parsed.pop("export")
     given = {k: v for k, v in parsed.items() if v is not None and k != "debug"}
+    items = given.pop("set")
+    if items:  # --set FIELD=VALUE joins the env keywords, saved in args.json as --env-kwargs
+        try:
+            given["env_kwargs"] = json.dumps({**json.loads(given.get("env_kwargs") or "{}"), **overrides(items)})
+        except (ValueError, TypeError) as err:
+            parser.error(f"--set / --env-kwargs: {err}")
     saved = _saved_args(given["resume"], parser) if given.get("resume") else {}
     args = Args(**{**saved, **given})
     if args.grid_size < 8 or args.grid_size % 8:
@@ -115,6 +121,7 @@ def env_kwargs(args: Args) -> dict:
 
     kwargs = dict(camera_width=args.camera_size, camera_height=args.camera_size,
                   stagnation_keyframes=args.stagnation_keyframes or None, control_mode="goal_se2")
+    kwargs.update(json.loads(args.env_kwargs) if args.env_kwargs else {})
     counts_start = ExploreConfig.from_kwargs(None, dict(kwargs)).count_start_keyframe
     return dict(kwargs, max_episode_steps=episode_steps(args.max_episode_steps, counts_start))
 

@@ -5,8 +5,8 @@ Readable top to bottom: arguments, environments, model, callbacks, training, sav
     # smoke run, <= 10 minutes on a 2-core CPU
     python examples/train_ppo.py --quick --out runs/quick
     # the paper's recipe (GPU simulation, 32 envs), stage 1 then stage 2
-    python examples/train_ppo.py --device cuda --num-envs 32 --curriculum stage1 --out runs/stage1
-    python examples/train_ppo.py --device cuda --num-envs 32 --curriculum stage2 \
+    python examples/train_ppo.py --device gpu --num-envs 32 --curriculum stage1 --out runs/stage1
+    python examples/train_ppo.py --device gpu --num-envs 32 --curriculum stage2 \
         --init-from runs/stage1/final.zip --out runs/stage2
     # continue an interrupted run exactly where its last checkpoint stopped
     python examples/train_ppo.py --resume runs/stage1/checkpoints --out runs/stage1
@@ -47,7 +47,9 @@ class Args:
     num_envs: int = field(default=2, metadata={"help": "parallel envs (CPU: one process each; GPU: sub-scenes); the "
                                                        "paper trains 32 (GPU), the CPU recipe keeps 2 on purpose "
                                                        "(two cores)"})
-    device: str = field(default="cpu", metadata={"help": "simulation: 'cpu' (physx_cpu + lavapipe) or 'cuda'"})
+    device: str = field(default="cpu", metadata={"help": "simulation: 'cpu' (physx_cpu + lavapipe), 'gpu' (CUDA) or "
+                                                         "'auto' (gpu when CUDA is available); saved as 'cpu' or "
+                                                         "'cuda', the older spelling it still accepts"})
     policy_device: str = field(default="auto", metadata={"help": "torch device of the policy ('auto', 'cpu', 'cuda')"})
     torch_threads: int = field(default=1, metadata={"help": "torch threads of the trainer process (1: fastest "
                                                             "measured on 2 shared cores, benchmarks/bench_train.py; "
@@ -134,26 +136,40 @@ QUICK = dict(num_envs=2, camera_size=64, n_steps=64, batch_size=64, n_epochs=2, 
              checkpoint_freq=256, max_episode_steps=16)
 
 
+def _preset_help() -> dict:
+    """Per field the protocol presets set: the value each preset gives it (shown in --help, where the default
+    printed is the gleam-ms one)."""
+    from gleam_ms.protocol import PROTOCOLS, protocol_training_values
+
+    values = {name: protocol_training_values(name) for name in PROTOCOLS}
+    return {field_name: "set by --protocol: " + ", ".join(f"{name} {values[name][field_name]}" for name in PROTOCOLS)
+            for field_name in values[PROTOCOLS[0]]}
+
+
 def parse_args(argv: Optional[list[str]] = None) -> Args:
-    """argparse built from the dataclass (gleam_ms.rl.dataclass_cli); --flag / --no-flag for booleans; unknown flags
+    """argparse built from the dataclass (gleam_ms.cli_common); --flag / --no-flag for booleans; unknown flags
     are errors."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.HelpFormatter)
+                                     formatter_class=argparse.HelpFormatter,
+                                     epilog="--protocol sets the defaults marked 'set by --protocol' (each preset's "
+                                            "value listed); flags given explicitly win. --max-episode-steps is an old "
+                                            "name of --budget.")
+    from gleam_ms.cli_common import add_dataclass_arguments, add_overrides, device_value, overrides
     from gleam_ms.cli_errors import add_debug_flag
-    from gleam_ms.rl.dataclass_cli import add_dataclass_arguments
 
-    add_dataclass_arguments(parser, Args, globals())
-
-    parser.add_argument("--set", action="append", default=None, metavar="FIELD=VALUE",
-                        help="ExploreConfig override (JSON value), repeatable, e.g. --set pose_history_length=10; "
-                             "merged into --env-kwargs (and wins over it)")
+    add_dataclass_arguments(parser, Args, globals(), extra_help=_preset_help(), types=dict(device=device_value))
+    add_overrides(parser, help="ExploreConfig override (JSON value), repeatable, e.g. --set pose_history_length=10; "
+                               "merged into --env-kwargs (and wins over it)")
     add_debug_flag(parser)  # read by run_cli, not a training argument
     given = {k: v for k, v in vars(parser.parse_args(argv)).items() if v is not None and k != "debug"}
-    if "set" in given:  # --set FIELD=VALUE joins the env keywords, saved in args.json as --env-kwargs
-        from gleam_ms.core.config import parse_overrides
+    if "device" in given:  # the shared vocabulary (auto, cpu, gpu) -> the simulation backend saved in args.json
+        from gleam_ms.cli_common import resolve_device
 
+        given["device"] = "cuda" if resolve_device(given["device"]) == "gpu" else "cpu"
+    items = given.pop("set")
+    if items:  # --set FIELD=VALUE joins the env keywords, saved in args.json as --env-kwargs
         try:
-            extra = {**json.loads(given.get("env_kwargs") or "{}"), **parse_overrides(given.pop("set"))}
+            extra = {**json.loads(given.get("env_kwargs") or "{}"), **overrides(items)}
         except (ValueError, TypeError) as err:
             parser.error(f"--set / --env-kwargs: {err}")
         given["env_kwargs"] = json.dumps(extra)

@@ -104,7 +104,7 @@ def test_dataclass_flags_follow_the_annotations():
     from dataclasses import dataclass, field
     from typing import Optional
 
-    from gleam_ms.rl.dataclass_cli import add_dataclass_arguments
+    from gleam_ms.cli_common import add_dataclass_arguments
 
     @dataclass
     class Options:

@@ -1,0 +1,131 @@
+"""The shared command-line vocabulary: one flag name for one thing in every entry point.
+
+``--budget`` (keyframes per episode), ``--device {auto,cpu,gpu}``, ``--set FIELD=VALUE`` (an ``ExploreConfig``
+override, JSON value, repeatable), ``--torch-threads`` and ``--learning-rate``. Older spellings (``--steps``,
+``--max-episode-steps``, ``--backend``, ``--threads``, ``--lr``, ``--device cuda``) stay accepted as hidden
+aliases that write the same ``dest``, so no published command breaks.
+
+Plain argparse rather than tyro: the entry points keep their own parsers (the trainers layer a preset, ``--quick``
+and a resumed run's arguments under the flags given, which needs every flag to default to None), and the shared
+part is a handful of flags plus :func:`add_dataclass_arguments`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import typing
+from typing import Any, Optional, Sequence, Union
+
+from gleam_ms.core.config import parse_overrides
+
+DEVICES = ("auto", "cpu", "gpu")
+_DEVICE_ALIASES = {"cuda": "gpu"}
+"""Older spellings of a device value (train_ppo's ``--device cuda``)."""
+
+
+def add_alias(parser: argparse.ArgumentParser, flags: Sequence[str], dest: str, **options: Any) -> None:
+    """Hidden, deprecated ``flags`` writing ``dest`` (the same value as the flag they were renamed to)."""
+    if flags:
+        parser.add_argument(*flags, dest=dest, help=argparse.SUPPRESS, **options)
+
+
+def device_value(text: str) -> str:
+    """A ``--device`` value: auto, cpu or gpu (``cuda`` is read as gpu)."""
+    value = _DEVICE_ALIASES.get(text, text)
+    if value not in DEVICES:
+        raise argparse.ArgumentTypeError(f"choose one of {', '.join(DEVICES)}, got {text!r}")
+    return value
+
+
+def resolve_device(device: str) -> str:
+    """``auto`` -> gpu where CUDA is available, else cpu; cpu and gpu as they are."""
+    if device != "auto":
+        return device
+    import torch
+
+    return "gpu" if torch.cuda.is_available() else "cpu"
+
+
+def add_budget(parser: argparse.ArgumentParser, default: Optional[int], help: str, old: Sequence[str] = (),
+               dest: str = "budget") -> None:
+    """``--budget N``: keyframes per episode (``old``: hidden former names)."""
+    parser.add_argument("--budget", dest=dest, type=int, default=default, metavar="N", help=help)
+    add_alias(parser, old, dest, type=int)
+
+
+def add_device(parser: argparse.ArgumentParser, default: Optional[str] = "auto", help: str = "",
+               old: Sequence[str] = (), dest: str = "device") -> None:
+    """``--device {auto,cpu,gpu}`` of the simulation (``old``: hidden former names)."""
+    parser.add_argument("--device", dest=dest, type=device_value, default=default, metavar="{auto,cpu,gpu}",
+                        help=help or "simulation and rendering: auto (gpu when CUDA is available), cpu or gpu")
+    add_alias(parser, old, dest, type=device_value)
+
+
+def add_overrides(parser: argparse.ArgumentParser, default: Optional[list] = None, help: str = "") -> None:
+    """``--set FIELD=VALUE``, repeatable: ExploreConfig overrides (read them with :func:`overrides`)."""
+    parser.add_argument("--set", action="append", default=[] if default is None else default, metavar="FIELD=VALUE",
+                        help=help or "ExploreConfig override (JSON value), repeatable, e.g. --set camera_height=32")
+
+
+def overrides(items: Optional[Sequence[str]]) -> dict:
+    """``--set`` items -> {field: value} (values parsed as JSON where they parse)."""
+    return parse_overrides(items or [])
+
+
+def add_torch_threads(parser: argparse.ArgumentParser, default: Optional[int], help: str = "",
+                      old: Sequence[str] = ("--threads",)) -> None:
+    """``--torch-threads N`` (``old``: hidden former names)."""
+    parser.add_argument("--torch-threads", dest="torch_threads", type=int, default=default, metavar="N",
+                        help=help or "torch threads of this process")
+    add_alias(parser, old, "torch_threads", type=int)
+
+
+def _flag_options(name: str, hint: Any) -> dict:
+    """``add_argument`` options for a field annotated ``hint``: bool, int, float, str, list of those, or Optional."""
+    if typing.get_origin(hint) is Union:
+        members = [a for a in typing.get_args(hint) if a is not type(None)]
+        if len(members) != 1:
+            raise TypeError(f"field {name!r}: a union of several types ({hint}) has no command-line form")
+        hint = members[0]
+    if hint is bool:
+        return dict(action=argparse.BooleanOptionalAction)
+    if typing.get_origin(hint) in (list, tuple) and typing.get_args(hint):
+        item = typing.get_args(hint)[0]
+        if item not in (int, float, str):
+            raise TypeError(f"field {name!r}: list items of type {item} have no command-line form")
+        return dict(type=item, nargs="+", metavar=item.__name__.upper())
+    if hint in (int, float, str):
+        return dict(type=hint, metavar=hint.__name__.upper())
+    raise TypeError(f"field {name!r}: type {hint} has no command-line form (use bool, int, float, str or a list)")
+
+
+SHARED_FLAGS = {"max_episode_steps": ("--budget", ("--max-episode-steps",)),
+                "learning_rate": ("--learning-rate", ("--lr",)), "torch_threads": ("--torch-threads", ("--threads",))}
+"""Dataclass fields whose flag is a shared name: field -> (flag, hidden former flags). The field keeps its name,
+so saved arguments (``args.json``, checkpoints) still load."""
+
+
+def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type, namespace: Optional[dict] = None,
+                            extra_help: Optional[dict] = None, types: Optional[dict] = None) -> None:
+    """Add a flag for every field of dataclass ``cls``: ``--field-name``, or its shared name (:data:`SHARED_FLAGS`)
+    with the old one as a hidden alias; help from ``metadata["help"]`` (plus ``extra_help[field]``), default None
+    so a caller can tell the flags given from the defaults. ``types``: a field's ``type=`` instead of its annotation.
+
+    ``namespace``: the globals the annotations are written in (e.g. ``globals()`` of a script loaded from a file,
+    which ``sys.modules`` may not hold); by default those of ``cls``'s module.
+    """
+    hints = typing.get_type_hints(cls, globalns=namespace)
+    for f in dataclasses.fields(cls):
+        options = _flag_options(f.name, hints[f.name])
+        if types and f.name in types:
+            options = dict(options, type=types[f.name])
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+        help_text = f.metadata.get("help", "")
+        if "action" not in options:
+            help_text = f"{help_text} (default: {default})"
+        if extra_help and f.name in extra_help:
+            help_text = f"{help_text}; {extra_help[f.name]}"
+        flag, old = SHARED_FLAGS.get(f.name, ("--" + f.name.replace("_", "-"), ()))
+        parser.add_argument(flag, dest=f.name, default=None, help=help_text, **options)
+        add_alias(parser, old, f.name, default=None, **options)
