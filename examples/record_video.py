@@ -1,9 +1,9 @@
 """Record ManiSkill-style videos of an exploration policy, plus a final-map and a coverage-curve picture.
 
     python examples/record_video.py --policy fbe --scenes procthor-4-room:test --out videos/fbe
-    python examples/record_video.py --policy random --episodes 2 --steps 30 --flythrough 6 --out videos/random
+    python examples/record_video.py --policy random --episodes 2 --budget 30 --flythrough 6 --out videos/random
     python examples/record_video.py --policy runs/ppo/model.zip --scenes procthor-12-room:test:2 --out videos/ppo
-    python examples/record_video.py --policy fbe --steps 20 --out videos/fbe --rerun videos/fbe/episode.rrd
+    python examples/record_video.py --policy fbe --budget 20 --out videos/fbe --rerun videos/fbe/episode.rrd
 
 Per episode ``k`` (0-based) it writes, into ``--out``:
 
@@ -16,7 +16,7 @@ Per episode ``k`` (0-based) it writes, into ``--out``:
 Frames come from ``env.render()`` (``render_mode="rgb_array"``): the composed bird's-eye / map / depth view
 of :mod:`gleam_ms.tasks.rendering`. ``info_on_video`` stays off (ManiSkill 3.0.1 crashes with numpy 2.x;
 the frame header already shows the numbers). ``--num-envs N > 1`` (GPU backend) runs N envs and records the
-``--video-envs`` subset (default the first 4) tiled in one video per round of ``--steps`` steps (the envs
+``--video-envs`` subset (default the first 4) tiled in one video per round of ``--budget`` steps (the envs
 reset together). The bird's-eye edge ``--size`` shrinks until the tiled frame fits ``--max-frame``.
 """
 
@@ -35,6 +35,7 @@ import numpy as np
 import torch
 
 import gleam_ms
+from gleam_ms.cli_common import add_budget, add_device, add_overrides, overrides
 from gleam_ms.cli_errors import add_debug_flag, run_cli
 from gleam_ms.policies import load_policy
 from gleam_ms.tools.video_layout import DEFAULT_MAX_FRAME, parse_frame_bound, video_envs, video_frame_size, video_grid
@@ -46,7 +47,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--scenes", default="procthor-4-room:test", help="scene spec (see gleam_ms.scene_builders.catalog)")
     p.add_argument("--out", default="videos", help="output folder")
     p.add_argument("--episodes", type=int, default=1)
-    p.add_argument("--steps", type=int, default=50, help="keyframe budget per episode (max_episode_steps)")
+    add_budget(p, 50, "keyframe budget per episode (max_episode_steps)", old=("--steps",))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--flythrough", type=int, default=0, metavar="N",
                    help="N interpolated frames per step along the planned path (smooth videos; 0 = off)")
@@ -60,7 +61,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="env indices to record, comma-separated (default: the first 4)")
     p.add_argument("--max-frame", default="{}x{}".format(*DEFAULT_MAX_FRAME), metavar="WxH",
                    help="bound of the (tiled) video frame in pixels; --size shrinks to fit (default %(default)s)")
-    p.add_argument("--backend", default=None, help='sim/render backend ("cpu", "gpu"); default cpu for 1 env')
+    add_device(p, default=None, old=("--backend",), dest="backend",
+               help="sim/render backend: cpu or gpu (default, or auto: cpu for 1 env, gpu for more)")
+    add_overrides(p)
     p.add_argument("--no-trajectory", action="store_true", help="do not write traj.h5 / traj.json")
     p.add_argument("--camera-size", type=int, default=None, help="depth camera width = height (default: task's)")
     p.add_argument("--rerun", default=None, metavar="FILE.rrd",
@@ -109,13 +112,13 @@ def record(args: argparse.Namespace) -> dict:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    backend = args.backend or ("cpu" if args.num_envs == 1 else "gpu")
+    backend = args.backend if args.backend in ("cpu", "gpu") else ("cpu" if args.num_envs == 1 else "gpu")
     shown = video_envs(args.video_envs, args.num_envs)
     nrows = video_grid(len(shown))[0]
     size = video_frame_size(len(shown), args.size, parse_frame_bound(args.max_frame))
     if size != args.size:
         print(f"bird's-eye edge {size} px instead of {args.size}: {len(shown)} frame(s) must fit {args.max_frame}")
-    kwargs = dict(scenes=args.scenes, render_mode="rgb_array", num_envs=args.num_envs, max_episode_steps=args.steps,
+    kwargs = dict(scenes=args.scenes, render_mode="rgb_array", num_envs=args.num_envs, max_episode_steps=args.budget,
                   human_render_camera_configs=dict(width=size, height=size, shader_pack=args.shader))
     if backend == "cpu":
         kwargs["render_backend"] = "cpu"
@@ -123,6 +126,7 @@ def record(args: argparse.Namespace) -> dict:
         kwargs["sim_backend"] = backend
     if args.camera_size:
         kwargs.update(camera_width=args.camera_size, camera_height=args.camera_size)
+    kwargs.update(overrides(args.set))
     if args.drone_scale is not None:
         kwargs["drone_visual_scale"] = args.drone_scale
     else:  # size the drone for the scenes: probe them without building an env
@@ -133,7 +137,7 @@ def record(args: argparse.Namespace) -> dict:
     env = gym.make(gleam_ms.ENV_ID, **kwargs)
     fps = args.fps or 4.0 * (args.flythrough + 1)
     rec = RecordEpisode(env, str(out), save_trajectory=not args.no_trajectory, trajectory_name="traj", save_video=True, info_on_video=False,
-                        max_steps_per_video=args.steps if args.num_envs > 1 else None, video_fps=fps,
+                        max_steps_per_video=args.budget if args.num_envs > 1 else None, video_fps=fps,
                         source_type="gleam_ms", source_desc=f"examples/record_video.py --policy {args.policy}")
     rec.video_nrows = nrows  # ManiSkill tiles sqrt(num_envs) rows; only the shown envs are rendered
     base = env.unwrapped
@@ -155,7 +159,7 @@ def record(args: argparse.Namespace) -> dict:
         if log3d is not None:
             log3d.new_episode()
             log3d.log_keyframe(keyframe, base, info)
-        for t in range(args.steps):
+        for t in range(args.budget):
             action = policy.act(obs, base)
             obs, reward, terminated, truncated, info = rec.step(action)
             total_reward += torch.as_tensor(reward).float().cpu().reshape(-1)

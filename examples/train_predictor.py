@@ -20,6 +20,7 @@ from typing import Optional
 
 import torch
 
+from gleam_ms.cli_common import add_alias, add_torch_threads
 from gleam_ms.cli_errors import add_debug_flag, run_cli
 from gleam_ms.predictor_data.rollouts import RolloutDataConfig, generate_shards, load_shards
 from gleam_ms.predictors.training import TrainConfig, train_predictors
@@ -34,7 +35,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--members", type=int, default=train.members, help="ensemble size (1 = a single model)")
     parser.add_argument("--epochs", type=int, default=train.epochs, help="passes over each member's sample")
     parser.add_argument("--batch-size", type=int, default=train.batch_size)
-    parser.add_argument("--lr", type=float, default=train.lr, help="Adam learning rate")
+    parser.add_argument("--learning-rate", dest="lr", type=float, default=train.lr, help="Adam learning rate")
+    add_alias(parser, ["--lr"], "lr", type=float)
     parser.add_argument("--seed", type=int, default=train.seed, help="seed of members, bootstrap samples and batches")
     parser.add_argument("--base-channels", type=int, default=train.base_channels, help="UNet width at full resolution")
     parser.add_argument("--levels", type=int, default=train.levels, choices=(2, 3), help="UNet resolutions")
@@ -45,7 +47,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="keyframes recorded per episode (0 = the start observation)")
     parser.add_argument("--crop-size", type=int, default=data.crop_size, help="crop edge in map cells")
     parser.add_argument("--camera-size", type=int, default=data.camera_size, help="camera width = height of the rollouts")
-    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    add_torch_threads(parser, 1, help="torch CPU threads")
     parser.add_argument("--evaluate", metavar="SCENES",
                         help="after training (or with --epochs 0, of --out as it is): IoU on unseen cells in these "
                              "houses against trivial predictors (any split: this only measures)")
@@ -62,7 +64,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str]) -> Optional[int]:
     args = parse_args(argv)
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.torch_threads)
     data_cfg = RolloutDataConfig(scenes=args.scenes, episodes=args.generate_episodes,
                                  keyframes=tuple(int(k) for k in args.keyframes.split(",")),
                                  crop_size=args.crop_size, camera_size=args.camera_size, seed=args.seed)

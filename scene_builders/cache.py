@@ -19,7 +19,8 @@ import time
 from pathlib import Path
 from typing import Iterator, Optional, Sequence
 
-from gleam_ms.core.config import ExploreConfig, parse_overrides
+from gleam_ms.cli_common import add_overrides, overrides
+from gleam_ms.core.config import ExploreConfig
 from gleam_ms.scene_builders.catalog import SceneSource, default_cache_dir, resolve_scenes
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, env_ground_truth_config
 
@@ -78,9 +79,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                     help="run on this Ray cluster (e.g. auto or HOST:PORT); default: a local, loopback-only instance")
     ap.add_argument("--cache-dir", default=None,
                     help=f"cache folder (default: $GLEAM_MS_CACHE or {default_cache_dir()})")
-    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="ExploreConfig override (JSON value) that changes the ground truth, e.g. --set "
-                         "flight_height_m=1.2")
+    add_overrides(ap, help="ExploreConfig override (JSON value) that changes the ground truth, e.g. --set "
+                           "flight_height_m=1.2")
     a = ap.parse_args(argv)
     if a.workers < 1:
         ap.error(f"--workers must be >= 1, got {a.workers}")
@@ -91,7 +91,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             print(INSTALL_HINT, file=sys.stderr)
             return 2
     sources = resolve_scenes(a.spec)
-    gt_config = env_ground_truth_config(ExploreConfig.from_kwargs(parse_overrides(a.set), {}))
+    gt_config = env_ground_truth_config(ExploreConfig.from_kwargs(overrides(a.set), {}))
     cache_dir = None if a.cache_dir is None else os.fspath(Path(a.cache_dir).expanduser())
     counts = {"cached": 0, "computed": 0, "failed": 0}
     t0 = time.perf_counter()

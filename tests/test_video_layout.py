@@ -70,7 +70,7 @@ def test_tiled_video_frame_fits_the_bound_and_is_as_large_as_it_can(count, bound
 def test_record_video_writes_a_bounded_video_of_the_chosen_env(tmp_path):
     import imageio.v3 as iio
 
-    argv = ["--policy", "random", "--scenes", "procthor-4-room:test:1", "--steps", "2", "--out", str(tmp_path),
+    argv = ["--policy", "random", "--scenes", "procthor-4-room:test:1", "--budget", "2", "--out", str(tmp_path),
             "--size", "512", "--max-frame", "640x400", "--video-envs", "0", "--camera-size", "64", "--no-trajectory"]
     proc = subprocess.run([sys.executable, str(REPO / "examples" / "record_video.py"), *argv], capture_output=True,
                           text=True, timeout=600)

@@ -1,4 +1,7 @@
-"""The command line of ``python -m gleam_ms.evaluate``: flags -> :class:`EvalSettings`, then a run or ``--compare``."""
+"""The command line of ``python -m gleam_ms.evaluate``: flags -> :class:`EvalSettings`, then a run or ``--compare``.
+
+``python -m gleam_ms.evaluate`` is the one evaluation entry point; ``examples/evaluate.py`` and
+``python -m gleam_ms.evaluation.cli`` are aliases that call this :func:`main`."""
 
 from __future__ import annotations
 
@@ -7,10 +10,11 @@ import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
+from gleam_ms.cli_common import add_budget, add_device, add_overrides, overrides
+from gleam_ms.core.config import CHOICES
 from gleam_ms.evaluation.result_files import write_text_atomic
 from gleam_ms.evaluation.runner import evaluate
 from gleam_ms.evaluation.settings import EvalSettings
-from gleam_ms.core.config import parse_overrides
 from gleam_ms.evaluation.tables import compare_table
 from gleam_ms.core.presets import PROTOCOLS
 from gleam_ms.ray_cluster import INSTALL_HINT, ray_installed
@@ -31,9 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--protocol", choices=PROTOCOLS, default=d.protocol_preset,
                    help="preset of every protocol choice (coverage target, counting, termination, noise model; "
                         "docs/evaluation.md); the flags below and --set override it")
-    p.add_argument("--budget", type=int, default=d.budget,
-                   help="keyframes per episode, as the protocol counts them (gleam-ms: moves after a free start; "
-                        "paper, reference: including the start keyframe)")
+    add_budget(p, d.budget, "keyframes per episode, as the protocol counts them (gleam-ms: moves after a free start; "
+                            "paper, reference: including the start keyframe)")
     p.add_argument("--max-scenes", type=int, default=None, help="keep only the first N scenes of the spec")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--out", default=d.out, help="result folder")
@@ -43,14 +46,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray-address", default=None, metavar="ADDR",
                    help="run the workers on this Ray cluster (e.g. auto or HOST:PORT); default: a local, "
                         "loopback-only Ray instance")
-    p.add_argument("--device", choices=("auto", "cpu", "gpu"), default=d.device)
+    add_device(p, d.device)
     p.add_argument("--starts", default=None, help="reuse the start poses of this starts.json")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/episodes.csv")
     p.add_argument("--pose-noise", type=float, default=0.0,
                    help="pose noise standard deviation, metres (the paper's table labels its values sigma^2 yet gives "
                         "metres: see docs/evaluation.md)")
-    p.add_argument("--pose-noise-mode", choices=("cumulative", "per-step"), default=d.pose_noise_mode)
-    p.add_argument("--pose-noise-model", choices=("observation", "belief-drift", "actuation"), default=None,
+    p.add_argument("--pose-noise-mode", choices=CHOICES["pose_noise_mode"], default=d.pose_noise_mode)
+    p.add_argument("--pose-noise-model", choices=CHOICES["pose_noise_model"], default=None,
                    help="observation: the policy's map is fused from noisy depth at a drifting believed pose and "
                         "coverage scores what the true cameras saw; belief-drift: the same map, and coverage scored "
                         "from it; actuation: the drone arrives off its goal and knows where it is (default: the "
@@ -60,12 +63,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="end episodes after 10 keyframes with < 1 point of coverage gain (default: the protocol's: "
                         "on for paper, off for gleam-ms and reference)")
     p.add_argument("--stagnation-keyframes", type=int, default=None, metavar="N",
-                   help="keyframes of the stagnation window (default: the protocol's, else 10)")
+                   help="keyframes of the stagnation window, with --stagnation (unset: the protocol's, else 10)")
     p.add_argument("--control-mode", choices=("goal_se2", "goal_cell"), default=None,
                    help=f"the task's action space (default: the one an SB3 .zip was trained for, else "
                         f"{d.control_mode})")
-    p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                   help="extra ExploreConfig override (JSON value), repeatable, e.g. --set camera_height=32")
+    add_overrides(p, help="extra ExploreConfig override (JSON value), repeatable, e.g. --set camera_height=32")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--stochastic", action="store_true",
                    help="trained policies sample actions from their distribution (default: the mean action)")
@@ -110,7 +112,7 @@ def settings_from_args(args: argparse.Namespace) -> EvalSettings:
                         stagnation_keyframes=args.stagnation_keyframes,
                         protocol_preset=args.protocol, pose_noise_model=args.pose_noise_model,
                         control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
-                        config=parse_overrides(args.set), progress=not args.no_progress,
+                        config=overrides(args.set), progress=not args.no_progress,
                         skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic, goal_mask=args.goal_mask,
                         workers=args.workers, ray_address=args.ray_address)
 
@@ -141,3 +143,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
               file=sys.stderr)
         return 1
     return 0
+
+
+if __name__ == "__main__":  # an alias of ``python -m gleam_ms.evaluate``
+    from gleam_ms.cli_errors import run_cli
+
+    sys.exit(run_cli(main))

@@ -29,7 +29,8 @@ from typing import Optional, Sequence
 import numpy as np
 
 from gleam_ms.core.atomic import atomic_path
-from gleam_ms.cli_errors import run_cli
+from gleam_ms.cli_common import add_overrides, overrides
+from gleam_ms.cli_errors import add_debug_flag, run_cli
 from gleam_ms.scene_builders.catalog import resolve_scenes
 from gleam_ms.scene_builders.ground_truth import compute_maps_2d, observable_layout, sweep_viewpoints
 
@@ -162,14 +163,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("--spacing", type=float, default=1.0, help="distance between sweep viewpoints, metres")
     parser.add_argument("--camera-size", type=int, default=128, help="depth image size of the sweep's cameras")
     parser.add_argument("--max-scenes", type=int, default=None, help="check only the first N scenes")
-    parser.add_argument("--debug", action="store_true", help="show full tracebacks")
-    args = parser.parse_args(argv)
+    add_overrides(parser, help="ExploreConfig override (JSON value), repeatable, e.g. --set interior_point_xy=[1,2]")
+    args = add_debug_flag(parser).parse_args(argv)
     if args.spacing <= 0:
         raise ValueError(f"--spacing must be > 0 metres, got {args.spacing}")
     sources = resolve_scenes(args.spec)[: args.max_scenes]
     reports = []
     for source in sources:
-        result = check_scene(source, dict(camera_width=args.camera_size, camera_height=args.camera_size),
+        result = check_scene(source, dict(camera_width=args.camera_size, camera_height=args.camera_size,
+                                          **overrides(args.set)),
                              spacing_m=args.spacing)
         report = result["report"]
         reports.append(report)
