@@ -1,0 +1,72 @@
+"""The shared command-line vocabulary: the same names everywhere, old spellings still parsed (and hidden)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+from gleam_ms.cli_common import add_budget, add_device, add_overrides, add_torch_threads, overrides
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser()
+    add_budget(p, 50, "keyframes", old=("--steps", "--max-episode-steps"))
+    add_device(p, "auto", old=("--backend",))
+    add_overrides(p)
+    add_torch_threads(p, 1)
+    return p
+
+
+def test_old_spellings_write_the_same_value_and_stay_out_of_help():
+    p = _parser()
+    assert vars(p.parse_args([])) == dict(budget=50, device="auto", set=[], torch_threads=1)
+    old = p.parse_args(["--steps", "7", "--backend", "cuda", "--threads", "2"])
+    new = p.parse_args(["--budget", "7", "--device", "gpu", "--torch-threads", "2"])
+    assert vars(old) == vars(new) == dict(budget=7, device="gpu", set=[], torch_threads=2)
+    assert p.parse_args(["--max-episode-steps", "9"]).budget == 9
+    text = p.format_help()
+    assert "--budget" in text and "--device" in text and "--torch-threads" in text
+    assert all(flag not in text for flag in ("--steps", "--max-episode-steps", "--backend", "--threads"))
+
+
+def test_bad_device_and_override_values_are_usage_errors():
+    with pytest.raises(SystemExit):
+        _parser().parse_args(["--device", "tpu"])
+    assert overrides(["camera_height=32", "frontier_variant=yamauchi", "interior_point_xy=[1, 2]"]) == dict(
+        camera_height=32, frontier_variant="yamauchi", interior_point_xy=[1, 2])
+    with pytest.raises(ValueError, match="FIELD=VALUE"):
+        overrides(["camera_height"])
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(f"{name}_for_cli_tests", REPO / "examples" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
+    try:
+        spec.loader.exec_module(module)
+    finally:
+        del sys.modules[spec.name]
+    return module
+
+
+def test_train_ppo_help_states_what_each_preset_sets(capsys):
+    train_ppo = _script("train_ppo")
+    with pytest.raises(SystemExit):
+        train_ppo.parse_args(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "set by --protocol: gleam-ms 50, paper 50, reference 500" in text
+    assert "set by --protocol: gleam-ms 0.99, paper 0.99, reference 0.95" in text
+    assert train_ppo.parse_args(["--protocol", "reference"]).max_episode_steps == 500
+    assert train_ppo.parse_args(["--max-episode-steps", "30"]).max_episode_steps == 30
+    assert train_ppo.parse_args(["--device", "gpu"]).device == train_ppo.parse_args(["--device", "cuda"]).device == "cuda"
+
+
+def test_train_ans_reads_the_shared_names():
+    args, _ = _script("train_ans").parse_args(["--budget", "12", "--lr", "0.01", "--set", "pose_history_length=10"])
+    assert (args.max_episode_steps, args.learning_rate, args.env_kwargs) == (12, 0.01, '{"pose_history_length": 10}')
