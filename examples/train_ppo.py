@@ -146,18 +146,33 @@ def _preset_help() -> dict:
             for field_name in values[PROTOCOLS[0]]}
 
 
+def _help_defaults(argv: Optional[list[str]]) -> dict:
+    """The defaults ``--help`` shows: the chosen preset's (``--protocol`` on the same command line) and ``--quick``'s
+    over the dataclass's, as :func:`parse_args` layers them."""
+    from gleam_ms.protocol import PROTOCOLS, protocol_training_values
+
+    early = argparse.ArgumentParser(add_help=False)
+    early.add_argument("--protocol", default=Args.protocol)
+    early.add_argument("--quick", action="store_true")
+    known, _ = early.parse_known_args(argv)
+    preset = protocol_training_values(known.protocol) if known.protocol in PROTOCOLS else {}
+    return {**preset, **(QUICK if known.quick else {})}
+
+
 def parse_args(argv: Optional[list[str]] = None) -> Args:
     """argparse built from the dataclass (gleam_ms.cli_common); --flag / --no-flag for booleans; unknown flags
     are errors."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.HelpFormatter,
                                      epilog="--protocol sets the defaults marked 'set by --protocol' (each preset's "
-                                            "value listed); flags given explicitly win. --max-episode-steps is an old "
-                                            "name of --budget.")
+                                            "value listed; the defaults shown are the preset's given with --help, "
+                                            "e.g. --protocol reference --help); flags given explicitly win. "
+                                            "--max-episode-steps is an old name of --budget.")
     from gleam_ms.cli_common import add_dataclass_arguments, add_overrides, device_value, overrides
     from gleam_ms.cli_errors import add_debug_flag
 
-    add_dataclass_arguments(parser, Args, globals(), extra_help=_preset_help(), types=dict(device=device_value))
+    add_dataclass_arguments(parser, Args, globals(), extra_help=_preset_help(), types=dict(device=device_value),
+                            defaults=_help_defaults(argv))
     add_overrides(parser, help="ExploreConfig override (JSON value), repeatable, e.g. --set pose_history_length=10; "
                                "merged into --env-kwargs (and wins over it)")
     add_debug_flag(parser)  # read by run_cli, not a training argument

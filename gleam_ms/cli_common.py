@@ -107,10 +107,12 @@ so saved arguments (``args.json``, checkpoints) still load."""
 
 
 def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type, namespace: Optional[dict] = None,
-                            extra_help: Optional[dict] = None, types: Optional[dict] = None) -> None:
+                            extra_help: Optional[dict] = None, types: Optional[dict] = None,
+                            defaults: Optional[dict] = None) -> None:
     """Add a flag for every field of dataclass ``cls``: ``--field-name``, or its shared name (:data:`SHARED_FLAGS`)
     with the old one as a hidden alias; help from ``metadata["help"]`` (plus ``extra_help[field]``), default None
-    so a caller can tell the flags given from the defaults. ``types``: a field's ``type=`` instead of its annotation.
+    so a caller can tell the flags given from the defaults. ``types``: a field's ``type=`` instead of its annotation;
+    ``defaults``: the default ``--help`` shows for a field, where the caller's layering replaces the dataclass's.
 
     ``namespace``: the globals the annotations are written in (e.g. ``globals()`` of a script loaded from a file,
     which ``sys.modules`` may not hold); by default those of ``cls``'s module.
@@ -121,6 +123,7 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type, namespac
         if types and f.name in types:
             options = dict(options, type=types[f.name])
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+        default = (defaults or {}).get(f.name, default)
         help_text = f.metadata.get("help", "")
         if "action" not in options:
             help_text = f"{help_text} (default: {default})"

@@ -62,6 +62,11 @@ def test_train_ppo_help_states_what_each_preset_sets(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert "set by --protocol: gleam-ms 50, paper 50, reference 500" in text
     assert "set by --protocol: gleam-ms 0.99, paper 0.99, reference 0.95" in text
+    assert "(default: 50); set by" in text
+    with pytest.raises(SystemExit):  # the defaults shown are the chosen preset's
+        train_ppo.parse_args(["--protocol", "reference", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: 500); set by" in text and "(default: 0.95); set by" in text
     assert train_ppo.parse_args(["--protocol", "reference"]).max_episode_steps == 500
     assert train_ppo.parse_args(["--max-episode-steps", "30"]).max_episode_steps == 30
     assert train_ppo.parse_args(["--device", "gpu"]).device == train_ppo.parse_args(["--device", "cuda"]).device == "cuda"
