@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 import gleam_ms
-from gleam_ms.cli_common import add_budget, add_overrides, overrides
+from gleam_ms.cli_common import add_budget, add_device, add_overrides, overrides, resolve_device
 from gleam_ms.cli_errors import add_debug_flag, run_cli
 from gleam_ms.core.constants import FREE, OCCUPIED, UNKNOWN
 from gleam_ms.policies import load_policy
@@ -64,13 +64,16 @@ def main(argv=None) -> None:
     parser.add_argument("--scenes", default="default", help="scene spec (see docs/scenes.md)")
     parser.add_argument("--seed", type=int, default=0)
     add_budget(parser, 50, "keyframes (moves) per episode")
+    add_device(parser, "cpu", help="simulation and rendering: cpu (default: physx_cpu + lavapipe), gpu, or auto (gpu "
+                                   "when CUDA is available)")
     add_overrides(parser)
     parser.add_argument("--out", type=Path, default=Path("outputs/explore"))
     args = add_debug_flag(parser).parse_args(argv)
     torch.set_num_threads(1)
 
     t0 = time.perf_counter()
-    env = gym.make(gleam_ms.ENV_ID, scenes=args.scenes, render_backend="cpu", max_episode_steps=args.budget,
+    backend = dict(render_backend="cpu") if resolve_device(args.device) == "cpu" else dict(sim_backend="gpu")
+    env = gym.make(gleam_ms.ENV_ID, scenes=args.scenes, max_episode_steps=args.budget, **backend,
                    **overrides(args.set))
     base = env.unwrapped
     policy = load_policy(args.policy, base, seed=args.seed)
