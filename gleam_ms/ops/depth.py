@@ -18,6 +18,8 @@ from typing import Optional, Union
 
 import torch
 
+from gleam_ms.core.config import CHOICES  # the allowed values are written once, in ExploreConfig
+
 __all__ = ["depth_to_points", "pixel_ray_terms", "add_depth_noise", "PoseNoise", "RANGE_RELATIVE_REFERENCE_M"]
 
 # OpenCV camera axes (x right, y down, z forward) to OpenGL camera axes (x right, y up, z backward).
@@ -168,8 +170,8 @@ class PoseNoise:
     and ``apply_to_*`` return their inputs (the maps use the true pose).
     """
 
-    MODES = ("cumulative", "per-step")
-    MODELS = ("observation", "belief-drift", "actuation")
+    MODES = CHOICES["pose_noise_mode"]
+    MODELS = CHOICES["pose_noise_model"]
 
     def __init__(
         self,

@@ -20,11 +20,12 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from gleam_ms.core.config import CHOICES
 from gleam_ms.core.constants import FREE, FRONTIER, OCCUPIED, UNKNOWN
 
 __all__ = ["frontier_mask", "FrontierClusters", "frontier_clusters", "connected_components", "FRONTIER_VARIANTS"]
 
-FRONTIER_VARIANTS = ("yamauchi", "gleam_reference")
+FRONTIER_VARIANTS = CHOICES["frontier_variant"]  # written once, in ExploreConfig
 
 
 def _check_state(state: torch.Tensor) -> None:
