@@ -48,7 +48,7 @@ _NOISE_COLUMNS = (
     _Column("AUC", "auc", _fmt_pct(1)), _Column("CD", "chamfer", _fmt_num(2, "m")),
     _Column("Cov. 3D", "coverage_3d", _fmt_pct(1)), _Column("collisions / ep.", "collisions", _fmt_num(2)),
     _Column("success", "success", _fmt_pct(0)))
-_END_REASONS = ("budget", "stalled", "collision", "success", "stagnation")
+_END_REASONS = ("budget", "stalled", "collision", "success", "stagnation", "unviable_goal")
 
 
 _Rows = Sequence[tuple[str, ResultFolder]]
@@ -64,14 +64,17 @@ def _column_table(columns: Sequence[_Column], default_head: str) -> Callable[[_R
 
 
 def _endings_table(rows: _Rows, head: str = "") -> str:
-    """How the episodes ended (counts per ``end_reason``), rejected goals and episodes without a move."""
-    lines = [_row([head or "policy", "episodes", *_END_REASONS, "rejected goals / ep.", "no move"]),
-             "|" + "---|" * (len(_END_REASONS) + 4)]
+    """How the episodes ended (counts per ``end_reason``), rejected goals, episodes without a move, and episodes
+    that ended with reachable frontiers left (``frontiers_left`` > 0; "-" for runs from before that column)."""
+    lines = [_row([head or "policy", "episodes", *_END_REASONS, "rejected goals / ep.", "no move",
+                   "ended with reachable frontiers"]), "|" + "---|" * (len(_END_REASONS) + 5)]
     for label, folder in rows:
         reasons = Counter(r["end_reason"] for r in folder.episodes)
+        counted = [r["frontiers_left"] for r in folder.episodes if r["frontiers_left"] != ""]
+        left = str(sum(n > 0 for n in counted)) if len(counted) == len(folder.episodes) else "-"
         lines.append(_row([label, str(len(folder.episodes)), *(str(reasons[k]) for k in _END_REASONS),
                            f"{folder.summary['overall']['rejected_goals']['mean']:.1f}",
-                           str(sum(r["keyframes"] == 0 for r in folder.episodes))]))
+                           str(sum(r["keyframes"] == 0 for r in folder.episodes)), left]))
     return "\n".join(lines) + "\n"
 
 
