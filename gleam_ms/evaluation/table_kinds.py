@@ -65,13 +65,16 @@ def _column_table(columns: Sequence[_Column], default_head: str) -> Callable[[_R
 
 def _endings_table(rows: _Rows, head: str = "") -> str:
     """How the episodes ended (counts per ``end_reason``), rejected goals, episodes without a move, and episodes
-    that ended with reachable frontiers left (``frontiers_left`` > 0; "-" for runs from before that column)."""
+    whose budget ran out with reachable frontiers left (``frontiers_left`` > 0; "-" for runs from before that
+    column): those still had somewhere to go, and the stalled ones among them had stopped going there."""
     lines = [_row([head or "policy", "episodes", *_END_REASONS, "rejected goals / ep.", "no move",
-                   "ended with reachable frontiers"]), "|" + "---|" * (len(_END_REASONS) + 5)]
+                   "budget spent, frontiers left"]), "|" + "---|" * (len(_END_REASONS) + 5)]
     for label, folder in rows:
         reasons = Counter(r["end_reason"] for r in folder.episodes)
-        counted = [r["frontiers_left"] for r in folder.episodes if r["frontiers_left"] != ""]
-        left = str(sum(n > 0 for n in counted)) if len(counted) == len(folder.episodes) else "-"
+        # Success ends most episodes with frontiers left; what tells a stall is a spent budget with frontiers left.
+        spent = [r for r in folder.episodes if r["end_reason"] in ("budget", "stalled")]
+        counted = [r["frontiers_left"] for r in spent if r["frontiers_left"] != ""]
+        left = str(sum(n > 0 for n in counted)) if len(counted) == len(spent) else "-"
         lines.append(_row([label, str(len(folder.episodes)), *(str(reasons[k]) for k in _END_REASONS),
                            f"{folder.summary['overall']['rejected_goals']['mean']:.1f}",
                            str(sum(r["keyframes"] == 0 for r in folder.episodes)), left]))
