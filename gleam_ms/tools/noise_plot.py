@@ -23,6 +23,7 @@ from gleam_ms.evaluation.paper_numbers import PAPER_NOISE
 __all__ = ["noise_points", "plot_noise", "main"]
 
 PANELS = ("pose (cumulative)", "pose (per-step)", "depth", "pose + depth")
+_DISPLAY_NAMES = {"fbe": "FBE", "gleam": "GLEAM", "random": "Random", "vacuum": "Vacuum"}
 
 
 def _family(pose: float, per_step: bool, depth: float) -> Optional[str]:
@@ -46,6 +47,7 @@ def noise_points(folders: Sequence[str | Path]) -> dict[str, dict[str, list[tupl
         stat = summary["overall"]["coverage_3d"]
         se = stat["std"] / math.sqrt(max(stat["n"], 1))
         policy = summary.get("policy_label") or s["policy"]
+        policy = _DISPLAY_NAMES.get(policy, policy) + (", masked" if s.get("goal_mask") else "")
         pose, depth = float(s.get("pose_noise", 0.0)), float(s.get("depth_noise", 0.0))
         family = _family(pose, s.get("pose_noise_mode") == "per-step", depth)
         if family is None:
@@ -91,7 +93,7 @@ def plot_noise(folders: Sequence[str | Path], out: str | Path) -> Path:
         ax.set_xlabel("pose sigma (m)" if panel != "depth" else "depth sigma (m)")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("3D coverage (%)")
-    axes[-1].legend(fontsize=7, loc="lower left")
+    axes[0].legend(fontsize=7, loc="lower left")  # the first panel holds every line
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
