@@ -160,8 +160,10 @@ def test_a_page_is_rebuilt_from_its_folders_keeping_its_prose(root):
     assert "Version: <!-- code-version -->Every row" in inline  # inside a paragraph it stays inline
     # numbers from the CSV rows themselves (means of the episodes)
     for folder, label in (("random", r"Random \| uniform"), ("fbe", "FBE")):
-        cov, auc, chamfer = (_column(root / "results" / folder, c) for c in ("coverage", "auc", "chamfer"))
-        assert f"| {label} | {100 * cov.mean():.1f}% | {100 * auc.mean():.1f}% | {chamfer.mean():.2f} m |" in page
+        cov2, cov3, auc, chamfer = (_column(root / "results" / folder, c)
+                                    for c in ("coverage_2d", "coverage_3d", "auc", "chamfer"))
+        assert (f"| {label} | {100 * cov2.mean():.1f}% | {100 * cov3.mean():.1f}% | {100 * auc.mean():.1f}% | "
+                f"{chamfer.mean():.2f} m |") in page
     fbe_cov = _column(root / "results" / "fbe", "coverage").mean()
     assert f"| FBE | {100 * fbe_cov:.2f}% |" in page  # main table
     with open(root / "results" / "fbe" / "episodes.csv", newline="") as f:
