@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
 
+from example_scripts import load_example
 from gleam_ms.cli_common import add_budget, add_device, add_overrides, add_torch_threads, overrides
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,14 +44,7 @@ def test_bad_device_and_override_values_are_usage_errors():
 
 
 def _script(name: str):
-    spec = importlib.util.spec_from_file_location(f"{name}_for_cli_tests", REPO / "examples" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        del sys.modules[spec.name]
-    return module
+    return load_example(name, f"{name}_for_cli_tests")
 
 
 def test_train_ppo_help_states_what_each_preset_sets(capsys):

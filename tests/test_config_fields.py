@@ -5,15 +5,14 @@ from __future__ import annotations
 
 import ast
 import dataclasses
-import importlib.util
 import inspect
 import json
 import math
-import sys
 from pathlib import Path
 
 import pytest
 
+from example_scripts import load_example
 from gleam_ms.core import config as config_module
 from gleam_ms.core.config import CHOICES, ExploreConfig
 
@@ -167,14 +166,7 @@ def test_reachable_from_the_evaluation_command_line(name):
 
 @pytest.fixture(scope="module")
 def train_ppo():
-    spec = importlib.util.spec_from_file_location("train_ppo_for_config_tests", REPO / "examples" / "train_ppo.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        del sys.modules[spec.name]
-    return module
+    return load_example("train_ppo", "train_ppo_for_config_tests")
 
 
 @pytest.mark.parametrize("name", FIELDS)

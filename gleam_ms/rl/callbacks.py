@@ -280,11 +280,9 @@ def plot_learning_curve(csv_path: Union[str, Path], png_path: Union[str, Path], 
     axes[1].grid(alpha=0.3)
     fig.suptitle(title or f"PPO training ({len(rows)} episodes, moving average over {window})", fontsize=10)
     fig.tight_layout()
-    png_path = Path(png_path)
-    png_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png_path, dpi=120)
-    plt.close(fig)
-    return png_path
+    from gleam_ms.core.figures import save_figure
+
+    return save_figure(fig, png_path, dpi=120)
 
 
 if __name__ == "__main__":  # python -m gleam_ms.rl.callbacks runs/x/episodes.csv docs/img/learning_curve.png

@@ -18,6 +18,7 @@ from collections import defaultdict
 from pathlib import Path
 from typing import Optional, Sequence
 
+from gleam_ms.core.figures import save_figure
 from gleam_ms.evaluation.paper_numbers import PAPER_NOISE
 
 __all__ = ["noise_points", "plot_noise", "main"]
@@ -95,11 +96,7 @@ def plot_noise(folders: Sequence[str | Path], out: str | Path) -> Path:
     axes[0].set_ylabel("3D coverage (%)")
     axes[0].legend(fontsize=7, loc="lower left")  # the first panel holds every line
     fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi=110)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
