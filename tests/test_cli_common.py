@@ -67,3 +67,11 @@ def test_train_ppo_help_states_what_each_preset_sets(capsys):
 def test_train_ans_reads_the_shared_names():
     args, _ = _script("train_ans").parse_args(["--budget", "12", "--lr", "0.01", "--set", "pose_history_length=10"])
     assert (args.max_episode_steps, args.learning_rate, args.env_kwargs) == (12, 0.01, '{"pose_history_length": 10}')
+
+
+def test_evaluation_and_trainers_take_torch_threads():
+    from gleam_ms.evaluation.cli import build_parser
+
+    assert build_parser().parse_args(["--policy", "fbe", "--torch-threads", "1"]).torch_threads == 1
+    assert _script("train_ppo").parse_args(["--torch-threads", "2"]).torch_threads == 2
+    assert _script("train_ans").parse_args(["--torch-threads", "2"])[0].torch_threads == 2

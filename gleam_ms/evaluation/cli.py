@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
-from gleam_ms.cli_common import add_budget, add_device, add_overrides, overrides
+from gleam_ms.cli_common import add_budget, add_device, add_overrides, add_torch_threads, overrides
 from gleam_ms.core.config import CHOICES
 from gleam_ms.evaluation.result_files import write_text_atomic
 from gleam_ms.evaluation.runner import evaluate
@@ -47,6 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the workers on this Ray cluster (e.g. auto or HOST:PORT); default: a local, "
                         "loopback-only Ray instance")
     add_device(p, d.device)
+    add_torch_threads(p, None, help="torch threads of this process (default: torch's own; Ray workers keep one "
+                                    "each); not a protocol setting: episodes are the same for every value")
     p.add_argument("--starts", default=None, help="reuse the start poses of this starts.json")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/episodes.csv")
     p.add_argument("--pose-noise", type=float, default=0.0,
@@ -134,6 +136,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(INSTALL_HINT, file=sys.stderr)
         return 2
     settings = settings_from_args(args)
+    if args.torch_threads is not None:
+        import torch
+
+        torch.set_num_threads(args.torch_threads)
     summary = evaluate(settings)
     print((Path(settings.out) / "table.md").read_text())
     if summary.get("failed_scenes"):
