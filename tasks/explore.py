@@ -749,7 +749,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         """Privileged: put every env's rig at world ``xy`` (B, 2) / ``yaw`` (B,) and fuse one keyframe there.
 
         No planning, collision check, budget or reward: this is for oracle sweeps and scene checks
-        (:mod:`gleam_ms.scene_builders.check`), which ask what the maps hold after seeing from given places.
+        (:mod:`gleam_ms.tools.scene_check`), which ask what the maps hold after seeing from given places.
         """
         self.agent_xy = torch.as_tensor(xy, dtype=torch.float32, device=self.device).reshape(self.num_envs, 2)
         self.agent_yaw = torch.as_tensor(yaw, dtype=torch.float32, device=self.device).reshape(self.num_envs)
