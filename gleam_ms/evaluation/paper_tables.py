@@ -16,7 +16,7 @@ import numpy as np
 from gleam_ms.evaluation.paper_numbers import PAPER_MAIN, paper_method, paper_noise_row
 from gleam_ms.evaluation.summary import layout_coverage_mean
 
-__all__ = ["paired_difference", "paired_table", "paper_main_table", "paper_noise_table", "WITHIN_NOISE_SE"]
+__all__ = ["noise_setting", "paired_difference", "paired_table", "paper_main_table", "paper_noise_table", "WITHIN_NOISE_SE"]
 
 WITHIN_NOISE_SE = 2.0
 """A paired gap below this many standard errors is "within noise"."""
@@ -112,10 +112,15 @@ def paper_main_table(rows: Rows, head: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
+def noise_setting(settings: dict) -> tuple[float, bool, float, str]:
+    """(pose sigma m, per-step, depth sigma m, noise model) of a run's ``summary["settings"]`` (runs from before the
+    model was recorded used belief drift)."""
+    pose, depth = float(settings.get("pose_noise", 0.0)), float(settings.get("depth_noise", 0.0))
+    return pose, settings.get("pose_noise_mode") == "per-step", depth, settings.get("pose_noise_model") or "belief-drift"
+
+
 def _noise_setting(folder: Any) -> tuple[float, bool, float, str]:
-    s = folder.summary["settings"]
-    pose, depth = float(s.get("pose_noise", 0.0)), float(s.get("depth_noise", 0.0))
-    return pose, s.get("pose_noise_mode") == "per-step", depth, s.get("pose_noise_model") or "belief-drift"
+    return noise_setting(folder.summary["settings"])
 
 
 def _noiseless_partner(folder: Any, rows: Rows) -> Optional[Any]:

@@ -38,6 +38,7 @@ import torch
 from gleam_ms.implicit import (FieldSpec, ImplicitOccupancyField, OnlineFieldTrainer, RaySampleSpec, TrainerSpec,
                                keyframe_samples, perturbed_occupancy)
 from gleam_ms.ops.planning import shortest_path
+from gleam_ms.policies.base import SAFE_EXTRA_CLEARANCE_M
 from gleam_ms.policies.base import (ExplorationPolicy, as_env_index, first_safe_goal, frontier_targets,
                                     inflation_cells, safe_reachable_cells, world_goal_to_action)
 
@@ -60,7 +61,7 @@ class GoalSpec:
     min_gain: float = 1e-4
     min_goal_distance_m: float = 0.5
     blacklist_radius_m: float = 0.5
-    extra_clearance_m: float = 0.1
+    extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M
     max_waypoints: int = 12
     """Waypoints tried along the path, from the farthest in range back to the first step."""
 

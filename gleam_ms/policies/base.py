@@ -120,6 +120,11 @@ def world_goal_to_action(env: Any, goal_xy: torch.Tensor, turn_rad: Optional[tor
     return rows.clamp(0, size - 1) * size + cols.clamp(0, size - 1)
 
 
+SAFE_EXTRA_CLEARANCE_M = 0.1
+"""How much farther than the planner the heuristic baselines (and the goal mask) keep from obstacles and unknown
+cells when they pick a goal (:func:`safe_reachable_cells`)."""
+
+
 def own_traversable(env: Any, extra_clearance_m: float = 0.0, unknown_is_obstacle: bool = False) -> torch.Tensor:
     """(B, H, W) bool cells of the agents' *own* maps a baseline considers safe to fly through.
 

@@ -49,6 +49,7 @@ import torch.nn.functional as F
 
 from gleam_ms.ops.frontier import frontier_clusters, frontier_mask
 from gleam_ms.ops.planning import geodesic_distance, shortest_path
+from gleam_ms.policies.base import SAFE_EXTRA_CLEARANCE_M
 from gleam_ms.policies.base import (ExplorationPolicy, approach_cells, as_env_index, first_safe_goal,
                                     inflation_cells, planner_cells, safe_reachable_cells, world_goal_to_action)
 
@@ -66,7 +67,7 @@ class FrontierPolicy(ExplorationPolicy):
     name = "fbe"
 
     def __init__(self, min_cluster_cells: int = 3, min_goal_distance_m: float = 0.5,
-                 blacklist_radius_m: float = 0.5, extra_clearance_m: float = 0.1,
+                 blacklist_radius_m: float = 0.5, extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M,
                  frontier_variant: str = "yamauchi", seed: Optional[int] = None) -> None:
         super().__init__(seed)
         self.min_cluster_cells = int(min_cluster_cells)

@@ -17,6 +17,7 @@ from typing import Any, Callable
 import torch
 
 from gleam_ms.ops.planning import shortest_path
+from gleam_ms.policies.base import SAFE_EXTRA_CLEARANCE_M
 from gleam_ms.policies.base import (first_safe_goal, frontier_targets, inflation_cells, safe_reachable_cells,
                                     world_goal_to_action)
 from gleam_ms.policies.global_map import GlobalGrid, goal_cell_in_block
@@ -90,7 +91,8 @@ def path_waypoints(env: Any, goal: torch.Tensor, traversable: torch.Tensor, dist
     return cells[env_ix[:, None], index], (last_in[:, None] >= 1).expand(b, count)
 
 
-def global_goal_action(env: Any, action: torch.Tensor, grid: GlobalGrid, extra_clearance_m: float = 0.1) -> torch.Tensor:
+def global_goal_action(env: Any, action: torch.Tensor, grid: GlobalGrid,
+                       extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M) -> torch.Tensor:
     """The inner env's action for grid cell ``action`` (B,).
 
     Safety follows FBE's rule: goals and waypoints live on known-free cells kept the planner's clearance

@@ -16,12 +16,9 @@ from typing import Any
 import torch
 
 from gleam_ms.ops.navigation import decode_goal_cell
-from gleam_ms.policies.base import safe_reachable_cells
+from gleam_ms.policies.base import SAFE_EXTRA_CLEARANCE_M, safe_reachable_cells
 
-__all__ = ["ego_goal_cells", "reachable_goal_mask", "DEFAULT_EXTRA_CLEARANCE_M"]
-
-DEFAULT_EXTRA_CLEARANCE_M = 0.1
-"""FBE's extra clearance (:class:`gleam_ms.policies.fbe.FrontierPolicy`)."""
+__all__ = ["ego_goal_cells", "reachable_goal_mask"]
 
 
 def ego_goal_cells(env: Any) -> torch.Tensor:
@@ -36,7 +33,7 @@ def ego_goal_cells(env: Any) -> torch.Tensor:
     return cells.reshape(b, n, 2)
 
 
-def reachable_goal_mask(env: Any, extra_clearance_m: float = DEFAULT_EXTRA_CLEARANCE_M) -> torch.Tensor:
+def reachable_goal_mask(env: Any, extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M) -> torch.Tensor:
     """(B, S * S) bool: the egocentric cells whose goal lies in the safe set, reachable within the path limit and
     not the agent's own cell. An env with no such cell gets all True (its policy's choice is left alone)."""
     cfg = env.cfg

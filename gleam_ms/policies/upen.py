@@ -33,6 +33,7 @@ import torch.nn.functional as F
 from gleam_ms.core.constants import UNKNOWN
 from gleam_ms.predictors.egocentric_input import crop_grid, crop_window, local_map_input
 from gleam_ms.predictors.occupancy_net import OccupancyNet, load_predictors, predict_probabilities
+from gleam_ms.policies.base import SAFE_EXTRA_CLEARANCE_M
 from gleam_ms.policies.base import (ExplorationPolicy, first_safe_goal, own_traversable, planner_cells,
                                     world_goal_to_action)
 
@@ -126,7 +127,7 @@ class UPENPolicy(ExplorationPolicy):
 
     def __init__(self, models: Sequence[OccupancyNet], crop_size: int = 128, rrt_samples: int = 300,
                  rrt_step_m: float = 0.5, scored_paths: int = 48, candidates: int = 8, gain_radius_m: float = 1.5,
-                 extra_clearance_m: float = 0.1, seed: Optional[int] = None) -> None:
+                 extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M, seed: Optional[int] = None) -> None:
         super().__init__(seed)
         if len(models) < 2:
             raise ValueError(f"UPEN needs an ensemble of at least 2 predictors for a variance, got {len(models)}")

@@ -31,6 +31,7 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
+from gleam_ms.policies.base import SAFE_EXTRA_CLEARANCE_M
 from gleam_ms.policies.base import (ExplorationPolicy, as_env_index, first_safe_goal, own_traversable,
                                     world_goal_to_action)
 
@@ -81,7 +82,7 @@ class VacuumPolicy(ExplorationPolicy):
     name = "vacuum"
 
     def __init__(self, turn_step_deg: float = 9.0, min_forward_m: float = 0.5, stop_margin_m: float = 0.2,
-                 extra_clearance_m: float = 0.1, seed: Optional[int] = None) -> None:
+                 extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M, seed: Optional[int] = None) -> None:
         super().__init__(seed)
         if not 0 < turn_step_deg <= 180:
             raise ValueError(f"turn_step_deg must be in (0, 180], got {turn_step_deg}")

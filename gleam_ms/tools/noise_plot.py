@@ -20,6 +20,7 @@ from typing import Optional, Sequence
 
 from gleam_ms.core.figures import save_figure
 from gleam_ms.evaluation.paper_numbers import PAPER_NOISE
+from gleam_ms.evaluation.paper_tables import noise_setting
 
 __all__ = ["noise_points", "plot_noise", "main"]
 
@@ -49,12 +50,12 @@ def noise_points(folders: Sequence[str | Path]) -> dict[str, dict[str, list[tupl
         se = stat["std"] / math.sqrt(max(stat["n"], 1))
         policy = summary.get("policy_label") or s["policy"]
         policy = _DISPLAY_NAMES.get(policy, policy) + (", masked" if s.get("goal_mask") else "")
-        pose, depth = float(s.get("pose_noise", 0.0)), float(s.get("depth_noise", 0.0))
-        family = _family(pose, s.get("pose_noise_mode") == "per-step", depth)
+        pose, per_step, depth, model = noise_setting(s)
+        family = _family(pose, per_step, depth)
         if family is None:
             clean[policy] = (stat["mean"], se)
             continue
-        line = f"{policy}, {s.get('pose_noise_model', 'belief-drift')}"
+        line = f"{policy}, {model}"
         noisy[(family, line)].append((pose if pose > 0 else depth, stat["mean"], se))
     out: dict[str, dict[str, list[tuple[float, float, float]]]] = defaultdict(dict)
     for (family, line), points in noisy.items():
