@@ -35,6 +35,7 @@ from gleam_ms.ops.navigation import (
     plan_moves,
     planner_cells_of,
     planner_inflation_cells,
+    planner_options,
     wrap_angle,
 )
 from gleam_ms.registration import ENV_ID
@@ -345,10 +346,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
             goal_xy, goal_yaw = decode_goal_cell(action, plan_xy, plan_yaw, cfg.ego_map_size, cfg.ego_cell_size_m)
         state = self.map_state()
         start_cell = self._cell_of(plan_xy)
-        plan = plan_moves(state, start_cell, self._cell_of(goal_xy, clip=False),
-                          inflate_cells=self._planning_inflation_cells(),
-                          max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m,
-                          connectivity=cfg.path_connectivity, narrow_inflate_cells=self.narrow_inflation_cells())
+        plan = plan_moves(state, start_cell, self._cell_of(goal_xy, clip=False), **planner_options(cfg))
         flown_paths = plan.paths
         if self.plans_in_belief:
             # The drone flies the planned displacement from where it truly is.

@@ -35,6 +35,7 @@ CASES = dict(
     planning_margin_m=(0.0, [-0.1]),
     path_connectivity=(4, [6, 0, "8"]),
     narrow_passage_fallback=(False, ["false", None]),
+    plan_clear_of_unknown=(False, ["yes", None]),
     fence_to_interior=(False, ["no"]),
     map_cell_size_m=(0.2, [0, -0.1]),
     map_height_band_m=(0.2, [0]),

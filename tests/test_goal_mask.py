@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from gleam_ms.ops.navigation import decode_goal_cell, plan_moves
+from gleam_ms.ops.navigation import decode_goal_cell, plan_moves, planner_options
 from gleam_ms.policies import load_policy
 from gleam_ms.policies.goal_mask import reachable_goal_mask
 
@@ -30,9 +30,7 @@ def test_every_allowed_goal_is_accepted_by_the_planner_and_the_masked_policy_kee
         cfg = base.cfg
         for xy in goal_xy:  # the task's own planner, one goal at a time
             plan = plan_moves(base.map_state(), base.agent_cells(), base._cell_of(xy[None], clip=False),
-                              inflate_cells=base._planning_inflation_cells(),
-                              max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m,
-                              connectivity=cfg.path_connectivity, narrow_inflate_cells=base.narrow_inflation_cells())
+                              **planner_options(cfg))
             assert bool(plan.accepted[0]), int(plan.reason[0])
         policy = load_policy("gleam", base, seed=0, deterministic=False, goal_mask=True)
         policy.reset(base)

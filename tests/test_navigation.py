@@ -189,3 +189,56 @@ def test_an_agent_boxed_in_by_unknown_space_stays():
     assert int(traversable[0].sum()) == int(reference_traversable(state, start, INFLATE)[0].sum())
     plan = plan_moves(state, start, goal, inflate_cells=INFLATE, max_path_cells=200.0)
     assert int(plan.reason[0]) == REJECT_UNREACHABLE
+
+
+def scalar_unseen(state: np.ndarray) -> np.ndarray:
+    """Unknown cells not closed by a 3 x 3 closing of the known cells, one cell at a time (window clipped at the
+    map's edge)."""
+    h, w = state.shape
+    known = state != UNKNOWN
+
+    def window(i, j):
+        return [(a, b) for a in range(i - 1, i + 2) for b in range(j - 1, j + 2) if 0 <= a < h and 0 <= b < w]
+
+    grown = np.array([[any(known[a, b] for a, b in window(i, j)) for j in range(w)] for i in range(h)])
+    closed = np.array([[all(grown[a, b] for a, b in window(i, j)) for j in range(w)] for i in range(h)])
+    return ~known & ~closed
+
+
+def test_unseen_space_leaves_out_the_gaps_between_rays():
+    from gleam_ms.ops.navigation import unseen_space
+
+    rng = np.random.default_rng(3)
+    state = np.full((30, 40), FREE, np.uint8)
+    state[rng.random(state.shape) < 0.08] = UNKNOWN  # one-cell gaps between far rays
+    state[5:12, 20:31] = UNKNOWN  # space the map has not seen
+    state[0:3, 0:4] = UNKNOWN  # the same, at the map's edge
+    state[20, 5:9] = OCCUPIED
+    got = unseen_space(torch.as_tensor(state)[None])[0].numpy()
+    want = scalar_unseen(state)
+    assert np.array_equal(got, want)
+    assert want[6:11, 21:30].all() and want[0:2, 0:3].all()
+    speckle = (state[15:, :] == UNKNOWN).sum()
+    assert speckle > 20 and want[15:, :].sum() <= 0.05 * speckle
+
+
+def test_paths_keep_the_drone_off_unknown_cells():
+    """With an unknown-cell clearance k, every cell of every accepted path between the agent's own and the goal has
+    no unseen cell (:func:`scalar_unseen`) in its (2k+1)^2 square (a scalar check per cell); without it, some paths
+    on the same maps graze unseen space. The goal itself is spared (a frontier goal borders unseen space)."""
+    rng = np.random.default_rng(7)
+    grazing = {0: 0, 1: 0}
+    accepted = 0
+    for trial in range(6):
+        state, start, goal = random_case(rng, 48, 96, 4)
+        for k in (0, 1):
+            plan = plan_moves(state, start, goal, inflate_cells=INFLATE, max_path_cells=200.0,
+                              unknown_clearance_cells=k)
+            for b in range(state.shape[0]):
+                unseen = scalar_unseen(state[b].numpy())
+                cells = plan.paths[b, 1 : int(plan.lengths[b]) - 1].tolist()
+                accepted += int(k == 1 and len(cells) > 5)
+                for i, j in cells:
+                    grazing[k] += int(bool(unseen[max(i - 1, 0) : i + 2, max(j - 1, 0) : j + 2].any()))
+    assert grazing[1] == 0 and grazing[0] > 0
+    assert accepted >= 5  # the check covers real paths

@@ -158,31 +158,34 @@ def test_first_safe_goal_replays_the_task_planner():
 
 @pytest.mark.parametrize("narrow_passage_fallback", [True, False])
 def test_task_paths_mirror_the_task_planner(narrow_passage_fallback):
-    from gleam_ms.ops.navigation import plan_moves
-    from gleam_ms.policies.base import narrow_inflation_cells, planner_inflation_cells, task_paths
+    from gleam_ms.ops.navigation import plan_moves, planner_options
+    from gleam_ms.policies.base import task_paths
 
     rng = np.random.default_rng(0)
     state = room_map(50, 40)
     state[rng.random(state.shape) < 0.01] = OCCUPIED
-    state[rng.random(state.shape) < 0.05] = UNKNOWN
+    state[rng.random(state.shape) < 0.03] = UNKNOWN
     state[12, :] = OCCUPIED  # a wall with a 4-cell door: passable only at the drone radius alone
     state[8:17, 18:26] = FREE
     state[12, 18:20] = state[12, 24:26] = OCCUPIED
+    state[27:30, 28:31] = FREE
+    state[28, 28] = UNKNOWN  # goal [28, 29] borders it: the first search spares the goal, not the way there
     env = FakeEnv(state, agent_xy=(2.55, 2.05), narrow_passage_fallback=narrow_passage_fallback)
     plan = task_paths(env)
     accepted_any = 0
     behind_door = 0
-    for goal in ([40, 30], [10, 35], [45, 5], [30, 22], [5, 5], [48, 38], [20, 10], [6, 21], [35, 12], [44, 20]):
+    for goal in ([40, 30], [10, 35], [45, 5], [30, 22], [5, 5], [48, 38], [20, 10], [6, 21], [35, 12], [44, 20],
+                 [28, 29]):
         goal = torch.tensor([goal])
         paths, lengths, accepted = plan(goal)
-        ref = plan_moves(env.map_state(), env.agent_cells(), goal, inflate_cells=planner_inflation_cells(env),
-                         max_path_cells=env.cfg.max_path_length_m / env.cfg.map_cell_size_m,
-                         connectivity=env.cfg.path_connectivity, narrow_inflate_cells=narrow_inflation_cells(env))
+        ref = plan_moves(env.map_state(), env.agent_cells(), goal, **planner_options(env.cfg))
         assert bool(accepted[0]) == bool(ref.accepted[0])
         n = int(ref.lengths[0])
         assert int(lengths[0]) == n and torch.equal(paths[0, :n], ref.paths[0, :n])
         accepted_any += int(n > 5)
         behind_door += int(bool(accepted[0]) and int(goal[0, 0]) < 12)
+        if goal.tolist() == [[28, 29]]:
+            assert bool(accepted[0])
     assert accepted_any >= 3  # the comparison covers real paths, not only rejections
     assert (behind_door > 0) == narrow_passage_fallback
 

@@ -55,6 +55,11 @@ class ExploreConfig:
     """A goal the planner cannot reach while keeping ``planning_margin_m`` is planned again with the drone radius
     alone: the margin is kept wherever a route keeps it, and a doorway that leaves the drone room but not the
     margin stays passable."""
+    plan_clear_of_unknown: bool = True
+    """The planner's first search also keeps the drone's disc (``drone_radius_m``, measured between cell squares as
+    its narrow search does) off unknown cells on the way to the goal, so no path grazes space the map has not seen:
+    an obstacle there (a lamp shade just behind a door frame) would be hit without ever being mapped. The goal itself
+    may border unknown cells (a frontier goal). False: only known obstacles are avoided."""
     fence_to_interior: bool = True
     """Navigation stays inside the building (the ground truth's ``fence``): map cells outside it that the cameras
     have seen count as out of bounds (shown and planned as obstacles), so no goal, path or frontier lies there.

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from gleam_ms.core.constants import FREE, OCCUPIED
+from gleam_ms.core.constants import FREE, OCCUPIED, UNKNOWN
 from gleam_ms.ops.egocentric import ego_cell_to_agent_offset
 from gleam_ms.ops.planning import BoundedPaths, bounded_shortest_path, inflate_obstacles
 
@@ -75,11 +75,29 @@ def free_cells_clear_of(state: torch.Tensor, hazard: torch.Tensor, inflate_cells
     return (state == FREE) & ~blocked
 
 
+def unseen_space(state: torch.Tensor) -> torch.Tensor:
+    """(B, H, W) bool: unknown cells that are not a gap between rays.
+
+    Far from the cameras neighbouring rays land more than a cell apart, so seen space is speckled with unknown
+    cells one or two wide. Those close under a 3 x 3 morphological closing of the known cells; what stays unknown
+    is space the map has not seen.
+    """
+    known = (state != UNKNOWN)[:, None].float()
+    grown = F.max_pool2d(known, 3, stride=1, padding=1)
+    closed = 1.0 - F.max_pool2d(1.0 - grown, 3, stride=1, padding=1)
+    return (state == UNKNOWN) & (closed[:, 0] == 0)
+
+
 def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cells: int,
-                      narrow: bool = False) -> torch.Tensor:
+                      narrow: bool = False, unknown_clearance_cells: int = 0,
+                      open_cells: torch.Tensor | None = None) -> torch.Tensor:
     """(B, H, W) bool: known-free cells farther than ``inflate_cells`` from known obstacles.
 
     Farther means outside the disc of ``inflate_cells`` around every obstacle cell (:func:`inflate_obstacles`).
+    With ``unknown_clearance_cells`` = k > 0, no cell of the (2k+1)^2 square around the cell may be unseen space
+    (:func:`unseen_space`): a path then never grazes space the map has not seen, where an unseen obstacle may stand.
+    ``open_cells`` (B, 2) are spared that rule (the goal: a frontier goal borders unseen space by definition, and
+    only the way to it keeps off).
     The ``narrow`` rule of the planner's second search is stricter per cell of clearance: every cell of the
     (2k+1)^2 square around the cell is known free. The drone's disc then lies in space the map has seen empty,
     measured between cell squares as the ground truth's collision map measures it; at a doorway seen at a
@@ -96,6 +114,13 @@ def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cel
         traversable = (state == FREE) & ~blocked
     else:
         traversable = free_cells_clear_of(state, state == OCCUPIED, inflate_cells)
+        if unknown_clearance_cells > 0:
+            k = unknown_clearance_cells
+            unseen = unseen_space(state)[:, None].float()
+            near_unknown = F.max_pool2d(unseen, 2 * k + 1, stride=1, padding=k)[:, 0] > 0
+            if open_cells is not None:
+                near_unknown[torch.arange(state.shape[0], device=state.device), open_cells[:, 0], open_cells[:, 1]] = False
+            traversable &= ~near_unknown
     env = torch.arange(state.shape[0], device=state.device)
     traversable[env, start_cell[:, 0], start_cell[:, 1]] = True
     if inflate_cells > 0:
@@ -176,12 +201,27 @@ def narrow_inflation_cells(cfg) -> int | None:
     return clearance_cells(cfg.drone_radius_m, cfg.map_cell_size_m)
 
 
+def unknown_clearance_cells(cfg) -> int:
+    """Clearance (cells) the planner's first search keeps from unknown cells: the drone radius when
+    ``cfg.plan_clear_of_unknown``, else 0 (see :func:`traversable_cells`)."""
+    return clearance_cells(cfg.drone_radius_m, cfg.map_cell_size_m) if cfg.plan_clear_of_unknown else 0
+
+
+def planner_options(cfg) -> dict:
+    """The keyword arguments of :func:`plan_moves` that an ``ExploreConfig`` sets: the task planner's whole rule,
+    for the task and for anyone who re-plans as it does."""
+    return dict(inflate_cells=planner_inflation_cells(cfg), max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m,
+                connectivity=cfg.path_connectivity, narrow_inflate_cells=narrow_inflation_cells(cfg),
+                unknown_clearance_cells=unknown_clearance_cells(cfg))
+
+
 def planner_cells_of(state: torch.Tensor, start_cell: torch.Tensor, cfg, narrow: bool = False) -> torch.Tensor:
     """(B, H, W) bool the task planner's traversable cells for an ``ExploreConfig`` (with ``narrow``, those of its
     second search; the first's when that is off): one rule for the task and the policies."""
     if narrow and narrow_inflation_cells(cfg) is not None:
         return traversable_cells(state, start_cell, narrow_inflation_cells(cfg), narrow=True)
-    return traversable_cells(state, start_cell, planner_inflation_cells(cfg))
+    return traversable_cells(state, start_cell, planner_inflation_cells(cfg),
+                             unknown_clearance_cells=unknown_clearance_cells(cfg))
 
 
 def pad_path_steps(paths: torch.Tensor, steps: int) -> torch.Tensor:
@@ -194,10 +234,11 @@ REJECT_OUTSIDE, REJECT_OBSTACLE, REJECT_UNREACHABLE, REJECT_TOO_LONG = 1, 2, 3, 
 
 def plan_moves(state: torch.Tensor, start_cell: torch.Tensor, goal_cell: torch.Tensor, *, inflate_cells: int,
                max_path_cells: float, connectivity: int = 8, active: torch.Tensor | None = None,
-               narrow_inflate_cells: int | None = None) -> MovePlan:
+               narrow_inflate_cells: int | None = None, unknown_clearance_cells: int = 0) -> MovePlan:
     """Plan from ``start_cell`` to ``goal_cell`` (B, 2) on the map ``state`` (B, H, W) uint8 codes.
 
-    Traversable cells: :func:`traversable_cells`. ``active`` (B,) bool limits which envs may move.
+    Traversable cells: :func:`traversable_cells` (``unknown_clearance_cells`` is its rule for unknown cells in the
+    first search, which spares the goal itself). ``active`` (B,) bool limits which envs may move.
     The search stops at the path limit (:func:`gleam_ms.ops.planning.bounded_shortest_path`); a goal it
     does not reach is told apart as unreachable or too long by a connectivity check, run only then.
     Distances, paths and reasons equal those of planning on the whole distance field.
@@ -217,7 +258,8 @@ def plan_moves(state: torch.Tensor, start_cell: torch.Tensor, goal_cell: torch.T
     env = torch.arange(b, device=device)
     goal_state = state[env, goal_safe[:, 0], goal_safe[:, 1]]
 
-    traversable = traversable_cells(state, start_cell, inflate_cells)
+    traversable = traversable_cells(state, start_cell, inflate_cells, unknown_clearance_cells=unknown_clearance_cells,
+                                    open_cells=goal_safe)
     found = bounded_shortest_path(traversable, start_cell, goal_safe, max_path_cells, connectivity=connectivity)
     if narrow_inflate_cells is not None and narrow_inflate_cells < inflate_cells:
         retry = inside & (goal_state != OCCUPIED) & torch.isinf(found.goal_distance)

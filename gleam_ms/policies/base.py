@@ -250,33 +250,53 @@ def task_paths(env: Any):
     It mirrors :func:`gleam_ms.ops.navigation.plan_moves` (same traversable cells, distance field and path
     extraction, so the same tie-breaking, and the same second search at the drone radius for goals the first
     does not reach within the limit), but computes the distance fields from the agents once, so many candidate
-    goals can be checked cheaply. ``tests/test_policies.py`` checks that both agree.
+    goals can be checked cheaply. A goal next to unknown cells, which the first search's unknown-cell rule spares,
+    gets that search's field again with the goal open (rare: safe-set goals keep off unknown cells).
+    ``tests/test_policies.py`` checks that both agree.
     """
     from gleam_ms.core.constants import OCCUPIED
-    from gleam_ms.ops.navigation import pad_path_steps, traversable_cells
+    from gleam_ms.ops.navigation import pad_path_steps, traversable_cells, unknown_clearance_cells
     from gleam_ms.ops.planning import geodesic_distance, shortest_path
 
     cfg = env.cfg
     state = env.map_state()
     start = env.believed_cells()
     max_cells = cfg.max_path_length_m / cfg.map_cell_size_m
-    tiers = [(planner_inflation_cells(env), False)]
+    tiers = [(planner_inflation_cells(env), False, unknown_clearance_cells(cfg))]
     narrow = narrow_inflation_cells(env)
     if narrow is not None and narrow < tiers[0][0]:
-        tiers.append((narrow, True))
+        tiers.append((narrow, True, 0))
     fields = []
-    for inflate, narrow_rule in tiers:
-        traversable = traversable_cells(state, start, inflate, narrow=narrow_rule)
-        fields.append((traversable, geodesic_distance(traversable, start, connectivity=cfg.path_connectivity)))
+    for inflate, narrow_rule, unknown_clearance in tiers:
+        traversable = traversable_cells(state, start, inflate, narrow=narrow_rule,
+                                        unknown_clearance_cells=unknown_clearance)
+        spared = traversable_cells(state, start, inflate) if unknown_clearance > 0 else None
+        fields.append((traversable, geodesic_distance(traversable, start, connectivity=cfg.path_connectivity),
+                       spared, inflate, unknown_clearance))
     b, h, w = state.shape
     env_ix = torch.arange(b, device=state.device)
+
+    def with_goal_open(field: tuple, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        traversable, distance, spared, inflate, unknown_clearance = field
+        if spared is None:
+            return traversable, distance
+        opened = spared[env_ix, goal[:, 0], goal[:, 1]] & ~traversable[env_ix, goal[:, 0], goal[:, 1]]
+        if not bool(opened.any()):
+            return traversable, distance
+        which = torch.nonzero(opened)[:, 0]
+        traversable, distance = traversable.clone(), distance.clone()
+        traversable[which] = traversable_cells(state[which], start[which], inflate,
+                                               unknown_clearance_cells=unknown_clearance, open_cells=goal[which])
+        distance[which] = geodesic_distance(traversable[which], start[which], connectivity=cfg.path_connectivity)
+        return traversable, distance
 
     def plan(goal: torch.Tensor):
         inside = (goal[:, 0] >= 0) & (goal[:, 0] < h) & (goal[:, 1] >= 0) & (goal[:, 1] < w)
         goal = torch.stack([goal[:, 0].clamp(0, h - 1), goal[:, 1].clamp(0, w - 1)], -1)
         free_goal = inside & (state[env_ix, goal[:, 0], goal[:, 1]] != OCCUPIED)
         paths, lengths, accepted = None, None, torch.zeros(b, dtype=torch.bool, device=state.device)
-        for traversable, distance in fields:
+        for field in fields:
+            traversable, distance = with_goal_open(field, goal)
             d = distance[env_ix, goal[:, 0], goal[:, 1]]
             ok = free_goal & ~accepted & torch.isfinite(d) & (d <= max_cells)
             tier_paths, tier_lengths, _ = shortest_path(traversable, start, goal, connectivity=cfg.path_connectivity,
