@@ -15,6 +15,7 @@ import torch.nn.functional as F
 
 from gleam_ms.core.constants import FREE, OCCUPIED, UNKNOWN
 from gleam_ms.ops.egocentric import ego_cell_to_agent_offset
+from gleam_ms.ops.metrics import near_cells
 from gleam_ms.ops.planning import BoundedPaths, bounded_shortest_path, inflate_obstacles
 
 
@@ -82,10 +83,9 @@ def unseen_space(state: torch.Tensor) -> torch.Tensor:
     cells one or two wide. Those close under a 3 x 3 morphological closing of the known cells; what stays unknown
     is space the map has not seen.
     """
-    known = (state != UNKNOWN)[:, None].float()
-    grown = F.max_pool2d(known, 3, stride=1, padding=1)
-    closed = 1.0 - F.max_pool2d(1.0 - grown, 3, stride=1, padding=1)
-    return (state == UNKNOWN) & (closed[:, 0] == 0)
+    known = state != UNKNOWN
+    closed = ~near_cells(~near_cells(known, 1), 1)  # the closing; outside the map neither grows nor erodes
+    return ~known & ~closed
 
 
 def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cells: int,
@@ -109,15 +109,11 @@ def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cel
     (:func:`_escape_cells`); every other env's cells are exactly the definition above.
     """
     if inflate_cells > 0 and narrow:
-        not_free = (state != FREE)[:, None].float()
-        blocked = F.max_pool2d(not_free, 2 * inflate_cells + 1, stride=1, padding=inflate_cells)[:, 0] > 0
-        traversable = (state == FREE) & ~blocked
+        traversable = (state == FREE) & ~near_cells(state != FREE, inflate_cells)
     else:
         traversable = free_cells_clear_of(state, state == OCCUPIED, inflate_cells)
         if unknown_clearance_cells > 0:
-            k = unknown_clearance_cells
-            unseen = unseen_space(state)[:, None].float()
-            near_unknown = F.max_pool2d(unseen, 2 * k + 1, stride=1, padding=k)[:, 0] > 0
+            near_unknown = near_cells(unseen_space(state), unknown_clearance_cells)
             if open_cells is not None:
                 near_unknown[torch.arange(state.shape[0], device=state.device), open_cells[:, 0], open_cells[:, 1]] = False
             traversable &= ~near_unknown
