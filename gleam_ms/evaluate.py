@@ -6,9 +6,9 @@ Protocol (paper Sec. 5 and the reference evaluation, ``docs/evaluation.md`` has 
   the first N.
 * Starts: ``episodes_per_scene`` start poses per scene, drawn once from ``seed`` and the scene's start area
   (navigable cells eroded by the start margin) and shared by every method (``starts.json``).
-* Budget: ``budget`` keyframes (= ``max_episode_steps``), collisions terminate, stagnation off by default
-  (the reference evaluation has none; ``stagnation=True`` ends an episode after 10 keyframes with < 1 point
-  of coverage gain).
+* Budget: ``budget`` keyframes (= ``max_episode_steps``), collisions terminate, stagnation as the protocol says
+  (off for gleam-ms and reference; ``config={"stagnation_keyframes": 10}`` ends an episode after 10 keyframes
+  with < 1 point of coverage gain). Sensor noise and every other task value are ``config`` entries too.
 * Metrics per episode: final 2D coverage (the reward's), 3D surface coverage, AUC (mean coverage over the
   budget, held after termination), Chamfer distance GT -> observed in 2D and 3D (metres), keyframes,
   trajectory length, collisions, rejected goals, wall time.

@@ -73,7 +73,7 @@ CASES = dict(
     pose_noise_model=("observation", ["drift"]),
 )
 
-# Fields the evaluation command line sets with a dedicated flag (``--set`` of them is refused).
+# Fields the evaluation command line also sets with a flag of their own (``--set`` gives the same value).
 EVAL_FLAGS = dict(pose_noise_std_m=["--pose-noise", "0.1"], depth_noise_std_m=["--depth-noise", "0.05"],
                   pose_noise_mode=["--pose-noise-mode", "per-step"],
                   pose_noise_model=["--pose-noise-model", "observation"],
@@ -157,12 +157,11 @@ def test_reachable_from_the_evaluation_command_line(name):
     settings = settings_from_args(build_parser().parse_args(argv))
     settings.validate()
     assert _same(settings.resolved_config()[name], good)
-    if name in EVAL_FLAGS:  # --set of a flag's field is refused, naming the flag
-        settings = settings_from_args(build_parser().parse_args(["--policy", "fbe", "--set",
-                                                                 f"{name}={_value_as_json(good)}"]))
-        with pytest.raises(ValueError, match=EVAL_FLAGS[name][0] if name != "stagnation_keyframes"
-                           else "--stagnation-keyframes"):
-            settings.validate()
+    if name in EVAL_FLAGS:  # the flag is a spelling of the field: --set gives the same, both at once is refused
+        by_set = ["--policy", "fbe", "--set", f"{name}={_value_as_json(good)}"]
+        assert _same(settings_from_args(build_parser().parse_args(by_set)).resolved_config()[name], good)
+        with pytest.raises(ValueError, match="give it once"):
+            settings_from_args(build_parser().parse_args(by_set + EVAL_FLAGS[name]))
 
 
 @pytest.fixture(scope="module")

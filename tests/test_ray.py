@@ -24,8 +24,9 @@ SCENES = "procthor-4-room:test:2"
 
 def settings_for(out, **kw) -> EvalSettings:
     defaults = dict(policy="random", scenes=SCENES, episodes_per_scene=1, budget=3, seed=3, out=str(out),
-                    progress=False, pose_noise=0.05, depth_noise=0.02,
-                    config={"camera_width": 64, "camera_height": 64})
+                    progress=False,
+                    config={"camera_width": 64, "camera_height": 64, "pose_noise_std_m": 0.05,
+                            "depth_noise_std_m": 0.02})
     defaults.update(kw)
     return EvalSettings(**defaults)
 

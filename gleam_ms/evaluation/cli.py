@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from gleam_ms.cli_common import add_budget, add_device, add_overrides, add_torch_threads, overrides
-from gleam_ms.core.config import CHOICES
+from gleam_ms.core.config import CHOICES, ExploreConfig
 from gleam_ms.evaluation.result_files import write_text_atomic
 from gleam_ms.evaluation.runner import evaluate
 from gleam_ms.evaluation.settings import EvalSettings
@@ -51,21 +51,23 @@ def build_parser() -> argparse.ArgumentParser:
                                     "each); not a protocol setting: episodes are the same for every value")
     p.add_argument("--starts", default=None, help="reuse the start poses of this starts.json")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/episodes.csv")
-    p.add_argument("--pose-noise", type=float, default=0.0,
-                   help="pose noise standard deviation, metres (the paper's table labels its values sigma^2 yet gives "
-                        "metres: see docs/evaluation.md)")
-    p.add_argument("--pose-noise-mode", choices=CHOICES["pose_noise_mode"], default=d.pose_noise_mode)
+    p.add_argument("--pose-noise", type=float, default=None, metavar="STD",
+                   help="pose noise standard deviation, metres (pose_noise_std_m; default 0; the paper's table labels "
+                        "its values sigma^2 yet gives metres: see docs/evaluation.md)")
+    p.add_argument("--pose-noise-mode", choices=CHOICES["pose_noise_mode"], default=None,
+                   help=f"pose_noise_mode (default {ExploreConfig().pose_noise_mode})")
     p.add_argument("--pose-noise-model", choices=CHOICES["pose_noise_model"], default=None,
                    help="observation: the policy's map is fused from noisy depth at a drifting believed pose and "
                         "coverage scores what the true cameras saw; belief-drift: the same map, and coverage scored "
                         "from it; actuation: the drone arrives off its goal and knows where it is (default: the "
                         "protocol's: observation for paper, belief-drift otherwise)")
-    p.add_argument("--depth-noise", type=float, default=0.0, help="depth noise standard deviation, metres")
+    p.add_argument("--depth-noise", type=float, default=None, metavar="STD",
+                   help="depth noise standard deviation, metres (depth_noise_std_m; default 0)")
     p.add_argument("--stagnation", action=argparse.BooleanOptionalAction, default=None,
                    help="end episodes after 10 keyframes with < 1 point of coverage gain (default: the protocol's: "
                         "on for paper, off for gleam-ms and reference)")
     p.add_argument("--stagnation-keyframes", type=int, default=None, metavar="N",
-                   help="keyframes of the stagnation window, with --stagnation (unset: the protocol's, else 10)")
+                   help="keyframes of the stagnation window (stagnation_keyframes; turns the rule on)")
     p.add_argument("--control-mode", choices=("goal_se2", "goal_cell"), default=None,
                    help=f"the task's action space (default: the one an SB3 .zip was trained for, else "
                         f"{d.control_mode})")
@@ -104,17 +106,41 @@ def control_mode_for(policy: str, default: str = EvalSettings.control_mode) -> s
     return "goal_cell" if isinstance(space, gym.spaces.Discrete) else default
 
 
+FLAG_FIELDS = {"pose_noise": "pose_noise_std_m", "pose_noise_mode": "pose_noise_mode",
+               "pose_noise_model": "pose_noise_model", "depth_noise": "depth_noise_std_m"}
+"""The flags that are an ExploreConfig field under another name (argparse dest -> field)."""
+
+
+def flag_config(args: argparse.Namespace) -> dict:
+    """The ExploreConfig overrides of ``--set`` and of the noise and stagnation flags (a field given both ways, or
+    ``--no-stagnation`` with ``--stagnation-keyframes``, raises)."""
+    from gleam_ms.core.presets import protocol_env_values
+
+    config = overrides(args.set)
+    given = {field_name: getattr(args, dest) for dest, field_name in FLAG_FIELDS.items()
+             if getattr(args, dest) is not None}
+    if args.stagnation is False and args.stagnation_keyframes is not None:
+        raise ValueError("--no-stagnation and --stagnation-keyframes contradict each other; give one")
+    if args.stagnation is False:
+        given["stagnation_keyframes"] = None
+    elif args.stagnation or args.stagnation_keyframes is not None:
+        given["stagnation_keyframes"] = (args.stagnation_keyframes
+                                         or protocol_env_values(args.protocol)["stagnation_keyframes"] or 10)
+    twice = sorted(set(config) & set(given))
+    if twice:
+        raise ValueError(f"--set {twice[0]} is also given by its own flag; give it once")
+    return {**config, **given}
+
+
 def settings_from_args(args: argparse.Namespace) -> EvalSettings:
-    """The :class:`EvalSettings` of parsed flags (``--set`` values as ExploreConfig overrides)."""
+    """The :class:`EvalSettings` of parsed flags (``--set`` values and the noise and stagnation flags as
+    ExploreConfig overrides)."""
     return EvalSettings(policy=args.policy, scenes=args.scenes, episodes_per_scene=args.episodes_per_scene,
                         budget=args.budget, max_scenes=args.max_scenes, seed=args.seed, out=args.out,
                         num_envs=args.num_envs, starts=args.starts, resume=args.resume,
-                        pose_noise=args.pose_noise, pose_noise_mode=args.pose_noise_mode,
-                        depth_noise=args.depth_noise, stagnation=args.stagnation,
-                        stagnation_keyframes=args.stagnation_keyframes,
-                        protocol_preset=args.protocol, pose_noise_model=args.pose_noise_model,
+                        protocol_preset=args.protocol,
                         control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
-                        config=overrides(args.set), progress=not args.no_progress,
+                        config=flag_config(args), progress=not args.no_progress,
                         skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic, goal_mask=args.goal_mask,
                         workers=args.workers, ray_address=args.ray_address)
 

@@ -14,6 +14,7 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from gleam_ms.evaluation.paper_numbers import PAPER_MAIN, paper_method, paper_noise_row
+from gleam_ms.evaluation.settings import effective_config
 from gleam_ms.evaluation.summary import layout_coverage_mean
 
 __all__ = ["noise_setting", "paired_difference", "paired_table", "paper_main_table", "paper_noise_table", "WITHIN_NOISE_SE"]
@@ -113,10 +114,11 @@ def paper_main_table(rows: Rows, head: str = "") -> str:
 
 
 def noise_setting(settings: dict) -> tuple[float, bool, float, str]:
-    """(pose sigma m, per-step, depth sigma m, noise model) of a run's ``summary["settings"]`` (runs from before the
-    model was recorded used belief drift)."""
-    pose, depth = float(settings.get("pose_noise", 0.0)), float(settings.get("depth_noise", 0.0))
-    return pose, settings.get("pose_noise_mode") == "per-step", depth, settings.get("pose_noise_model") or "belief-drift"
+    """(pose sigma m, per-step, depth sigma m, noise model) of a run's ``summary["settings"]``
+    (:func:`gleam_ms.evaluation.settings.effective_config`)."""
+    cfg = effective_config(settings)
+    return (float(cfg["pose_noise_std_m"]), cfg["pose_noise_mode"] == "per-step", float(cfg["depth_noise_std_m"]),
+            cfg["pose_noise_model"])
 
 
 def _noise_setting(folder: Any) -> tuple[float, bool, float, str]:

@@ -15,7 +15,7 @@ from gleam_ms.evaluation.machine import code_version, machine_description
 from gleam_ms.evaluation.portable_paths import portable_command, portable_record
 from gleam_ms.evaluation.result_files import (EPISODE_FIELDS, AppendCsv, format_number, rewrite_clean,
                                               write_json_atomic, write_text_atomic, read_curves, read_episodes)
-from gleam_ms.evaluation.settings import PROTOCOL_ADDED_LATER, EvalSettings
+from gleam_ms.evaluation.settings import PROTOCOL_ADDED_LATER, EvalSettings, normalised_config
 from gleam_ms.evaluation.starts import StartPoses
 from gleam_ms.evaluation.summary import summarize
 from gleam_ms.evaluation.tables import policy_label, settings_line, format_table
@@ -35,6 +35,7 @@ def check_resume(out: Path, settings: EvalSettings) -> None:
             previous = json.load(f).get("protocol", {})
         now = json.loads(json.dumps(settings.protocol()))
         before = {k: previous.get(k, PROTOCOL_ADDED_LATER.get(k)) for k in now}
+        before["config"] = json.loads(json.dumps(normalised_config(previous)))
         diff = {k: (before[k], now[k]) for k in now if before[k] != now[k]}
         if diff:
             raise ValueError(f"{out} was written with other settings {diff} (before, now); resume with the same "

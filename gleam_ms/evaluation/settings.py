@@ -10,20 +10,53 @@ import torch
 
 from gleam_ms.core.presets import DEFAULT_PROTOCOL
 
-PROTOCOL_KEYS = ("policy", "scenes", "budget", "seed", "pose_noise", "pose_noise_mode", "depth_noise", "stagnation",
-                 "stagnation_keyframes", "control_mode", "config", "stochastic", "protocol_preset", "pose_noise_model",
+PROTOCOL_KEYS = ("policy", "scenes", "budget", "seed", "control_mode", "config", "stochastic", "protocol_preset",
                  "goal_mask")
 """Settings that define the results; ``resume`` refuses a folder written with different ones (the number of
-scenes and episodes per scene may grow: the extra episodes are simply added)."""
-PROTOCOL_ADDED_LATER = {"stochastic": False, "protocol_preset": "gleam-ms", "pose_noise_model": "belief-drift",
-                        "goal_mask": False}
+scenes and episodes per scene may grow: the extra episodes are simply added). ``config`` is compared as
+:meth:`EvalSettings.protocol` normalises it: the overrides that differ from the preset."""
+PROTOCOL_ADDED_LATER = {"stochastic": False, "protocol_preset": "gleam-ms", "goal_mask": False}
 """Keys that older result folders lack, with the value they were evaluated with."""
 
-FLAG_FIELDS = {"pose_noise_std_m": "--pose-noise", "depth_noise_std_m": "--depth-noise",
-               "pose_noise_mode": "--pose-noise-mode", "pose_noise_model": "--pose-noise-model",
-               "stagnation_keyframes": "--stagnation / --stagnation-keyframes"}
-"""ExploreConfig fields that settings of their own set (``env_config`` writes them over ``config``), with the
-command-line flag: a ``config`` (``--set``) value for one of them would be silently overwritten, so it is refused."""
+LEGACY_NOISE_KEYS = {"pose_noise": "pose_noise_std_m", "depth_noise": "depth_noise_std_m",
+                     "pose_noise_mode": "pose_noise_mode", "pose_noise_model": "pose_noise_model"}
+"""Settings that result folders written before the noise and stagnation flags became ``config`` entries hold under
+names of their own, with the ExploreConfig field each one is (stagnation: ``stagnation`` on/off and
+``stagnation_keyframes``)."""
+
+
+def recorded_config(settings: dict) -> dict:
+    """The ExploreConfig overrides of a recorded run (``summary["settings"]``, or config.json's "settings" or
+    "protocol"), with the noise and stagnation values of older records moved in under their field names."""
+    config = dict(settings.get("config") or {})
+    if "pose_noise" not in settings and "stagnation" not in settings:
+        return config
+    for old, field_name in LEGACY_NOISE_KEYS.items():
+        if settings.get(old) is not None:
+            config.setdefault(field_name, settings[old])
+    if "pose_noise" in settings and not settings.get("pose_noise_model"):
+        config.setdefault("pose_noise_model", "belief-drift")  # runs from before the model was recorded
+    if "stagnation" in settings:
+        keyframes = settings.get("stagnation_keyframes") or 10
+        config.setdefault("stagnation_keyframes", int(keyframes) if settings["stagnation"] else None)
+    return config
+
+
+def effective_config(settings: dict) -> dict:
+    """Every ExploreConfig field of a recorded run as its settings give it: the defaults, under them the preset's
+    values, under those the overrides (:func:`recorded_config`)."""
+    from gleam_ms.core.config import ExploreConfig
+    from gleam_ms.core.presets import protocol_env_values
+
+    preset = settings.get("protocol_preset") or PROTOCOL_ADDED_LATER["protocol_preset"]
+    return {**dataclasses.asdict(ExploreConfig()), **protocol_env_values(preset), **recorded_config(settings)}
+
+
+def normalised_config(settings: dict) -> dict:
+    """The overrides of a recorded run that differ from its preset's values, sorted by field (how ``resume``
+    compares two runs' ``config``, whichever flags or ``--set`` items gave the values)."""
+    preset = effective_config({"protocol_preset": settings.get("protocol_preset")})
+    return {k: v for k, v in sorted(recorded_config(settings).items()) if preset.get(k) != v}
 
 
 @dataclass
@@ -48,18 +81,6 @@ class EvalSettings:
     starts: Optional[str] = None
     """A ``starts.json`` to reuse (e.g. another method's), instead of drawing from ``seed``."""
     resume: bool = False
-    pose_noise: float = 0.0
-    """Standard deviation (m) of the Gaussian pose noise (ExploreConfig.pose_noise_std_m)."""
-    pose_noise_mode: str = "cumulative"
-    pose_noise_model: Optional[str] = None
-    """"observation", "belief-drift" or "actuation" (ExploreConfig.pose_noise_model); None: the protocol's."""
-    depth_noise: float = 0.0
-    """Standard deviation (m) of the depth noise (ExploreConfig.depth_noise_std_m; its shape:
-    ``config={"depth_noise_model": ...}``)."""
-    stagnation: Optional[bool] = None
-    """End episodes that stagnate; None: as the protocol does (on for "paper")."""
-    stagnation_keyframes: Optional[int] = None
-    """Keyframes of the stagnation window; None: the protocol's, else 10."""
     protocol_preset: str = DEFAULT_PROTOCOL
     """"gleam-ms", "paper" or "reference" (:mod:`gleam_ms.protocol`): the task values underneath ``config``
     and the flags above."""
@@ -67,7 +88,9 @@ class EvalSettings:
     device: str = "auto"
     """"cpu", "gpu" or "auto" (gpu when CUDA is available)."""
     config: dict = field(default_factory=dict)
-    """Extra ExploreConfig overrides (e.g. {"camera_height": 32})."""
+    """ExploreConfig overrides on top of the preset (e.g. {"camera_height": 32}; the command line's noise and
+    stagnation flags write ``pose_noise_std_m``, ``pose_noise_mode``, ``pose_noise_model``, ``depth_noise_std_m``
+    and ``stagnation_keyframes`` here)."""
     progress: bool = True
     stochastic: bool = False
     """Trained (SB3) policies sample their actions instead of acting with the mean (no effect on baselines)."""
@@ -83,18 +106,6 @@ class EvalSettings:
     """An existing Ray cluster to run the workers on (``ray.init(address=...)``); None: a local, loopback-only
     Ray instance when ``workers > 1``."""
 
-    def __post_init__(self) -> None:
-        # Unset choices take the protocol's values, so the settings (and the result files) hold what was run.
-        from gleam_ms.core.presets import protocol_env_values
-
-        preset = protocol_env_values(self.protocol_preset)
-        if self.stagnation is None:
-            self.stagnation = preset["stagnation_keyframes"] is not None
-        if self.stagnation_keyframes is None:
-            self.stagnation_keyframes = preset["stagnation_keyframes"] or 10
-        if self.pose_noise_model is None:
-            self.pose_noise_model = preset["pose_noise_model"]
-
     def validate(self) -> None:
         if self.episodes_per_scene < 1:
             raise ValueError(f"episodes_per_scene must be >= 1, got {self.episodes_per_scene}")
@@ -106,16 +117,9 @@ class EvalSettings:
             raise ValueError(f"num_envs must be >= 1, got {self.num_envs}")
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
-        if self.pose_noise < 0 or self.depth_noise < 0:
-            raise ValueError("noise standard deviations must be >= 0")
-        from gleam_ms.core.config import CHOICES
+        from gleam_ms.core.config import ExploreConfig
 
-        for name, value in (("pose_noise_mode", self.pose_noise_mode), ("pose_noise_model", self.pose_noise_model)):
-            if value not in CHOICES[name]:
-                raise ValueError(f"{name} must be one of {list(CHOICES[name])}, got {value!r}")
-        owned = sorted(set(self.config) & set(FLAG_FIELDS))
-        if owned:
-            raise ValueError(f"--set {owned[0]}: this evaluation sets it with {FLAG_FIELDS[owned[0]]}; use that flag")
+        ExploreConfig.from_kwargs(self.env_config(), {})  # every override checked as the env will check it
         if self.device not in ("auto", "cpu", "gpu"):
             raise ValueError(f"device must be 'auto', 'cpu' or 'gpu', got {self.device!r}")
 
@@ -130,25 +134,22 @@ class EvalSettings:
 
     def protocol(self) -> dict:
         d = dataclasses.asdict(self)
-        return {k: d[k] for k in PROTOCOL_KEYS}
+        return {**{k: d[k] for k in PROTOCOL_KEYS}, "config": normalised_config(d)}
 
     def describe(self) -> dict:
         """The protocol plus the size of the evaluated set (for result files)."""
         return dict(self.protocol(), episodes_per_scene=self.episodes_per_scene, max_scenes=self.max_scenes)
 
     def env_config(self) -> dict:
-        """ExploreConfig values for this evaluation: where the protocol departs from the defaults, then ``config``,
-        then the flags (so gleam-ms gives only the overrides, as a caller's env is checked against these)."""
+        """ExploreConfig values for this evaluation: where the protocol departs from the defaults, then ``config``
+        (so gleam-ms gives only the overrides, as a caller's env is checked against these)."""
         from gleam_ms.core.config import ExploreConfig
         from gleam_ms.core.presets import protocol_env_values
 
         default = ExploreConfig()
         cfg = {k: v for k, v in protocol_env_values(self.protocol_preset).items() if getattr(default, k) != v}
         cfg.update(self.config)
-        cfg.update(pose_noise_std_m=float(self.pose_noise), pose_noise_mode=self.pose_noise_mode,
-                   pose_noise_model=self.pose_noise_model, depth_noise_std_m=float(self.depth_noise),
-                   stagnation_keyframes=int(self.stagnation_keyframes) if self.stagnation else None,
-                   scene_update_prob=0.0)  # the evaluator picks the scenes itself
+        cfg.update(scene_update_prob=0.0)  # the evaluator picks the scenes itself
         return cfg
 
     def resolved_config(self) -> dict:

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from gleam_ms.core.presets import DEFAULT_PROTOCOL
+from gleam_ms.evaluation.settings import effective_config
 
 
 def policy_label(policy: str, stochastic: bool = False) -> str:
@@ -74,17 +75,19 @@ def format_table(summaries: Sequence[tuple[str, dict]]) -> str:
 
 
 def settings_line(settings: dict) -> str:
+    """One line naming a run's protocol, scenes, budget, seed, stagnation rule and sensor noise."""
+    cfg = effective_config(settings)
     noise = []
-    if settings.get("pose_noise"):
-        actuation = "actuation, " if settings.get("pose_noise_model") == "actuation" else ""
-        noise.append(f"pose noise std {settings['pose_noise']} m ({actuation}{settings.get('pose_noise_mode')})")
-    if settings.get("depth_noise"):
-        noise.append(f"depth noise std {settings['depth_noise']} m")
+    if cfg["pose_noise_std_m"]:
+        actuation = "actuation, " if cfg["pose_noise_model"] == "actuation" else ""
+        noise.append(f"pose noise std {cfg['pose_noise_std_m']} m ({actuation}{cfg['pose_noise_mode']})")
+    if cfg["depth_noise_std_m"]:
+        noise.append(f"depth noise std {cfg['depth_noise_std_m']} m")
     preset = settings.get("protocol_preset", DEFAULT_PROTOCOL)
     return ((f"protocol `{preset}`, " if preset != DEFAULT_PROTOCOL else "") + f"scenes `{settings.get('scenes')}`"
             + (f" (first {settings['max_scenes']})" if settings.get("max_scenes") else "")
             + f", {settings.get('episodes_per_scene')} episodes/scene, budget {settings.get('budget')} keyframes, "
-            f"seed {settings.get('seed')}, stagnation {'on' if settings.get('stagnation') else 'off'}"
+            f"seed {settings.get('seed')}, stagnation {'on' if cfg['stagnation_keyframes'] else 'off'}"
             + (", " + ", ".join(noise) if noise else ", no sensor noise"))
 
 
