@@ -101,7 +101,6 @@ class GroundTruthConfig:
     """Half height of the drone's band used for ``occupancy`` (and so for the layout and the collision check)."""
     start_margin_m: float = _TASK.start_margin_m
     """Random starts keep this distance from obstacles (on top of the drone radius)."""
-    start_margin_m: float = 0.3
     num_surface_points: int = 100_000
     surface_include_floor: bool = True
     surface_include_ceiling: bool = True
@@ -115,17 +114,14 @@ class GroundTruthConfig:
     the paper's 128 grid over a GLEAM-Bench house (8-15 cm) but the same in every direction and scene."""
     camera_near_m: float = _TASK.camera_near_m
     camera_far_m: float = _TASK.camera_far_m
-    camera_vfov_rad: float = math.pi / 2  # kept literal: the task's rounded camera_vfov_rad differs in the last digits
-    """The rig's range and vertical field of view: what the observable 3D target can see."""
+    camera_vfov_rad: float = round(_TASK.camera_vfov_rad, 9)
+    """The rig's range and vertical field of view: what the observable 3D target can see (rounded to 9 digits, so
+    the hashed value does not hang on the last bits of a trigonometric function)."""
     viewpoint_spacing_m: float = 0.5
     """Lattice of the viewpoints the observable 3D target is seen from (:mod:`.observable_surface`)."""
     max_viewpoints: int = 1500
     """A larger navigable space (over 375 m^2 at 0.5 m) gets a coarser lattice, so that the cost of the target
     stays bounded on office floors of thousands of square metres."""
-    layout_protocol: str = "observable"
-    """Never read (both maps are always computed; the task picks with ``coverage_protocol``). Kept on purpose: it is
-    part of the cache key, so removing it would change every cached scene's hash (it needs a ``GT_VERSION`` bump
-    and a refill of the whole cache)."""
     solid_fill_max_area_m2: float = 1.0
     """Mesh scenes: enclosed free pockets smaller than this at flight height are treated as solid."""
     interior_point_xy: Optional[tuple] = None

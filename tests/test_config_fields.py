@@ -175,3 +175,17 @@ def test_reachable_from_the_trainer(train_ppo, name):
     for argv in (["--env-kwargs", json.dumps({name: good})], ["--set", f"{name}={_value_as_json(good)}"]):
         kwargs = train_ppo.env_kwargs(train_ppo.parse_args(argv))
         assert _same(getattr(ExploreConfig.from_kwargs(None, kwargs), name), good)
+
+
+def test_the_ground_truth_config_is_built_from_the_task_config():
+    """GroundTruthConfig's shared fields default to the task's values and follow a changed task config; removing a
+    field the ground truth never reads keeps it out of the cache key."""
+    from gleam_ms.scene_builders.ground_truth import GroundTruthConfig
+
+    assert GroundTruthConfig.from_explore_config(ExploreConfig()) == GroundTruthConfig()
+    changed = ExploreConfig(map_cell_size_m=0.2, flight_height_m=1.2, drone_radius_m=0.15, height_band_m=0.2,
+                            start_margin_m=0.5, camera_near_m=0.1, camera_far_m=10.0, interior_point_xy=(1.0, 2.0))
+    gt = GroundTruthConfig.from_explore_config(changed)
+    assert (gt.cell_size_m, gt.flight_height_m, gt.drone_radius_m, gt.height_band_m, gt.start_margin_m,
+            gt.camera_near_m, gt.camera_far_m, gt.interior_point_xy) == (0.2, 1.2, 0.15, 0.2, 0.5, 0.1, 10.0, (1.0, 2.0))
+    assert "layout_protocol" not in {f.name for f in dataclasses.fields(GroundTruthConfig)}
