@@ -150,12 +150,18 @@ def test_spec_strings():
             resolve_scenes(bad)
 
 
-def test_mixed_spec_with_a_mesh_folder(tmp_path):
+def _folder_with_a_room(tmp_path):
+    """A mesh folder holding one closed 5 x 4 m room (a scan-like source beside the generated scenes)."""
     folder = tmp_path / "scans"
     folder.mkdir()
     room = trimesh.creation.box(extents=(5.0, 4.0, 2.6))
     room.apply_translation((0, 0, 1.3))
     room.export(folder / "room.ply")
+    return folder
+
+
+def test_mixed_spec_with_a_mesh_folder(tmp_path):
+    folder = _folder_with_a_room(tmp_path)
     spec = f"procthor-4-room:train:2,diverse-offices:train:1,{folder},awkward:test:1"
     sources = resolve_scenes(spec)
     assert [s.kind for s in sources] == (["procedural"] * 2 + ["diverse", "mesh"] + ["diverse"] * 4
@@ -191,11 +197,7 @@ def test_scene_updates_over_a_mixed_pool(tmp_path):
     import gleam_ms  # noqa: F401
     from gleam_ms.registration import ENV_ID
 
-    folder = tmp_path / "scans"
-    folder.mkdir()
-    room = trimesh.creation.box(extents=(5.0, 4.0, 2.6))
-    room.apply_translation((0, 0, 1.3))
-    room.export(folder / "room.ply")
+    folder = _folder_with_a_room(tmp_path)
     env = gym.make(ENV_ID, scenes=f"procthor-4-room:train:1,diverse-open-air-1000000,{folder}", num_envs=1,
                    obs_mode="none", render_backend="cpu", camera_width=32, camera_height=32, scene_update_prob=1.0)
     try:
