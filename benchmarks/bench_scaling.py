@@ -304,7 +304,7 @@ def time_stages(spec, label: str, steps: int, seed: int) -> dict:
     from gleam_ms.ops.depth import depth_to_points
     from gleam_ms.ops.egocentric import egocentric_map
     from gleam_ms.ops.metrics import layout_coverage, near_cells
-    from gleam_ms.ops.navigation import decode_goal_se2
+    from gleam_ms.ops.navigation import decode_goal_se2, planner_options
 
     env = gym.make(gleam_ms.ENV_ID, scenes=spec, render_backend="cpu", max_episode_steps=10_000)
     base, cfg = env.unwrapped, env.unwrapped.cfg
@@ -360,10 +360,8 @@ def time_stages(spec, label: str, steps: int, seed: int) -> dict:
         next_action = torch.as_tensor(rng.uniform(-0.5, 0.5, size=(1, 3)).astype(np.float32))
         goal_xy, _ = decode_goal_se2(next_action, base.agent_xy, base.agent_yaw, cfg.translation_range_m,
                                      cfg.rotation_range_rad)
-        timed("planning", lambda: plan_moves(
-            base.map_state(), base.agent_cells(), base._cell_of(goal_xy, clip=False),
-            inflate_cells=base._planning_inflation_cells(),
-            max_path_cells=cfg.max_path_length_m / cfg.map_cell_size_m, connectivity=cfg.path_connectivity))
+        timed("planning", lambda: plan_moves(  # the task's own rule (its second search and unseen-space rule too)
+            base.map_state(), base.agent_cells(), base._cell_of(goal_xy, clip=False), **planner_options(cfg)))
         if bool((term | trunc).any()):
             env.reset()
     h, w = base.gt.shape

@@ -24,7 +24,7 @@ import torch
 
 import gleam_ms  # noqa: F401  (registers the task)
 from gleam_ms.ops.egocentric import egocentric_map
-from gleam_ms.ops.navigation import plan_moves
+from gleam_ms.ops.navigation import plan_moves, planner_options
 from timing import Timer  # benchmarks/timing.py (the script's own folder is on sys.path)
 
 
@@ -63,7 +63,7 @@ def main() -> None:
                            size=base.cfg.ego_map_size, ego_cell_size_m=base.cfg.ego_cell_size_m)
         with planning:
             cells = base.agent_cells()
-            plan_moves(state, cells, cells + 20, inflate_cells=base._planning_inflation_cells(), max_path_cells=200.0)
+            plan_moves(state, cells, cells + 20, **planner_options(base.cfg))
         with mapping:  # re-fuses the same keyframe: costs the same as the real one
             base.episode.dirty[:] = True
             base._integrate_keyframe()
