@@ -83,11 +83,14 @@ def plot_noise(folders: Sequence[str | Path], out: str | Path) -> Path:
     import matplotlib.pyplot as plt
 
     data = noise_points(folders)
+    # One colour per line in every panel (the legend sits in the first panel only).
+    colours = {line: f"C{k % 10}" for k, line in enumerate(sorted({line for lines in data.values() for line in lines}))}
     fig, axes = plt.subplots(1, len(PANELS), figsize=(4.2 * len(PANELS), 3.6), sharey=True)
     for ax, panel in zip(axes, PANELS):
         for line, points in sorted(data.get(panel, {}).items()):
             xs, ys, ses = zip(*points)
-            ax.errorbar(xs, [100 * y for y in ys], yerr=[100 * e for e in ses], marker="o", capsize=3, label=line)
+            ax.errorbar(xs, [100 * y for y in ys], yerr=[100 * e for e in ses], marker="o", capsize=3, label=line,
+                        color=colours[line])
         paper = _paper_points(panel)
         if len(paper) > 1:
             ax.plot(*zip(*[(x, 100 * y) for x, y in paper]), "k--", marker="x", label="GLEAM (paper)")
