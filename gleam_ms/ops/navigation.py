@@ -258,7 +258,9 @@ def plan_moves(state: torch.Tensor, start_cell: torch.Tensor, goal_cell: torch.T
                                     open_cells=goal_safe)
     found = bounded_shortest_path(traversable, start_cell, goal_safe, max_path_cells, connectivity=connectivity)
     if narrow_inflate_cells is not None and narrow_inflate_cells < inflate_cells:
-        retry = inside & (goal_state != OCCUPIED) & torch.isinf(found.goal_distance)
+        # Only a known-free goal can be reached by the second search (its cells are known free; the agent's own
+        # cell is reached by the first), so goals in unknown space skip it.
+        retry = inside & (goal_state == FREE) & torch.isinf(found.goal_distance)
         found = narrow_fallback(found, retry, state, start_cell, goal_safe, narrow_inflate_cells, max_path_cells,
                                 connectivity)
     paths, lengths, cost, goal_distance, farther = found
