@@ -174,23 +174,43 @@ def test_checkpoint_errors_are_clear(tmp_path):
     (["--action-space", "cell", "--encoder", "cnn"], "spatial head on the LocoTransformer"),
     (["--num-envs", "3", "--n-steps", "10", "--batch-size", "128"], "multiple of --batch-size"),
 ])
-def test_train_script_rejects_bad_input(argv, message):
-    proc = subprocess.run([sys.executable, str(REPO / "examples" / "train_ppo.py"), *argv], capture_output=True,
-                          text=True, timeout=60)
-    assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+def test_train_script_rejects_bad_input(train_ppo_script, argv, message, capsys):
+    """In this process, through the script's own ``run_cli`` wrapper (one real subprocess below checks the exit)."""
+    from gleam_ms.cli_errors import run_cli
+
+    try:
+        status = run_cli(train_ppo_script.main, argv)
+    except SystemExit as stop:  # argparse's own errors
+        status = stop.code
+    err = capsys.readouterr().err
+    assert status == 2 and message in err, err
 
 
-def test_train_script_help_lists_every_hyperparameter():
-    proc = subprocess.run([sys.executable, str(REPO / "examples" / "train_ppo.py"), "--help"], capture_output=True,
-                          text=True, timeout=60)
-    assert proc.returncode == 0
+def test_train_script_as_a_process_exits_2_on_bad_input():
+    proc = subprocess.run([sys.executable, str(REPO / "examples" / "train_ppo.py"), "--no-such-flag"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "unrecognized arguments" in proc.stderr, proc.stderr
+
+
+@pytest.fixture(scope="module")
+def train_ppo_script():
+    from example_scripts import load_example
+
+    return load_example("train_ppo", "train_ppo_for_input_tests")
+
+
+def test_train_script_help_lists_every_hyperparameter(train_ppo_script, capsys):
+    with pytest.raises(SystemExit) as stop:
+        train_ppo_script.main(["--help"])
+    assert stop.value.code == 0
+    stdout = capsys.readouterr().out
     for flag in ("--learning-rate", "--n-steps", "--batch-size", "--n-epochs", "--gamma", "--gae-lambda",
                  "--clip-range", "--vf-coef", "--ent-coef", "--curriculum", "--action-space", "--quick",
                  "--resume", "--scene-update-prob", "--no-random-starts", "--seed", "--out", "--total-timesteps",
                  "--log-std-init"):
-        assert flag in proc.stdout, flag
-    assert "0.99" in proc.stdout and "GAE" in proc.stdout
-    text = " ".join(proc.stdout.split())
+        assert flag in stdout, flag
+    assert "0.99" in stdout and "GAE" in stdout
+    text = " ".join(stdout.split())
     assert "(default: 1) (default: None)" not in text  # --seed shows its real default, once
 
 
