@@ -82,8 +82,7 @@ class EvalSettings:
     """A ``starts.json`` to reuse (e.g. another method's), instead of drawing from ``seed``."""
     resume: bool = False
     protocol_preset: str = DEFAULT_PROTOCOL
-    """"gleam-ms", "paper" or "reference" (:mod:`gleam_ms.protocol`): the task values underneath ``config``
-    and the flags above."""
+    """"gleam-ms", "paper" or "reference" (:mod:`gleam_ms.protocol`): the task values underneath ``config``."""
     control_mode: str = "goal_se2"
     device: str = "auto"
     """"cpu", "gpu" or "auto" (gpu when CUDA is available)."""
