@@ -254,7 +254,7 @@ def task_paths(env: Any):
     gets that search's field again with the goal open (rare: safe-set goals keep off unknown cells).
     ``tests/test_policies.py`` checks that both agree.
     """
-    from gleam_ms.core.constants import OCCUPIED
+    from gleam_ms.core.constants import FREE, OCCUPIED
     from gleam_ms.ops.navigation import pad_path_steps, traversable_cells, unknown_clearance_cells
     from gleam_ms.ops.planning import geodesic_distance, shortest_path
 
@@ -270,24 +270,28 @@ def task_paths(env: Any):
     for inflate, narrow_rule, unknown_clearance in tiers:
         traversable = traversable_cells(state, start, inflate, narrow=narrow_rule,
                                         unknown_clearance_cells=unknown_clearance)
-        spared = traversable_cells(state, start, inflate) if unknown_clearance > 0 else None
         fields.append((traversable, geodesic_distance(traversable, start, connectivity=cfg.path_connectivity),
-                       spared, inflate, unknown_clearance))
+                       inflate, unknown_clearance))
     b, h, w = state.shape
     env_ix = torch.arange(b, device=state.device)
 
     def with_goal_open(field: tuple, goal: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        traversable, distance, spared, inflate, unknown_clearance = field
-        if spared is None:
+        traversable, distance, inflate, unknown_clearance = field
+        # Only a known-free goal outside the cells can be one the unseen-space rule closed.
+        closed = (state[env_ix, goal[:, 0], goal[:, 1]] == FREE) & ~traversable[env_ix, goal[:, 0], goal[:, 1]]
+        if unknown_clearance == 0 or not bool(closed.any()):
             return traversable, distance
-        opened = spared[env_ix, goal[:, 0], goal[:, 1]] & ~traversable[env_ix, goal[:, 0], goal[:, 1]]
+        which = torch.nonzero(closed)[:, 0]
+        reopened = traversable_cells(state[which], start[which], inflate, unknown_clearance_cells=unknown_clearance,
+                                     open_cells=goal[which])
+        which_open = torch.arange(len(which), device=state.device)
+        opened = reopened[which_open, goal[which, 0], goal[which, 1]]  # elsewhere nothing changed
         if not bool(opened.any()):
             return traversable, distance
-        which = torch.nonzero(opened)[:, 0]
+        which, reopened = which[opened], reopened[opened]
         traversable, distance = traversable.clone(), distance.clone()
-        traversable[which] = traversable_cells(state[which], start[which], inflate,
-                                               unknown_clearance_cells=unknown_clearance, open_cells=goal[which])
-        distance[which] = geodesic_distance(traversable[which], start[which], connectivity=cfg.path_connectivity)
+        traversable[which] = reopened
+        distance[which] = geodesic_distance(reopened, start[which], connectivity=cfg.path_connectivity)
         return traversable, distance
 
     def plan(goal: torch.Tensor):
