@@ -14,7 +14,7 @@ from gleam_ms.cli_common import add_budget, add_device, add_overrides, add_torch
 from gleam_ms.core.config import CHOICES, ExploreConfig
 from gleam_ms.evaluation.result_files import write_text_atomic
 from gleam_ms.evaluation.runner import evaluate
-from gleam_ms.evaluation.settings import EvalSettings
+from gleam_ms.evaluation.settings import NOISE_FLAG_FIELDS, EvalSettings
 from gleam_ms.evaluation.tables import compare_table
 from gleam_ms.core.presets import PROTOCOLS
 from gleam_ms.ray_cluster import INSTALL_HINT, ray_installed
@@ -106,18 +106,13 @@ def control_mode_for(policy: str, default: str = EvalSettings.control_mode) -> s
     return "goal_cell" if isinstance(space, gym.spaces.Discrete) else default
 
 
-FLAG_FIELDS = {"pose_noise": "pose_noise_std_m", "pose_noise_mode": "pose_noise_mode",
-               "pose_noise_model": "pose_noise_model", "depth_noise": "depth_noise_std_m"}
-"""The flags that are an ExploreConfig field under another name (argparse dest -> field)."""
-
-
 def flag_config(args: argparse.Namespace) -> dict:
     """The ExploreConfig overrides of ``--set`` and of the noise and stagnation flags (a field given both ways, or
     ``--no-stagnation`` with ``--stagnation-keyframes``, raises)."""
     from gleam_ms.core.presets import protocol_env_values
 
     config = overrides(args.set)
-    given = {field_name: getattr(args, dest) for dest, field_name in FLAG_FIELDS.items()
+    given = {field_name: getattr(args, dest) for dest, field_name in NOISE_FLAG_FIELDS.items()
              if getattr(args, dest) is not None}
     if args.stagnation is False and args.stagnation_keyframes is not None:
         raise ValueError("--no-stagnation and --stagnation-keyframes contradict each other; give one")

@@ -18,11 +18,11 @@ scenes and episodes per scene may grow: the extra episodes are simply added). ``
 PROTOCOL_ADDED_LATER = {"stochastic": False, "protocol_preset": "gleam-ms", "goal_mask": False}
 """Keys that older result folders lack, with the value they were evaluated with."""
 
-LEGACY_NOISE_KEYS = {"pose_noise": "pose_noise_std_m", "depth_noise": "depth_noise_std_m",
+NOISE_FLAG_FIELDS = {"pose_noise": "pose_noise_std_m", "depth_noise": "depth_noise_std_m",
                      "pose_noise_mode": "pose_noise_mode", "pose_noise_model": "pose_noise_model"}
-"""Settings that result folders written before the noise and stagnation flags became ``config`` entries hold under
-names of their own, with the ExploreConfig field each one is (stagnation: ``stagnation`` on/off and
-``stagnation_keyframes``)."""
+"""The evaluation's noise flags (argparse dests), with the ExploreConfig field each one sets. Result folders written
+before the flags became ``config`` entries hold the values under these names (and stagnation as ``stagnation``
+on/off and ``stagnation_keyframes``)."""
 
 
 def recorded_config(settings: dict) -> dict:
@@ -31,7 +31,7 @@ def recorded_config(settings: dict) -> dict:
     config = dict(settings.get("config") or {})
     if "pose_noise" not in settings and "stagnation" not in settings:
         return config
-    for old, field_name in LEGACY_NOISE_KEYS.items():
+    for old, field_name in NOISE_FLAG_FIELDS.items():
         if settings.get(old) is not None:
             config.setdefault(field_name, settings[old])
     if "pose_noise" in settings and not settings.get("pose_noise_model"):
