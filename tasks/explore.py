@@ -31,10 +31,8 @@ from gleam_ms.ops.navigation import (
     decode_goal_cell,
     decode_goal_se2,
     first_collision,
-    narrow_inflation_cells,
     plan_moves,
     planner_cells_of,
-    planner_inflation_cells,
     planner_options,
     wrap_angle,
 )
@@ -420,14 +418,6 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         stop = torch.where(collided[:, None], points[env, (hit_at - 1).clamp(min=0)], target)
         stop = torch.where(moved[:, None], stop, goal_xy)
         return stop, collided, torch.linalg.vector_norm(stop - goal_xy, dim=-1)
-
-    def _planning_inflation_cells(self) -> int:
-        return planner_inflation_cells(self.cfg)
-
-    def narrow_inflation_cells(self) -> Optional[int]:
-        """Obstacle inflation (cells) of the planner's second search, the drone radius alone; None when
-        ``narrow_passage_fallback`` is off (see :func:`gleam_ms.ops.navigation.plan_moves`)."""
-        return narrow_inflation_cells(self.cfg)
 
     def _cell_of(self, xy: torch.Tensor, clip: bool = True) -> torch.Tensor:
         cells = torch.floor((xy - self.gt.origin_xy) / self.cfg.map_cell_size_m).long()

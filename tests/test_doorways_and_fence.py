@@ -96,7 +96,7 @@ def _true_map(base) -> torch.Tensor:
 @pytest.mark.parametrize("room, narrow_needed", [(0, True), (3, False)], ids=["0.5 m", "0.9 m"])
 def test_the_planner_keeps_its_margin_where_it_can_and_the_drone_radius_where_it_must(doorway_env, room,
                                                                                     narrow_needed):
-    from gleam_ms.ops.navigation import plan_moves
+    from gleam_ms.ops.navigation import narrow_inflation_cells, plan_moves, planner_inflation_cells
 
     env, rooms, angle = doorway_env
     base = env.unwrapped
@@ -107,9 +107,9 @@ def test_the_planner_keeps_its_margin_where_it_can_and_the_drone_radius_where_it
     cell = base.cfg.map_cell_size_m
     to_cell = lambda xy: torch.floor((torch.as_tensor(xy, dtype=torch.float32)[None] - base.gt.origin_xy) / cell).long()  # noqa: E731
     start, goal = to_cell(rooms[room] + np.asarray([0.0, -3.0]) @ _turn(rooms)), to_cell(rooms[room])
-    kwargs = dict(inflate_cells=base._planning_inflation_cells(), max_path_cells=200.0)
+    kwargs = dict(inflate_cells=planner_inflation_cells(base.cfg), max_path_cells=200.0)
     strict = plan_moves(state, start, goal, **kwargs)
-    narrow = plan_moves(state, start, goal, narrow_inflate_cells=base.narrow_inflation_cells(), **kwargs)
+    narrow = plan_moves(state, start, goal, narrow_inflate_cells=narrow_inflation_cells(base.cfg), **kwargs)
     assert bool(narrow.accepted[0]) and bool(strict.accepted[0]) != narrow_needed
     path = narrow.paths[0, : int(narrow.lengths[0])]
     assert not bool(base.gt.collision[0, path[:, 0], path[:, 1]].any())  # the drone really fits
