@@ -189,3 +189,13 @@ def test_the_ground_truth_config_is_built_from_the_task_config():
     assert (gt.cell_size_m, gt.flight_height_m, gt.drone_radius_m, gt.height_band_m, gt.start_margin_m,
             gt.camera_near_m, gt.camera_far_m, gt.interior_point_xy) == (0.2, 1.2, 0.15, 0.2, 0.5, 0.1, 10.0, (1.0, 2.0))
     assert "layout_protocol" not in {f.name for f in dataclasses.fields(GroundTruthConfig)}
+
+
+def test_contradicting_stagnation_flags_are_refused():
+    from gleam_ms.evaluation.cli import build_parser, settings_from_args
+
+    argv = ["--policy", "fbe", "--no-stagnation", "--stagnation-keyframes", "7"]
+    with pytest.raises(ValueError, match="contradict"):
+        settings_from_args(build_parser().parse_args(argv))
+    off = settings_from_args(build_parser().parse_args(["--policy", "fbe", "--protocol", "paper", "--no-stagnation"]))
+    assert off.resolved_config()["stagnation_keyframes"] is None
