@@ -25,14 +25,18 @@ def reference_update(hit: torch.Tensor, surface: torch.Tensor, origin: torch.Ten
     return (hit & surface).flatten(1).sum(1) - counts
 
 
+# The second grid has more than 2^24 voxels in all, and its points land near the far end of the first axis, so its
+# keys pass 2^24: float32 keys would round them (the update switches to float64 keys there).
+@pytest.mark.parametrize("shape, shift_cells", [((20, 17, 9), 0), ((260, 260, 100), 240)])
 @pytest.mark.parametrize("device", devices())
-def test_update_equals_marking_every_point(device):
+def test_update_equals_marking_every_point(device, shape, shift_cells):
     g = torch.Generator().manual_seed(0)
-    B, shape = 3, (20, 17, 9)
+    B = 3
     coverage = SurfaceCoverage3D(B, shape, device=device)
     surface = [torch.nonzero(torch.rand(shape, generator=g) < 0.3) for _ in range(B)]
     origin = torch.rand(B, 3, generator=g) - 0.5
     size = 0.1 + 0.05 * torch.rand(B, 3, generator=g)
+    origin[:, 0] -= shift_cells * size[:, 0]
     coverage.reset(torch.arange(B), surface, origin, size)
     hit = torch.zeros(B, *shape, dtype=torch.bool)
     seen = torch.zeros(B)

@@ -96,7 +96,9 @@ def test_only_level_cameras_are_reduced_and_runs_are_few():
     assert level_cameras(mixed[..., :3, :3]).tolist() == [[True] * 4, [False] * 4]
     depth = wall_like_depth(2, 32, g)
     in_band = (torch.rand(depth.shape, generator=g) < 0.95) & (depth > 0)
-    starts = in_band_run_starts(in_band, depth, level_cameras(mixed[..., :3, :3]), torch.empty_like(in_band))
+    starts = in_band_run_starts(in_band.float(), depth, level_cameras(mixed[..., :3, :3]), torch.empty(depth.shape))
+    assert set(starts.unique().tolist()) <= {0.0, 1.0}
+    starts = starts.bool()
     assert torch.equal(starts[1], in_band[1]), "a tilted camera keeps every in-band pixel"
     assert bool((starts[0] <= in_band[0]).all()) and int(starts[0].sum()) < 0.5 * int(in_band[0].sum())
     # Scalar oracle of the runs: the first in-band pixel, or one whose depth differs from an in-band pixel above.
@@ -130,3 +132,21 @@ def test_traces_of_one_column_are_not_prefixes_of_each_other():
         longer = far_cells[far_ray == r]
         not_prefix += not torch.equal(longer[: passed.shape[0]], passed)
     assert 0.5 < not_prefix / n < 0.95
+
+
+def test_column_max_and_flat_nonzero_match_torch():
+    """The clearing endpoints' per-column maximum picks torch.max's value and row (the first of tied rows), and the
+    hit pixels' compaction gives torch.nonzero's indices."""
+    from gleam_ms.ops.mapping_depth import _column_max, flat_nonzero
+
+    g = torch.Generator().manual_seed(3)
+    plane = torch.randint(0, 4, (2, 3, 17, 9), generator=g).float() / 2  # few values: many ties down a column
+    plane[0, 1, 5, 2] = float("nan")
+    best, row = _column_max(plane, torch.empty_like(plane))
+    expected_best, expected_row = plane.max(dim=2)
+    finite = ~expected_best.isnan()
+    assert torch.equal(best.isnan(), ~finite) and int((~finite).sum()) == 1
+    assert torch.equal(best[finite], expected_best[finite]) and torch.equal(row[finite], expected_row[finite])
+    assert int((row[finite] > 0).sum()) > 10  # not all first rows
+    mask = torch.rand(2, 3, 17, 9, generator=g) < 0.1
+    assert torch.equal(flat_nonzero(mask), torch.nonzero(mask.view(-1))[:, 0])

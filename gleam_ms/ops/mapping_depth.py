@@ -30,13 +30,14 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Optional
 
+import numpy as np
 import torch
 
 from gleam_ms.ops.depth import pixel_ray_terms
 from gleam_ms.ops.padded_grid import PaddedGrid
 
-__all__ = ["DepthEndpoints", "DepthWorkPlanes", "PixelLookup", "PixelRays", "depth_endpoints", "in_band_run_starts",
-           "level_cameras", "padded_cell_keys"]
+__all__ = ["DepthEndpoints", "DepthWorkPlanes", "PixelLookup", "PixelRays", "depth_endpoints", "flat_nonzero",
+           "in_band_run_starts", "level_cameras", "padded_cell_keys"]
 
 
 class DepthEndpoints(NamedTuple):
@@ -48,26 +49,40 @@ class DepthEndpoints(NamedTuple):
 
 
 class DepthWorkPlanes:
-    """(dz float32, in-band bool, reach float32, run start bool, within far float32) work planes of the image batch's
-    shape (B, C, H, W).
+    """(dz, in band, reach, run start, within far) float32 work planes and one bool plane of the image batch's shape
+    (B, C, H, W).
 
-    On CPU they are kept between calls: a fresh megabyte tensor costs page faults (the allocator hands such
-    blocks back to the OS) that take as long as the pass itself. CUDA's caching allocator already reuses its
-    blocks, so there they are allocated per call and not held.
+    Masks are 0/1 float planes: on CPU a comparison written to a float plane, then cast to bool, costs a quarter of
+    the same comparison written to bool. On CPU the planes are kept between calls: a fresh megabyte tensor costs
+    page faults (the allocator hands such blocks back to the OS) that take as long as the pass itself. CUDA's
+    caching allocator already reuses its blocks, so there they are allocated per call and not held.
     """
 
     def __init__(self) -> None:
         self._planes: Optional[tuple[torch.Tensor, ...]] = None
 
+    @staticmethod
+    def _allocate(shape: torch.Size, device: torch.device) -> tuple[torch.Tensor, ...]:
+        return (*(torch.empty(shape, device=device) for _ in range(5)), torch.empty(shape, dtype=torch.bool,
+                                                                                    device=device))
+
     def get(self, shape: torch.Size, device: torch.device) -> tuple[torch.Tensor, ...]:
         if device.type != "cpu":
-            return (torch.empty(shape, device=device), torch.empty(shape, dtype=torch.bool, device=device),
-                    torch.empty(shape, device=device), torch.empty(shape, dtype=torch.bool, device=device),
-                    torch.empty(shape, device=device))
+            return self._allocate(shape, device)
         if self._planes is None or self._planes[0].shape != shape:
-            self._planes = (torch.empty(shape), torch.empty(shape, dtype=torch.bool), torch.empty(shape),
-                            torch.empty(shape, dtype=torch.bool), torch.empty(shape))
+            self._planes = self._allocate(shape, device)
         return self._planes
+
+
+def flat_nonzero(mask: torch.Tensor) -> torch.Tensor:
+    """(n,) long indices of the True elements of the bool ``mask`` in its flat (row-major) order, ascending.
+
+    On CPU NumPy's ``flatnonzero`` (about 3x faster than ``torch.nonzero`` on a 4 x 256^2 image batch), elsewhere
+    ``torch.nonzero``: the same indices.
+    """
+    if mask.device.type == "cpu":
+        return torch.from_numpy(np.flatnonzero(mask.numpy()))
+    return torch.nonzero(mask.view(-1))[:, 0]
 
 
 def padded_cell_keys(padded: PaddedGrid, origin_xy: torch.Tensor, cell_size_m: float, env: torch.Tensor,
@@ -155,6 +170,14 @@ class PixelRays:
         flat_row = torch.add(row, camera, alpha=H)
         return PixelLookup(camera, flat_column, flat_row, torch.add(column, flat_row, alpha=W))
 
+    def locate_pixels(self, pixel: torch.Tensor) -> tuple[torch.Tensor, PixelLookup]:
+        """(env (n,) long, table indices) of pixels given by their flat indices ``pixel`` (n,) into the image batch."""
+        _, C, H, W = self.shape
+        flat_row = torch.div(pixel, W, rounding_mode="floor")
+        camera = torch.div(flat_row, H, rounding_mode="floor")
+        flat_column = (pixel - flat_row * W).add_(camera, alpha=W)
+        return torch.div(camera, C, rounding_mode="floor"), PixelLookup(camera, flat_column, flat_row, pixel)
+
     def world_xy(self, at: PixelLookup, depth: torch.Tensor) -> torch.Tensor:
         """(n, 2) world xy of the returns ``depth`` (n,) at pixels ``at``."""
         rows = self.camera_rows.index_select(0, at.camera)
@@ -176,25 +199,26 @@ def level_cameras(rotation: torch.Tensor) -> torch.Tensor:
 
 def in_band_run_starts(in_band: torch.Tensor, depth: torch.Tensor, level: torch.Tensor,
                        out: torch.Tensor) -> torch.Tensor:
-    """The in-band pixels that start a run of equal depth down their column, written to ``out`` (B, C, H, W) bool.
+    """The in-band pixels that start a run of equal depth down their column, written to ``out`` (B, C, H, W) as 0/1
+    floats; ``in_band`` is a 0/1 float plane of the same shape.
 
     A pixel of a level camera (``level`` (B, C) bool, :func:`level_cameras`) whose row above is in band with the
     same depth has that pixel's world xy, cell key and filters (depth > 0, ``far_m``, env), so back-projecting the
     run's first pixel gives the same set of hit marks. A wall's pixels in one column share their z-depth, so a
     column's in-band pixels collapse to a few runs. Cameras that are not level keep every in-band pixel.
     """
-    # Equal bits instead of equal floats (a third cheaper): they differ only for +-0 (a run split, harmless) and
-    # NaN (never in band).
-    bits = depth.view(torch.int32)
-    out[:, :, :1] = False
-    same_as_above = torch.eq(bits[:, :, 1:], bits[:, :, :-1], out=out[:, :, 1:])
-    same_as_above &= in_band[:, :, :-1]
-    out &= level[:, :, None, None]
-    return torch.logical_and(in_band, out.logical_not_(), out=out)
+    # Equal floats: +0 and -0 (missing returns, dropped by depth > 0 wherever the run starts) may share a run, and a
+    # NaN depth (never in band) starts none.
+    same_as_above = torch.eq(depth[:, :, 1:], depth[:, :, :-1], out=out[:, :, 1:])
+    same_as_above.mul_(in_band[:, :, :-1]).mul_(level.to(out.dtype)[:, :, None, None])
+    out[:, :, :1] = in_band[:, :, :1]
+    # in band and not (same depth as an in-band pixel above): in_band - in_band * same.
+    torch.addcmul(in_band[:, :, 1:], in_band[:, :, 1:], same_as_above, value=-1, out=same_as_above)
+    return out
 
 
 def _hit_endpoints(grid, rays: PixelRays, dz: torch.Tensor, in_band_plane: torch.Tensor, run_plane: torch.Tensor,
-                   band_m: float, far_m: Optional[float], active_env: Optional[torch.Tensor], sensor: torch.Tensor,
+                   chosen_plane: torch.Tensor, band_m: float, far_m: Optional[float], active_env: Optional[torch.Tensor], sensor: torch.Tensor,
                    pull_back: Optional[float], per_pixel: bool) -> DepthEndpoints:
     """The in-band returns, back-projected: only they get their world xy (a few percent of the image), and of
     those only the first of each run of equal depth down a level camera's column (:func:`in_band_run_starts`)
@@ -205,8 +229,7 @@ def _hit_endpoints(grid, rays: PixelRays, dz: torch.Tensor, in_band_plane: torch
     chosen = torch.le(dz, band_m, out=in_band_plane)
     if not per_pixel:
         chosen = in_band_run_starts(chosen, rays.depth.view(rays.shape), level_cameras(rays.rotation), run_plane)
-    env, camera, row, column = torch.nonzero(chosen).unbind(1)
-    at = rays.locate(env, camera, row, column)
+    env, at = rays.locate_pixels(flat_nonzero(chosen_plane.copy_(chosen)))
     d = rays.depth.index_select(0, at.pixel)
     keep = d > 0
     if far_m is not None:
@@ -217,6 +240,21 @@ def _hit_endpoints(grid, rays: PixelRays, dz: torch.Tensor, in_band_plane: torch
     shrink = in_band_pull_back(pull_back, grid.device)
     keys = padded_cell_keys(grid._padded, grid.origin_xy, grid.cell_size_m, env, hit_xy, sensor, shrink)
     return DepthEndpoints(env, keys_or_spare(keys, keep), hit_xy)
+
+
+def _column_max(plane: torch.Tensor, work: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """``plane.max(dim=2)``, (B, C, W) values and rows, for a (B, C, H, W) ``plane``; ``work`` is a float plane of its
+    shape (overwritten).
+
+    The row is the first one holding the column's maximum, as ``max`` picks it: the largest ``H - row`` among the rows
+    equal to it. On CPU that is a quarter of ``max``'s cost with indices (``amax`` is vectorised, ``max`` with indices
+    is not). A column whose maximum is NaN gets row H (the callers drop such columns).
+    """
+    H = plane.shape[2]
+    best = plane.amax(dim=2)
+    rows_from_bottom = torch.arange(H, 0, -1, dtype=plane.dtype, device=plane.device)[:, None]
+    torch.eq(plane, best[:, :, None], out=work).mul_(rows_from_bottom)
+    return best, (H - work.amax(dim=2)).long()
 
 
 def _clearing_endpoints(grid, rays: PixelRays, dz: torch.Tensor, reach_plane: torch.Tensor, far_plane: torch.Tensor,
@@ -232,7 +270,7 @@ def _clearing_endpoints(grid, rays: PixelRays, dz: torch.Tensor, reach_plane: to
     if far_m is not None:
         # The 0/1 mask written as float32: a product with a bool plane promotes per element (about 6x slower).
         reach.mul_(torch.le(rays.depth.view(rays.shape), far_m, out=far_plane))
-    best, best_row = reach.max(dim=2)  # (B, C, W)
+    best, best_row = _column_max(reach, far_plane)  # (B, C, W)
     chosen = best > 0
     if active_env is not None:
         chosen &= active_env[:, None, None]
@@ -271,14 +309,14 @@ def depth_endpoints(grid, planes: DepthWorkPlanes, depth_m: torch.Tensor, intrin
     depth = depth_m.to(device, torch.float32).contiguous()
     rays = PixelRays(a_u.to(device), b_v.to(device), rotation.to(device), translation.to(device), depth)
     sensor = sensor_xy.to(device, torch.float32)
-    dz_plane, in_band_plane, reach_plane, run_plane, far_plane = planes.get(depth.shape, device)
+    dz_plane, in_band_plane, reach_plane, run_plane, far_plane, chosen_plane = planes.get(depth.shape, device)
 
     # Height above the band's centre, computed exactly as depth_to_points + integrate do.
     dz = rays.direction_z(out=dz_plane)
     torch.addcmul(rays.per_camera(rays.translation[..., 2]), depth, dz, out=dz)
     dz.sub_(height[:, None, None, None]).abs_()
 
-    endpoints = [_hit_endpoints(grid, rays, dz, in_band_plane, run_plane, band_m, far_m, active_env, sensor,
+    endpoints = [_hit_endpoints(grid, rays, dz, in_band_plane, run_plane, chosen_plane, band_m, far_m, active_env, sensor,
                                 carve_band_m, per_pixel)]
     if carve_band_m is not None:
         endpoints.append(_clearing_endpoints(grid, rays, dz, reach_plane, far_plane, band_m, far_m, active_env, sensor,

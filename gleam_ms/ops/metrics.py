@@ -109,6 +109,16 @@ class SurfaceCoverage3D:
         self._hit_with_spare = torch.zeros(num_envs * math.prod(self.grid_shape) + 1, dtype=torch.bool,
                                            device=self.device)
         self._hit_with_spare[-1] = True
+        # Constants of _voxel_keys: the grid's sizes per axis, the flat key's weights, the spare slot's key.
+        X, Y, Z = self.grid_shape
+        spare = float(num_envs * X * Y * Z)
+        self._grid_last_planes = torch.tensor([X - 1, Y - 1, Z - 1], dtype=torch.float32, device=self.device)[:, None, None]
+        # Keys are computed in float32 where every key is an exact float32 integer (below 2^24), else float64.
+        key_dtype = torch.float32 if spare < 2**24 else torch.float64
+        self._key_weights = torch.tensor([Y * Z, Z, 1], dtype=key_dtype, device=self.device)
+        self._spare_key = torch.tensor(spare, dtype=key_dtype, device=self.device)
+        self._env_base_minus_spare = (torch.arange(num_envs, dtype=torch.float64, device=self.device)[:, None]
+                                      * (X * Y * Z) - spare).to(key_dtype)
         self.surface = torch.zeros_like(self.hit)
         """(B, X, Y, Z) bool: ground-truth surface voxels."""
         self.voxel_origin = torch.zeros(num_envs, 3, device=self.device)
@@ -248,22 +258,22 @@ class SurfaceCoverage3D:
         """(B * N,) long flat voxel keys of ``points`` (B, N, 3); the spare slot for invalid points and points
         outside the grid.
 
-        One coordinate plane at a time (``depth_to_points`` stores them planar, so they are contiguous), with the
-        floats of ``floor((p - origin) / size)`` per axis.
+        All three coordinate planes at once (``depth_to_points`` stores them planar, so the (3, B, N) view is
+        contiguous), with the floats of ``floor((p - origin) / size)`` per axis.
         """
-        B, N = valid.shape
-        inside = valid.clone()
-        key = torch.zeros(B, N, dtype=torch.float64, device=self.device)
-        for axis, n in enumerate(self.grid_shape):
-            index = torch.floor((points[..., axis] - self.voxel_origin[:, axis, None]) / self.voxel_size_m[:, axis, None])
-            inside &= (index >= 0) & (index < n)
-            key.mul_(n).add_(index)  # exact in float64: keys stay far below 2^53
-        env_base = torch.arange(B, device=self.device, dtype=torch.float64)[:, None] * math.prod(self.grid_shape)
-        key.nan_to_num_(0.0, 0.0, 0.0)  # a non-finite point (never inside) must not poison the product below
-        spare = float(self._hit_with_spare.shape[0] - 1)
+        planes = points.permute(2, 0, 1)  # (3, B, N)
+        index = torch.floor((planes - self.voxel_origin.T[:, :, None]) / self.voxel_size_m.T[:, :, None])
+        # 0 <= index <= n - 1 on every axis <=> index (n - 1 - index) >= 0 on every axis (integral floats; NaN and
+        # +-inf give NaN or -inf): float products and minima, since float comparisons to bool cost ~5x more on CPU.
+        span = index * (self._grid_last_planes - index)
+        inside = (torch.minimum(torch.minimum(span[0], span[1]), span[2]) >= 0) & valid
+        # i (Y Z) + j Z + k + env base as one product: exact, since every key of a voxel is an integer the key type
+        # holds exactly. A non-finite point (never inside) must not poison the product with inside below.
+        weights = self._key_weights
+        key = torch.tensordot(weights, index.view(3, -1).to(weights.dtype), dims=1).view_as(valid)
+        key.nan_to_num_(0.0, 0.0, 0.0)
         # spare + inside * (key + base - spare): exact for integral keys, and cheaper than torch.where on CPU.
-        return torch.addcmul(torch.tensor(spare, dtype=torch.float64, device=self.device), inside.to(torch.float64),
-                             key.add_(env_base).sub_(spare)).long().view(-1)
+        return torch.addcmul(self._spare_key, inside.to(weights.dtype), key.add_(self._env_base_minus_spare)).long().view(-1)
 
     def load_hits(self, env_idx: torch.Tensor, hit: torch.Tensor) -> None:
         """Set what envs ``env_idx`` ((n,) long) have seen to ``hit`` ((n, X, Y, Z) bool), e.g. a saved state.
