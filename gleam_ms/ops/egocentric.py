@@ -23,6 +23,7 @@ farther than the reach from every sampled cell, so the codes are identical.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -96,20 +97,12 @@ def egocentric_map(
     if size < 1:
         raise ValueError(f"size must be positive, got {size}")
     device = state.device
-    steps = torch.arange(size, device=device, dtype=torch.float32)
-    r, c = torch.meshgrid(steps, steps, indexing="ij")
-    world = ego_cell_to_world(
-        r.expand(B, size, size),
-        c.expand(B, size, size),
-        agent_xy.to(device, torch.float32),
-        agent_yaw.to(device, torch.float32),
-        size,
-        ego_cell_size_m,
-    )
-    cell = torch.floor((world - origin_xy.to(device, torch.float32).view(B, 1, 1, 2)) / cell_size_m).long()
-    i, j = cell[..., 0], cell[..., 1]
-    inside = (i >= 0) & (i < H) & (j >= 0) & (j < W)
-    i, j = i.clamp(0, H - 1).view(B, -1), j.clamp(0, W - 1).view(B, -1)
+    i, j = _sampled_cells(origin_xy.to(device, torch.float32), cell_size_m, agent_xy.to(device, torch.float32),
+                          agent_yaw.to(device, torch.float32), size, ego_cell_size_m)
+    # 0 <= i <= H - 1 <=> i (H - 1 - i) >= 0 for integral floats (NaN: outside), for both axes at once: float
+    # products and one comparison instead of four integer comparisons to bool (several times dearer on CPU).
+    inside = torch.minimum(i * (H - 1 - i), j * (W - 1 - j)) >= 0
+    i, j = i.long().clamp(0, H - 1).view(B, -1), j.long().clamp(0, W - 1).view(B, -1)
     # Any crop's cells span at most this many map rows / columns (its diagonal, plus rounding), so one
     # window of this static size holds them with the rule's reach: no host sync for a data-dependent shape.
     widest = math.ceil(size * ego_cell_size_m / cell_size_m * math.sqrt(2)) + 2 + 2 * FRONTIER_REACH_CELLS
@@ -123,6 +116,28 @@ def egocentric_map(
         flat_index = (i - top[:, None]) * w + (j - left[:, None])
     sampled = torch.gather(codes.view(B, h * w), 1, flat_index).view(B, size, size)
     return torch.where(inside, sampled, torch.full_like(sampled, UNKNOWN))
+
+
+@functools.lru_cache(maxsize=8)
+def _ego_cell_offsets(size: int, ego_cell_size_m: float, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """(x_fwd, y_left) (1, size, size) float32 agent-frame offsets of every ego cell (the crop's constant part)."""
+    steps = torch.arange(size, device=device, dtype=torch.float32)
+    r, c = torch.meshgrid(steps, steps, indexing="ij")
+    x_fwd, y_left = ego_cell_to_agent_offset(r, c, size, ego_cell_size_m)
+    return x_fwd[None], y_left[None]
+
+
+def _sampled_cells(origin_xy: torch.Tensor, cell_size_m: float, agent_xy: torch.Tensor, agent_yaw: torch.Tensor,
+                   size: int, ego_cell_size_m: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Global map row and column (B, size, size), as integral floats, of every ego cell's centre: the floats of
+    ``floor((ego_cell_to_world(...) - origin_xy) / cell_size_m)``, one axis at a time (no stacked tensor)."""
+    x_fwd, y_left = _ego_cell_offsets(size, ego_cell_size_m, agent_xy.device)
+    cos, sin = torch.cos(agent_yaw).view(-1, 1, 1), torch.sin(agent_yaw).view(-1, 1, 1)
+    world_x = agent_xy[:, 0].view(-1, 1, 1) + cos * x_fwd - sin * y_left
+    world_y = agent_xy[:, 1].view(-1, 1, 1) + sin * x_fwd + cos * y_left
+    i = torch.floor((world_x - origin_xy[:, 0].view(-1, 1, 1)) / cell_size_m)
+    j = torch.floor((world_y - origin_xy[:, 1].view(-1, 1, 1)) / cell_size_m)
+    return i, j
 
 
 def _window(state: torch.Tensor, i: torch.Tensor, j: torch.Tensor, h: int, w: int, reach: int):

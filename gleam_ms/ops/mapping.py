@@ -494,5 +494,5 @@ def _clip_to_grid(start: torch.Tensor, end: torch.Tensor, height: int, width: in
     # Largest t in [0, 1] keeping start + t * delta inside the closed box [0, size - eps] per axis.
     limit = torch.where(delta > 0, size - 1e-3, torch.zeros_like(size))
     t_axis = torch.where(delta != 0, (limit - start) / torch.where(delta != 0, delta, 1.0), torch.ones_like(delta))
-    t = t_axis.clamp(0.0, 1.0).min(-1).values
+    t = t_axis.clamp(0.0, 1.0).amin(-1)
     return torch.where(inside[..., None], end, start + t[..., None] * delta)

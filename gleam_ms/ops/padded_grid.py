@@ -77,8 +77,9 @@ class PaddedGrid:
         relative = torch.atan2(offset[..., 1], offset[..., 0]) - azimuth[:, None]
         relative = torch.remainder(relative + math.pi, 2 * math.pi) - math.pi
         scale = bins / (2 * math.pi)
-        first = torch.floor((azimuth + relative.min(1).values + math.pi) * scale).long()
-        last = torch.floor((azimuth + relative.max(1).values + math.pi) * scale).long()
+        low, high = torch.aminmax(relative, dim=1)  # no indices: several times cheaper than min / max on CPU
+        first = torch.floor((azimuth + low + math.pi) * scale).long()
+        last = torch.floor((azimuth + high + math.pi) * scale).long()
         return env, first % bins, (last - first + 1).clamp(1, bins), distance
 
 

@@ -485,11 +485,7 @@ def shortest_path(
     reachable = torch.isfinite(goal_distance) & traversable.view(B, -1).gather(1, flat_goal[:, None])[:, 0]
     # Every step costs >= 1, so a path has at most floor(distance) + 1 cells.
     max_cells = int(goal_distance[reachable].max().floor()) + 2 if bool(reachable.any()) else 1
-    walk = torch.empty(B, max_cells, dtype=torch.long, device=device)
-    current = torch.where(reachable, flat_goal, flat_start)
-    for step in range(max_cells):
-        walk[:, step] = current
-        current = parent.gather(1, current[:, None])[:, 0]
+    walk = _walk_back(parent, torch.where(reachable, flat_goal, flat_start), max_cells)
     arrived = walk[:, -1] == flat_start
     if bool((reachable & ~arrived).any()):
         raise ValueError("distance is not a distance field from start over traversable")
@@ -505,6 +501,28 @@ def shortest_path(
     cost = path_length_m(paths, lengths, 1.0)
     cost = torch.where(reachable, cost, math.inf)
     return paths, lengths, cost
+
+
+def _walk_back(parent: torch.Tensor, first: torch.Tensor, cells: int) -> torch.Tensor:
+    """(B, cells) long: from the flat cells ``first`` (B,), ``cells`` steps along ``parent`` (B, H * W) long.
+
+    On CPU a host loop over NumPy arrays (a path step costs a fraction of a microsecond there, against one gather
+    launch per step on tensors); elsewhere one batched gather per step. The same cells either way.
+    """
+    if parent.device.type == "cpu":
+        parent_np, cell_np = parent.numpy(), first.numpy()
+        walk = np.empty((parent_np.shape[0], cells), dtype=np.int64)
+        for env, (row, cell) in enumerate(zip(parent_np, cell_np.tolist())):
+            for step in range(cells):
+                walk[env, step] = cell
+                cell = row[cell]
+        return torch.from_numpy(walk)
+    walk = torch.empty(parent.shape[0], cells, dtype=torch.long, device=parent.device)
+    current = first
+    for step in range(cells):
+        walk[:, step] = current
+        current = parent.gather(1, current[:, None])[:, 0]
+    return walk
 
 
 # ----------------------------------------------------------------------------------------- bounded paths
