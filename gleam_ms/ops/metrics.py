@@ -239,9 +239,7 @@ class SurfaceCoverage3D:
         if valid.shape != points.shape[:2] or valid.dtype != torch.bool:
             raise ValueError(f"valid must be a {tuple(points.shape[:2])} bool tensor")
         points, valid = points.to(self.device), valid.to(self.device)
-        if env_mask is not None:
-            valid = valid & env_mask.to(self.device)[:, None]
-        key = self._voxel_keys(points, valid)
+        key = self._voxel_keys(points, valid, None if env_mask is None else env_mask.to(self.device))
         # Only voxels not seen before go on: after the first keyframes that is a small share of the points.
         new = key[~self._hit_with_spare.index_select(0, key)]
         if new.numel() == 0:
@@ -254,9 +252,9 @@ class SurfaceCoverage3D:
             self._seen_surface += torch.bincount(fresh // (X * Y * Z), minlength=B).float()
         self._hit_with_spare.index_fill_(0, new, True)
 
-    def _voxel_keys(self, points: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-        """(B * N,) long flat voxel keys of ``points`` (B, N, 3); the spare slot for invalid points and points
-        outside the grid.
+    def _voxel_keys(self, points: torch.Tensor, valid: torch.Tensor, env_mask: Optional[torch.Tensor]) -> torch.Tensor:
+        """(B * N,) long flat voxel keys of ``points`` (B, N, 3); the spare slot for invalid points, points outside
+        the grid and the points of envs that ``env_mask`` (B,) bool leaves out (None: none).
 
         All three coordinate planes at once (``depth_to_points`` stores them planar, so the (3, B, N) view is
         contiguous), with the floats of ``floor((p - origin) / size)`` per axis.
@@ -266,14 +264,16 @@ class SurfaceCoverage3D:
         # 0 <= index <= n - 1 on every axis <=> index (n - 1 - index) >= 0 on every axis (integral floats; NaN and
         # +-inf give NaN or -inf): float products and minima, since float comparisons to bool cost ~5x more on CPU.
         span = index * (self._grid_last_planes - index)
-        inside = (torch.minimum(torch.minimum(span[0], span[1]), span[2]) >= 0) & valid
+        weights = self._key_weights
+        inside = ((torch.minimum(torch.minimum(span[0], span[1]), span[2]) >= 0) & valid).to(weights.dtype)
+        if env_mask is not None:
+            inside.mul_(env_mask.to(weights.dtype)[:, None])  # a float product: a bool one broadcast is ~10x dearer
         # i (Y Z) + j Z + k + env base as one product: exact, since every key of a voxel is an integer the key type
         # holds exactly. A non-finite point (never inside) must not poison the product with inside below.
-        weights = self._key_weights
         key = torch.tensordot(weights, index.view(3, -1).to(weights.dtype), dims=1).view_as(valid)
         key.nan_to_num_(0.0, 0.0, 0.0)
         # spare + inside * (key + base - spare): exact for integral keys, and cheaper than torch.where on CPU.
-        return torch.addcmul(self._spare_key, inside.to(weights.dtype), key.add_(self._env_base_minus_spare)).long().view(-1)
+        return torch.addcmul(self._spare_key, inside, key.add_(self._env_base_minus_spare)).long().view(-1)
 
     def load_hits(self, env_idx: torch.Tensor, hit: torch.Tensor) -> None:
         """Set what envs ``env_idx`` ((n,) long) have seen to ``hit`` ((n, X, Y, Z) bool), e.g. a saved state.
