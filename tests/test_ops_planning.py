@@ -177,3 +177,21 @@ def test_inflate_obstacles_is_a_disc_dilation(device):
                     if (a - i) ** 2 + (c - j) ** 2 <= radius**2:
                         want[b, a, c] = True
         assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_host_descent_picks_the_tensor_descents_parents(connectivity):
+    """On CPU shortest_path finds every cell's predecessor on NumPy arrays; its parents (ties included: fields of
+    whole numbers tie often) are those of the tensor ops that run on other devices."""
+    from gleam_ms.ops.planning import _descent_parents_numpy, _descent_parents_torch
+
+    trav = np.stack([rooms_map(24, s) for s in range(3)])
+    trav[2] = np.random.default_rng(5).random((24, 24)) < 0.7  # scattered obstacles: many equal detours
+    starts = torch.tensor([[3, 3], [20, 20], [12, 12]])
+    trav[np.arange(3), starts[:, 0], starts[:, 1]] = True
+    t = torch.tensor(trav)
+    field = geodesic_distance(t, starts, connectivity).to(torch.float64)
+    whole = torch.where(torch.isfinite(field), field.round(), field)  # ties everywhere
+    for distance in (field, whole):
+        expected = _descent_parents_torch(distance, t, connectivity)
+        assert torch.equal(torch.from_numpy(_descent_parents_numpy(distance.numpy(), trav, connectivity)), expected)

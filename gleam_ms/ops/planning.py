@@ -104,23 +104,24 @@ def inflate_obstacles(blocked: torch.Tensor, radius_cells: int) -> torch.Tensor:
 
 
 # ---------------------------------------------------------------------------------------------- sweeps
-def _move_masks(traversable: torch.Tensor, connectivity: int) -> dict[tuple[int, int], torch.Tensor]:
+def _move_masks(traversable, connectivity: int, zeros_like=torch.zeros_like) -> dict[tuple[int, int], torch.Tensor]:
     """Allowed moves (B, H, W) bool from each cell by offset (di, dj), for the forward half of the moves.
 
     Keys: (0, 1), (1, 0) and, for 8-connectivity, (1, 1) and (1, -1). The reverse move from the target
-    cell is allowed exactly when the forward one is.
+    cell is allowed exactly when the forward one is. ``traversable`` may be a NumPy array with
+    ``zeros_like=np.zeros_like`` (the host descent of :func:`shortest_path`).
     """
     t = traversable
-    down = torch.zeros_like(t)
+    down = zeros_like(t)
     down[:, :-1] = t[:, :-1] & t[:, 1:]
-    right = torch.zeros_like(t)
+    right = zeros_like(t)
     right[:, :, :-1] = t[:, :, :-1] & t[:, :, 1:]
     moves = {(0, 1): right, (1, 0): down}
     if connectivity == 8:
         # A diagonal move needs all four cells of its 2x2 block (no corner cutting).
-        block = torch.zeros_like(t)  # block[i, j]: cells (i..i+1, j..j+1) all traversable
+        block = zeros_like(t)  # block[i, j]: cells (i..i+1, j..j+1) all traversable
         block[:, :-1, :-1] = down[:, :-1, :-1] & down[:, :-1, 1:]
-        down_left = torch.zeros_like(t)  # (i, j) -> (i + 1, j - 1) lies in the block at (i, j - 1)
+        down_left = zeros_like(t)  # (i, j) -> (i + 1, j - 1) lies in the block at (i, j - 1)
         down_left[:, :, 1:] = block[:, :, :-1]
         moves[(1, 1)] = block
         moves[(1, -1)] = down_left
@@ -403,14 +404,15 @@ def geodesic_distance(
 
 
 # ---------------------------------------------------------------------------------------------- paths
-def _neighbour_moves(traversable: torch.Tensor, connectivity: int) -> list[tuple[int, int, float, torch.Tensor]]:
-    """(di, dj, cost, allowed (B, H, W) bool) for every move from a cell to its neighbour (i+di, j+dj)."""
+def _neighbour_moves(traversable, connectivity: int, zeros_like=torch.zeros_like) -> list[tuple[int, int, float, torch.Tensor]]:
+    """(di, dj, cost, allowed (B, H, W) bool) for every move from a cell to its neighbour (i+di, j+dj), in a fixed
+    order (``zeros_like``: as for :func:`_move_masks`)."""
     result = []
-    for (di, dj), forward in _move_masks(traversable, connectivity).items():
+    for (di, dj), forward in _move_masks(traversable, connectivity, zeros_like).items():
         cost = math.sqrt(2.0) if di and dj else 1.0
         result.append((di, dj, cost, forward))
         # The reverse move (-di, -dj) from cell c is the forward move of cell c - (di, dj).
-        backward = torch.zeros_like(forward)
+        backward = zeros_like(forward)
         src_i = slice(max(di, 0), forward.shape[1] + min(di, 0))
         dst_i = slice(max(-di, 0), forward.shape[1] + min(-di, 0))
         src_j = slice(max(dj, 0), forward.shape[2] + min(dj, 0))
@@ -460,23 +462,7 @@ def shortest_path(
             raise ValueError(f"distance must be ({B}, {H}, {W}), got {tuple(distance.shape)}")
         field = distance.to(device, torch.float64)
 
-    # Best predecessor of every cell: a running minimum over the moves in a fixed order, replaced only
-    # on a strictly smaller value (the first minimum wins, as an argmin would; a stacked argmin over
-    # the move axis is about ten times slower on CPU).
-    padded = F.pad(field, (1, 1, 1, 1), value=math.inf)
-    best_value, best_step = None, None
-    for di, dj, cost, allowed in _neighbour_moves(traversable, connectivity):
-        neighbour = padded[:, 1 + di : 1 + di + H, 1 + dj : 1 + dj + W]
-        candidate = torch.where(allowed, neighbour + cost, math.inf)
-        if best_value is None:
-            best_value = candidate
-            best_step = torch.full((B, H, W), di * W + dj, dtype=torch.long, device=device)
-            continue
-        better = candidate < best_value
-        best_value = torch.minimum(best_value, candidate)
-        best_step.masked_fill_(better, di * W + dj)
-    flat_index = torch.arange(H * W, device=device).view(1, H, W)
-    parent = (flat_index + best_step).view(B, H * W)
+    parent = _descent_parents(field, traversable, connectivity)
     flat_start = start[:, 0] * W + start[:, 1]
     flat_goal = goal[:, 0] * W + goal[:, 1]
     parent.scatter_(1, flat_start[:, None], flat_start[:, None])  # the walk stops at the start
@@ -501,6 +487,55 @@ def shortest_path(
     cost = path_length_m(paths, lengths, 1.0)
     cost = torch.where(reachable, cost, math.inf)
     return paths, lengths, cost
+
+
+def _descent_parents(field: torch.Tensor, traversable: torch.Tensor, connectivity: int) -> torch.Tensor:
+    """(B, H * W) long: every cell's best predecessor on the distance ``field`` (B, H, W) float64, as a flat cell.
+
+    A running minimum of ``field[n] + cost(n -> cell)`` over the moves in a fixed order, replaced only on a strictly
+    smaller value: the first minimum wins, as an argmin would (a stacked argmin over the move axis is about ten
+    times slower on CPU). On CPU the same float64 operations run on NumPy arrays (one microsecond an operation
+    against several for a tensor op on these small crops; ``tests/test_ops_planning.py`` compares the two).
+    """
+    if field.device.type == "cpu":
+        return torch.from_numpy(_descent_parents_numpy(field.numpy(), traversable.numpy(), connectivity))
+    return _descent_parents_torch(field, traversable, connectivity)
+
+
+def _descent_parents_torch(field: torch.Tensor, traversable: torch.Tensor, connectivity: int) -> torch.Tensor:
+    """:func:`_descent_parents` as tensor ops (any device)."""
+    B, H, W = field.shape
+    padded = F.pad(field, (1, 1, 1, 1), value=math.inf)
+    best_value, best_step = None, None
+    for di, dj, cost, allowed in _neighbour_moves(traversable, connectivity):
+        neighbour = padded[:, 1 + di : 1 + di + H, 1 + dj : 1 + dj + W]
+        candidate = torch.where(allowed, neighbour + cost, math.inf)
+        if best_value is None:
+            best_value = candidate
+            best_step = torch.full((B, H, W), di * W + dj, dtype=torch.long, device=field.device)
+            continue
+        better = candidate < best_value
+        best_value = torch.minimum(best_value, candidate)
+        best_step.masked_fill_(better, di * W + dj)
+    flat_index = torch.arange(H * W, device=field.device).view(1, H, W)
+    return (flat_index + best_step).view(B, H * W)
+
+
+def _descent_parents_numpy(field: np.ndarray, traversable: np.ndarray, connectivity: int) -> np.ndarray:
+    """:func:`_descent_parents` on NumPy arrays: the same moves, order, float64 sums and tie rule."""
+    B, H, W = field.shape
+    padded = np.pad(field, ((0, 0), (1, 1), (1, 1)), constant_values=np.inf)
+    best_value, best_step = None, None
+    for di, dj, cost, allowed in _neighbour_moves(traversable, connectivity, np.zeros_like):
+        neighbour = padded[:, 1 + di : 1 + di + H, 1 + dj : 1 + dj + W]
+        candidate = np.where(allowed, neighbour + cost, np.inf)
+        if best_value is None:
+            best_value = candidate
+            best_step = np.full((B, H, W), di * W + dj, dtype=np.int64)
+            continue
+        best_step[candidate < best_value] = di * W + dj
+        np.minimum(best_value, candidate, out=best_value)
+    return (np.arange(H * W).reshape(1, H, W) + best_step).reshape(B, H * W)
 
 
 def _walk_back(parent: torch.Tensor, first: torch.Tensor, cells: int) -> torch.Tensor:
