@@ -524,7 +524,8 @@ def _descent_parents_torch(field: torch.Tensor, traversable: torch.Tensor, conne
 def _descent_parents_numpy(field: np.ndarray, traversable: np.ndarray, connectivity: int) -> np.ndarray:
     """:func:`_descent_parents` on NumPy arrays: the same moves, order, float64 sums and tie rule."""
     B, H, W = field.shape
-    padded = np.pad(field, ((0, 0), (1, 1), (1, 1)), constant_values=np.inf)
+    padded = np.full((B, H + 2, W + 2), np.inf)  # not np.pad, which costs more than the whole descent here
+    padded[:, 1:-1, 1:-1] = field
     best_value, best_step = None, None
     for di, dj, cost, allowed in _neighbour_moves(traversable, connectivity, np.zeros_like):
         neighbour = padded[:, 1 + di : 1 + di + H, 1 + dj : 1 + dj + W]
