@@ -25,6 +25,7 @@ from gleam_ms.core.constants import OCCUPIED, UNKNOWN
 from gleam_ms.ops.depth import PoseNoise, add_depth_noise, depth_to_points
 from gleam_ms.ops.egocentric import egocentric_map
 from gleam_ms.ops.mapping import OccupancyGrid
+from gleam_ms.ops.masks import and_per_env, code_equals, code_not_equals, set_codes_where
 from gleam_ms.ops.metrics import SurfaceCoverage3D, layout_coverage, near_cells
 from gleam_ms.ops.navigation import (
     REJECT_OBSTACLE,
@@ -522,8 +523,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
                        self.agent_xy, dirty)
         self._refresh_map_codes()  # the maps only change here and on reset: cache the codes
         # Tolerant matching: a wall face off the cell grid is often mapped into the neighbouring cell.
-        covered_now = near_cells(self._scored_state == OCCUPIED, self.cfg.coverage_tolerance_cells) & self.gt.layout
-        self.covered |= covered_now & dirty[:, None, None]
+        covered_now = near_cells(code_equals(self._scored_state, OCCUPIED), self.cfg.coverage_tolerance_cells) & self.gt.layout
+        self.covered |= and_per_env(covered_now, dirty)
         previous = self.coverage.clone()
         coverage = layout_coverage(self.covered, self.gt.layout)
         first = self.episode.first_keyframe & dirty
@@ -725,8 +726,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self._scored_state = self._state if self.truth_map is None else self.truth_map.state()
         self._policy_state = self._state
         if self.cfg.fence_to_interior:
-            out_of_bounds = ~self.gt.fence & (self._state != UNKNOWN)
-            self._policy_state = torch.where(out_of_bounds, torch.full_like(self._state, OCCUPIED), self._state)
+            out_of_bounds = ~self.gt.fence & code_not_equals(self._state, UNKNOWN)
+            self._policy_state = set_codes_where(out_of_bounds, OCCUPIED, self._state)
 
     def planner_traversable(self, narrow: bool = False) -> torch.Tensor:
         """(B, H, W) bool: the cells the planner may route through (what policies should plan on); with

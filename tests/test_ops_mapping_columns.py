@@ -134,10 +134,9 @@ def test_traces_of_one_column_are_not_prefixes_of_each_other():
     assert 0.5 < not_prefix / n < 0.95
 
 
-def test_column_max_and_flat_nonzero_match_torch():
-    """The clearing endpoints' per-column maximum picks torch.max's value and row (the first of tied rows), and the
-    hit pixels' compaction gives torch.nonzero's indices."""
-    from gleam_ms.ops.mapping_depth import _column_max, flat_nonzero
+def test_column_max_matches_torch_max():
+    """The clearing endpoints' per-column maximum picks torch.max's value and row (the first of tied rows)."""
+    from gleam_ms.ops.mapping_depth import _column_max
 
     g = torch.Generator().manual_seed(3)
     plane = torch.randint(0, 4, (2, 3, 17, 9), generator=g).float() / 2  # few values: many ties down a column
@@ -148,5 +147,3 @@ def test_column_max_and_flat_nonzero_match_torch():
     assert torch.equal(best.isnan(), ~finite) and int((~finite).sum()) == 1
     assert torch.equal(best[finite], expected_best[finite]) and torch.equal(row[finite], expected_row[finite])
     assert int((row[finite] > 0).sum()) > 10  # not all first rows
-    mask = torch.rand(2, 3, 17, 9, generator=g) < 0.1
-    assert torch.equal(flat_nonzero(mask), torch.nonzero(mask.view(-1))[:, 0])

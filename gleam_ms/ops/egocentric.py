@@ -30,6 +30,7 @@ import torch
 
 from gleam_ms.core.constants import FRONTIER, UNKNOWN
 from gleam_ms.ops.frontier import frontier_mask
+from gleam_ms.ops.masks import set_codes_where
 
 __all__ = ["egocentric_map", "ego_cell_to_agent_offset", "ego_cell_to_world"]
 
@@ -108,14 +109,14 @@ def egocentric_map(
     widest = math.ceil(size * ego_cell_size_m / cell_size_m * math.sqrt(2)) + 2 + 2 * FRONTIER_REACH_CELLS
     h, w = min(H, widest), min(W, widest)
     if (h, w) == (H, W):
-        codes = torch.where(frontier_mask(state, frontier_variant), FRONTIER, state).to(torch.uint8)
+        codes = set_codes_where(frontier_mask(state, frontier_variant), FRONTIER, state)
         flat_index = i * W + j
     else:
         window, top, left = _window(state, i, j, h, w, FRONTIER_REACH_CELLS)
-        codes = torch.where(frontier_mask(window, frontier_variant), FRONTIER, window).to(torch.uint8)
+        codes = set_codes_where(frontier_mask(window, frontier_variant), FRONTIER, window)
         flat_index = (i - top[:, None]) * w + (j - left[:, None])
     sampled = torch.gather(codes.view(B, h * w), 1, flat_index).view(B, size, size)
-    return torch.where(inside, sampled, torch.full_like(sampled, UNKNOWN))
+    return set_codes_where(~inside, UNKNOWN, sampled)
 
 
 @functools.lru_cache(maxsize=8)

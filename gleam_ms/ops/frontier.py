@@ -22,6 +22,7 @@ import torch.nn.functional as F
 
 from gleam_ms.core.config import CHOICES
 from gleam_ms.core.constants import FREE, FRONTIER, OCCUPIED, UNKNOWN
+from gleam_ms.ops.masks import code_equals
 
 __all__ = ["frontier_mask", "FrontierClusters", "frontier_clusters", "connected_components", "FRONTIER_VARIANTS"]
 
@@ -46,9 +47,9 @@ def _any_4_neighbour(mask: torch.Tensor) -> torch.Tensor:
 def frontier_mask(state: torch.Tensor, variant: str = "yamauchi") -> torch.Tensor:
     """Frontier cells of maps ``state`` ((B, H, W) uint8 codes) -> (B, H, W) bool (rules: module doc)."""
     _check_state(state)
-    free = (state == FREE) | (state == FRONTIER)
+    free = code_equals(state, FREE) | code_equals(state, FRONTIER)
     if variant == "yamauchi":
-        return free & _any_4_neighbour(state == UNKNOWN)
+        return free & _any_4_neighbour(code_equals(state, UNKNOWN))
     if variant == "gleam_reference":
         rank = torch.zeros(state.shape, dtype=torch.float32, device=state.device)  # free = 0
         rank[state == UNKNOWN] = 1.0

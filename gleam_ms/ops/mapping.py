@@ -50,6 +50,7 @@ import torch
 
 from gleam_ms.core.constants import FREE, OCCUPIED
 from gleam_ms.ops.mapping_depth import DepthWorkPlanes, depth_endpoints
+from gleam_ms.ops.masks import any_true, as_float, flat_nonzero
 from gleam_ms.ops.padded_grid import PaddedGrid, mark_where
 
 __all__ = ["bresenham_cells", "OccupancyGrid", "DEFAULT_BAND_M"]
@@ -200,8 +201,10 @@ class OccupancyGrid:
         """(B, H, W) uint8 map codes UNKNOWN / FREE / OCCUPIED from the log-odds thresholds."""
         # Two comparisons and an add instead of masked writes (10x cheaper on CPU): UNKNOWN is 0 and the
         # masks are disjoint (free_threshold <= 0 <= occupied_threshold).
-        codes = (self.log_odds < self.free_threshold).to(torch.uint8).mul_(FREE)
-        return codes.add_((self.log_odds > self.occupied_threshold).to(torch.uint8).mul_(OCCUPIED))
+        # The comparisons are written straight to uint8 (masks.py: to bool, then cast, costs about twice as much).
+        free = torch.lt(self.log_odds, self.free_threshold, out=torch.empty_like(self.log_odds, dtype=torch.uint8))
+        occupied = torch.gt(self.log_odds, self.occupied_threshold, out=torch.empty_like(free))
+        return free.mul_(FREE).add_(occupied.mul_(OCCUPIED))
 
     # ------------------------------------------------------------------ update
     def integrate(
@@ -380,7 +383,7 @@ class OccupancyGrid:
             (B, H, W) bool, the cells hit this call.
         """
         (H, W), padded = self.shape, self._padded
-        beyond = bool(((hit | stop_at) & padded.ring).any())
+        beyond = any_true((hit | stop_at) & padded.ring)
         hit &= ~padded.ring
         stop_at &= ~padded.ring
 
@@ -396,9 +399,9 @@ class OccupancyGrid:
         stop_at &= ~(hit | pass_at)
 
         # One ray per hit cell; the rays that only clear space are thinned (see _clearing_rays).
-        ray_keys = [hit.nonzero()[:, 0]]
+        ray_keys = [flat_nonzero(hit)]
         ray_passes_end = [torch.zeros_like(ray_keys[0], dtype=torch.bool)]
-        clear_keys = torch.cat((pass_at.nonzero()[:, 0], stop_at.nonzero()[:, 0]))
+        clear_keys = torch.cat((flat_nonzero(pass_at), flat_nonzero(stop_at)))
         if clear_keys.numel():
             chosen = self._clearing_rays(clear_keys, ray_keys[0], sensor_units, padded)
             ray_keys.append(clear_keys[chosen])
@@ -408,7 +411,7 @@ class OccupancyGrid:
         miss = torch.zeros(padded.size + 1, dtype=torch.bool, device=self.device)  # + the spare slot
         miss = miss.index_fill_(0, miss_keys.view(-1), True)[: padded.size] & ~hit
 
-        update = hit.to(torch.float32) * self.log_odds_hit + miss.to(torch.float32) * self.log_odds_miss
+        update = as_float(hit) * self.log_odds_hit + as_float(miss) * self.log_odds_miss
         self.log_odds += padded.interior(update)
         self.log_odds.clamp_(*self.clamp)
         return padded.interior(hit).contiguous()

@@ -30,14 +30,14 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Optional
 
-import numpy as np
 import torch
 
 from gleam_ms.ops.depth import pixel_ray_terms
+from gleam_ms.ops.masks import flat_nonzero
 from gleam_ms.ops.padded_grid import PaddedGrid
 
-__all__ = ["DepthEndpoints", "DepthWorkPlanes", "PixelLookup", "PixelRays", "depth_endpoints", "flat_nonzero",
-           "in_band_run_starts", "level_cameras", "padded_cell_keys"]
+__all__ = ["DepthEndpoints", "DepthWorkPlanes", "PixelLookup", "PixelRays", "depth_endpoints", "in_band_run_starts",
+           "level_cameras", "padded_cell_keys"]
 
 
 class DepthEndpoints(NamedTuple):
@@ -72,17 +72,6 @@ class DepthWorkPlanes:
         if self._planes is None or self._planes[0].shape != shape:
             self._planes = self._allocate(shape, device)
         return self._planes
-
-
-def flat_nonzero(mask: torch.Tensor) -> torch.Tensor:
-    """(n,) long indices of the True elements of the bool ``mask`` in its flat (row-major) order, ascending.
-
-    On CPU NumPy's ``flatnonzero`` (about 3x faster than ``torch.nonzero`` on a 4 x 256^2 image batch), elsewhere
-    ``torch.nonzero``: the same indices.
-    """
-    if mask.device.type == "cpu":
-        return torch.from_numpy(np.flatnonzero(mask.numpy()))
-    return torch.nonzero(mask.view(-1))[:, 0]
 
 
 def padded_cell_keys(padded: PaddedGrid, origin_xy: torch.Tensor, cell_size_m: float, env: torch.Tensor,

@@ -15,6 +15,7 @@ import torch.nn.functional as F
 
 from gleam_ms.core.constants import FREE, OCCUPIED, UNKNOWN
 from gleam_ms.ops.egocentric import ego_cell_to_agent_offset
+from gleam_ms.ops.masks import code_equals, code_not_equals
 from gleam_ms.ops.metrics import near_cells
 from gleam_ms.ops.planning import BoundedPaths, bounded_shortest_path, inflate_obstacles
 
@@ -73,7 +74,7 @@ def free_cells_clear_of(state: torch.Tensor, hazard: torch.Tensor, inflate_cells
     """(B, H, W) bool: known-free cells of ``state`` outside the disc of ``inflate_cells`` around every ``hazard``
     cell (:func:`inflate_obstacles`): the planner's rule, and the baselines' with unknown cells as hazards too."""
     blocked = inflate_obstacles(hazard, inflate_cells) if inflate_cells > 0 else hazard
-    return (state == FREE) & ~blocked
+    return code_equals(state, FREE) & ~blocked
 
 
 def unseen_space(state: torch.Tensor) -> torch.Tensor:
@@ -83,7 +84,7 @@ def unseen_space(state: torch.Tensor) -> torch.Tensor:
     cells one or two wide. Those close under a 3 x 3 morphological closing of the known cells; what stays unknown
     is space the map has not seen.
     """
-    known = state != UNKNOWN
+    known = code_not_equals(state, UNKNOWN)
     closed = ~near_cells(~near_cells(known, 1), 1)  # the closing; outside the map neither grows nor erodes
     return ~known & ~closed
 
@@ -109,9 +110,9 @@ def traversable_cells(state: torch.Tensor, start_cell: torch.Tensor, inflate_cel
     (:func:`_escape_cells`); every other env's cells are exactly the definition above.
     """
     if inflate_cells > 0 and narrow:
-        traversable = (state == FREE) & ~near_cells(state != FREE, inflate_cells)
+        traversable = code_equals(state, FREE) & ~near_cells(code_not_equals(state, FREE), inflate_cells)
     else:
-        traversable = free_cells_clear_of(state, state == OCCUPIED, inflate_cells)
+        traversable = free_cells_clear_of(state, code_equals(state, OCCUPIED), inflate_cells)
         if unknown_clearance_cells > 0:
             near_unknown = near_cells(unseen_space(state), unknown_clearance_cells)
             if open_cells is not None:
@@ -151,7 +152,7 @@ def _escape_cells(state: torch.Tensor, traversable: torch.Tensor, start_cell: to
     env that no clearance connects (boxed in by unknown space or obstacles).
     """
     B, H, W = state.shape
-    occupied = state == OCCUPIED
+    occupied = code_equals(state, OCCUPIED)
     env = torch.arange(B, device=state.device)
     target = traversable.clone()
     target[env, start_cell[:, 0], start_cell[:, 1]] = False
