@@ -672,6 +672,14 @@ def _limited_fields_sweeps(traversable: torch.Tensor, start: torch.Tensor, limit
     return field
 
 
+def _within_limit_float32(field: torch.Tensor, limit: float) -> torch.Tensor:
+    """``torch.where(field <= limit, field, inf)`` as float32; on CPU by NumPy (torch.where takes 10x longer there)."""
+    if field.device.type == "cpu":
+        values = field.numpy()
+        return torch.from_numpy(np.where(values <= limit, values, np.inf).astype(np.float32))
+    return torch.where(field <= limit, field, math.inf).to(torch.float32)
+
+
 class BoundedPaths(NamedTuple):
     """Result of :func:`bounded_shortest_path` (each field has the batch as its first dimension)."""
 
@@ -737,7 +745,7 @@ def bounded_shortest_path(
     else:
         field, linked = _limited_fields_sweeps(traversable, start, limit, connectivity, box), None
     # float32 as geodesic_distance returns it, so that the descent breaks ties as on the full field.
-    field = torch.where(field <= limit, field, math.inf).to(torch.float32)
+    field = _within_limit_float32(field, limit)
 
     low = torch.tensor([i0, j0], device=device)
     local_goal = goal - low
