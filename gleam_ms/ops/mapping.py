@@ -403,9 +403,10 @@ class OccupancyGrid:
         ray_passes_end = [torch.zeros_like(ray_keys[0], dtype=torch.bool)]
         clear_keys = torch.cat((flat_nonzero(pass_at), flat_nonzero(stop_at)))
         if clear_keys.numel():
-            chosen = self._clearing_rays(clear_keys, ray_keys[0], sensor_units, padded)
-            ray_keys.append(clear_keys[chosen])
-            ray_passes_end.append(pass_at[clear_keys[chosen]])
+            chosen = clear_keys.index_select(0, flat_nonzero(self._clearing_rays(clear_keys, ray_keys[0], sensor_units,
+                                                                                padded)))
+            ray_keys.append(chosen)
+            ray_passes_end.append(pass_at.index_select(0, chosen))
 
         miss_keys = self._passed_cell_keys(torch.cat(ray_keys), torch.cat(ray_passes_end), sensor_cell)
         miss = torch.zeros(padded.size + 1, dtype=torch.bool, device=self.device)  # + the spare slot

@@ -21,6 +21,8 @@ from typing import Optional, Sequence, Union
 import numpy as np
 import torch
 
+from gleam_ms.ops.masks import flat_nonzero
+
 __all__ = [
     "layout_coverage",
     "near_cells",
@@ -241,10 +243,12 @@ class SurfaceCoverage3D:
         points, valid = points.to(self.device), valid.to(self.device)
         key = self._voxel_keys(points, valid, None if env_mask is None else env_mask.to(self.device))
         # Only voxels not seen before go on: after the first keyframes that is a small share of the points.
-        new = key[~self._hit_with_spare.index_select(0, key)]
+        # (Compactions by flat_nonzero: boolean-mask indexing runs torch.nonzero, several times dearer on CPU.)
+        new = key.index_select(0, flat_nonzero(~self._hit_with_spare.index_select(0, key)))
         if new.numel() == 0:
             return
-        fresh = new[self.surface.view(-1).index_select(0, new)]  # surface voxels seen for the first time (repeats)
+        # Surface voxels seen for the first time (with repeats).
+        fresh = new.index_select(0, flat_nonzero(self.surface.view(-1).index_select(0, new)))
         if fresh.numel():
             if self._hit_with_spare.numel() < 2**31:
                 fresh = fresh.to(torch.int32)  # int32 keys deduplicate about 3x faster than int64 ones on CPU
