@@ -523,7 +523,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
                        self.agent_xy, dirty)
         self._refresh_map_codes()  # the maps only change here and on reset: cache the codes
         # Tolerant matching: a wall face off the cell grid is often mapped into the neighbouring cell.
-        covered_now = near_cells(code_equals(self._scored_state, OCCUPIED), self.cfg.coverage_tolerance_cells) & self.gt.layout
+        occupied = code_equals(self._scored_state, OCCUPIED)
+        covered_now = near_cells(occupied, self.cfg.coverage_tolerance_cells) & self.gt.layout
         self.covered |= and_per_env(covered_now, dirty)
         previous = self.coverage.clone()
         coverage = layout_coverage(self.covered, self.gt.layout)

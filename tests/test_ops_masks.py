@@ -27,4 +27,5 @@ def test_mask_helpers_equal_the_plain_ops(device):
     assert masks.any_true(mask) and not masks.any_true(torch.zeros(5, dtype=torch.bool, device=device))
     assert not masks.any_true(torch.zeros(0, dtype=torch.bool, device=device))
     assert torch.equal(masks.flat_nonzero(mask).cpu(), torch.nonzero(mask.reshape(-1))[:, 0].cpu())
-    assert torch.equal(masks.flat_nonzero(mask[:, 3:, ::2]).cpu(), torch.nonzero(mask[:, 3:, ::2].reshape(-1))[:, 0].cpu())
+    strided = mask[:, 3:, ::2]
+    assert torch.equal(masks.flat_nonzero(strided).cpu(), torch.nonzero(strided.reshape(-1))[:, 0].cpu())

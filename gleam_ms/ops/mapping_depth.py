@@ -207,7 +207,8 @@ def in_band_run_starts(in_band: torch.Tensor, depth: torch.Tensor, level: torch.
 
 
 def _hit_endpoints(grid, rays: PixelRays, dz: torch.Tensor, in_band_plane: torch.Tensor, run_plane: torch.Tensor,
-                   chosen_plane: torch.Tensor, band_m: float, far_m: Optional[float], active_env: Optional[torch.Tensor], sensor: torch.Tensor,
+                   chosen_plane: torch.Tensor, band_m: float, far_m: Optional[float],
+                   active_env: Optional[torch.Tensor], sensor: torch.Tensor,
                    pull_back: Optional[float], per_pixel: bool) -> DepthEndpoints:
     """The in-band returns, back-projected: only they get their world xy (a few percent of the image), and of
     those only the first of each run of equal depth down a level camera's column (:func:`in_band_run_starts`)
@@ -305,8 +306,8 @@ def depth_endpoints(grid, planes: DepthWorkPlanes, depth_m: torch.Tensor, intrin
     torch.addcmul(rays.per_camera(rays.translation[..., 2]), depth, dz, out=dz)
     dz.sub_(height[:, None, None, None]).abs_()
 
-    endpoints = [_hit_endpoints(grid, rays, dz, in_band_plane, run_plane, chosen_plane, band_m, far_m, active_env, sensor,
-                                carve_band_m, per_pixel)]
+    endpoints = [_hit_endpoints(grid, rays, dz, in_band_plane, run_plane, chosen_plane, band_m, far_m, active_env,
+                                sensor, carve_band_m, per_pixel)]
     if carve_band_m is not None:
         endpoints.append(_clearing_endpoints(grid, rays, dz, reach_plane, far_plane, band_m, far_m, active_env, sensor,
                                              carve_band_m))

@@ -114,7 +114,8 @@ class SurfaceCoverage3D:
         # Constants of _voxel_keys: the grid's sizes per axis, the flat key's weights, the spare slot's key.
         X, Y, Z = self.grid_shape
         spare = float(num_envs * X * Y * Z)
-        self._grid_last_planes = torch.tensor([X - 1, Y - 1, Z - 1], dtype=torch.float32, device=self.device)[:, None, None]
+        self._grid_last_planes = torch.tensor([X - 1, Y - 1, Z - 1], dtype=torch.float32,
+                                              device=self.device)[:, None, None]
         # Keys are computed in float32 where every key is an exact float32 integer (below 2^24), else float64.
         key_dtype = torch.float32 if spare < 2**24 else torch.float64
         self._key_weights = torch.tensor([Y * Z, Z, 1], dtype=key_dtype, device=self.device)

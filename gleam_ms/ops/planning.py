@@ -404,7 +404,8 @@ def geodesic_distance(
 
 
 # ---------------------------------------------------------------------------------------------- paths
-def _neighbour_moves(traversable, connectivity: int, zeros_like=torch.zeros_like) -> list[tuple[int, int, float, torch.Tensor]]:
+def _neighbour_moves(traversable, connectivity: int,
+                     zeros_like=torch.zeros_like) -> list[tuple[int, int, float, torch.Tensor]]:
     """(di, dj, cost, allowed (B, H, W) bool) for every move from a cell to its neighbour (i+di, j+dj), in a fixed
     order (``zeros_like``: as for :func:`_move_masks`)."""
     result = []
