@@ -21,7 +21,7 @@ from typing import Optional, Sequence, Union
 import numpy as np
 import torch
 
-from gleam_ms.ops.masks import flat_nonzero
+from gleam_ms.ops.masks import as_float, flat_nonzero
 
 __all__ = [
     "layout_coverage",
@@ -265,14 +265,18 @@ class SurfaceCoverage3D:
         contiguous), with the floats of ``floor((p - origin) / size)`` per axis.
         """
         planes = points.permute(2, 0, 1)  # (3, B, N)
-        index = torch.floor((planes - self.voxel_origin.T[:, :, None]) / self.voxel_size_m.T[:, :, None])
+        # In place after the first op: fewer fresh (B, N) planes, which cost page faults on CPU.
+        index = (planes - self.voxel_origin.T[:, :, None]).div_(self.voxel_size_m.T[:, :, None]).floor_()
         # 0 <= index <= n - 1 on every axis <=> index (n - 1 - index) >= 0 on every axis (integral floats; NaN and
-        # +-inf give NaN or -inf): float products and minima, since float comparisons to bool cost ~5x more on CPU.
-        span = index * (self._grid_last_planes - index)
+        # +-inf give NaN or -inf): float products, minima and a comparison written as 0/1 floats (masks.py: bool
+        # outputs and bool operands of float ops take CPU's slow paths).
+        span = (self._grid_last_planes - index).mul_(index)
         weights = self._key_weights
-        inside = ((torch.minimum(torch.minimum(span[0], span[1]), span[2]) >= 0) & valid).to(weights.dtype)
+        inside = torch.ge(torch.minimum(torch.minimum(span[0], span[1]), span[2]), 0,
+                          out=torch.empty(valid.shape, dtype=weights.dtype, device=valid.device))
+        inside.mul_(as_float(valid).to(weights.dtype))
         if env_mask is not None:
-            inside.mul_(env_mask.to(weights.dtype)[:, None])  # a float product: a bool one broadcast is ~10x dearer
+            inside.mul_(as_float(env_mask).to(weights.dtype)[:, None])
         # i (Y Z) + j Z + k + env base as one product: exact, since every key of a voxel is an integer the key type
         # holds exactly. A non-finite point (never inside) must not poison the product with inside below.
         key = torch.tensordot(weights, index.view(3, -1).to(weights.dtype), dims=1).view_as(valid)
