@@ -449,7 +449,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def _render_rays(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Render at the rig's poses: true depth_m (B, 4, H, W) metres, intrinsic and cam2world (no noise)."""
         data = self._capture_depth()
-        depth_m = torch.stack([data[n]["depth"][..., 0] for n in self.CAMERA_NAMES], 1).float() / 1000.0
+        # int16 millimetres divided straight to float32 metres (the same floats as .float() / 1000, one plane less).
+        depth_m = torch.div(torch.stack([data[n]["depth"][..., 0] for n in self.CAMERA_NAMES], 1), 1000.0)
         # The camera's own getters, not get_params(), which also builds the unused extrinsic matrix.
         cameras = [self._sensors[n].camera for n in self.CAMERA_NAMES]
         intrinsic = torch.stack([c.get_intrinsic_matrix() for c in cameras], 1).to(self.device)

@@ -97,7 +97,8 @@ def depth_to_points(
     world = torch.empty(3, batch, cameras, height, width, device=device)
     for axis in range(3):
         r = rotation[:, :, axis, :, None, None]  # (B, C, 3, 1, 1): row `axis` of R
-        direction = a_u * r[:, :, 0] + (b_v * r[:, :, 1] - r[:, :, 2])
+        # The direction is written into its own output plane, which addcmul then reads in place (no fresh plane).
+        direction = torch.add(a_u * r[:, :, 0], b_v * r[:, :, 1] - r[:, :, 2], out=world[axis])
         torch.addcmul(translation[:, :, axis, None, None], depth, direction, out=world[axis])
 
     # Comparisons written as 0/1 floats, then cast: on CPU a quarter of the cost of writing them to bool.
