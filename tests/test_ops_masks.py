@@ -29,3 +29,11 @@ def test_mask_helpers_equal_the_plain_ops(device):
     assert torch.equal(masks.flat_nonzero(mask).cpu(), torch.nonzero(mask.reshape(-1))[:, 0].cpu())
     strided = mask[:, 3:, ::2]
     assert torch.equal(masks.flat_nonzero(strided).cpu(), torch.nonzero(strided.reshape(-1))[:, 0].cpu())
+
+
+def test_mask_helpers_refuse_other_dtypes():
+    """A byte view of a wider dtype would silently change the shape: other dtypes are refused in one line."""
+    with pytest.raises(ValueError, match="uint8"):
+        masks.code_equals(torch.zeros(2, 3, dtype=torch.long), 1)
+    with pytest.raises(ValueError, match="bool"):
+        masks.as_float(torch.zeros(2, 3))
