@@ -57,12 +57,18 @@ def ego_cell_to_world(
 ) -> torch.Tensor:
     """World xy (B, ..., 2) of ego cells (r, c) (B, ...) for agents at ``agent_xy`` (B, 2), ``agent_yaw`` (B,)."""
     x_fwd, y_left = ego_cell_to_agent_offset(r, c, size, ego_cell_size_m)
+    return torch.stack(_agent_offset_to_world(x_fwd, y_left, agent_xy, agent_yaw), dim=-1)
+
+
+def _agent_offset_to_world(x_fwd: torch.Tensor, y_left: torch.Tensor, agent_xy: torch.Tensor,
+                           agent_yaw: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """World x and y of agent-frame offsets (B or 1, ...) for agents at ``agent_xy`` (B, 2), ``agent_yaw`` (B,)."""
     extra = (1,) * (x_fwd.dim() - 1)
     cos = torch.cos(agent_yaw).view(-1, *extra)
     sin = torch.sin(agent_yaw).view(-1, *extra)
     world_x = agent_xy[:, 0].view(-1, *extra) + cos * x_fwd - sin * y_left
     world_y = agent_xy[:, 1].view(-1, *extra) + sin * x_fwd + cos * y_left
-    return torch.stack((world_x, world_y), dim=-1)
+    return world_x, world_y
 
 
 def egocentric_map(
@@ -133,9 +139,7 @@ def _sampled_cells(origin_xy: torch.Tensor, cell_size_m: float, agent_xy: torch.
     """Global map row and column (B, size, size), as integral floats, of every ego cell's centre: the floats of
     ``floor((ego_cell_to_world(...) - origin_xy) / cell_size_m)``, one axis at a time (no stacked tensor)."""
     x_fwd, y_left = _ego_cell_offsets(size, ego_cell_size_m, agent_xy.device)
-    cos, sin = torch.cos(agent_yaw).view(-1, 1, 1), torch.sin(agent_yaw).view(-1, 1, 1)
-    world_x = agent_xy[:, 0].view(-1, 1, 1) + cos * x_fwd - sin * y_left
-    world_y = agent_xy[:, 1].view(-1, 1, 1) + sin * x_fwd + cos * y_left
+    world_x, world_y = _agent_offset_to_world(x_fwd, y_left, agent_xy, agent_yaw)
     i = torch.floor((world_x - origin_xy[:, 0].view(-1, 1, 1)) / cell_size_m)
     j = torch.floor((world_y - origin_xy[:, 1].view(-1, 1, 1)) / cell_size_m)
     return i, j
