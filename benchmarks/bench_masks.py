@@ -14,7 +14,6 @@ import platform
 import time
 from typing import Callable
 
-import numpy as np
 import torch
 
 from gleam_ms.ops import masks
@@ -57,12 +56,10 @@ def main() -> None:
     print("| op | plain torch, ms | gleam_ms.ops.masks form, ms | plain / form | same result |")
     print("|---|---|---|---|---|")
     for name, plain, form in rows:
-        a, b = plain(), form()
+        a, b = plain(), form()  # (the float comparison's form gives 0/1 floats: compared as bool)
         same = bool(torch.equal(torch.as_tensor(a), torch.as_tensor(b).to(torch.as_tensor(a).dtype)))
         t_plain, t_form = _mean_ms(plain, args.repeats), _mean_ms(form, args.repeats)
         print(f"| {name} | {t_plain:.3f} | {t_form:.3f} | {t_plain / t_form:.1f} | {'yes' if same else 'no'} |")
-    # The float comparison's second form writes 0/1 floats (what the depth planes use), so compare as floats.
-    assert np.array_equal((log_odds < 0.2).numpy(), torch.lt(log_odds, 0.2, out=torch.empty_like(log_odds)).bool().numpy())
 
 
 if __name__ == "__main__":
