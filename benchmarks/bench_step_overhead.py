@@ -1,0 +1,267 @@
+"""How much of a step's CPU time outside rendering is fixed per-step cost, and what torch's per-op cost is.
+
+    python benchmarks/bench_step_overhead.py [--scene procthor-4-room:test:1] [--sizes 256,64] [--steps 60]
+
+Three tables (process CPU ms, medians, one torch thread):
+
+1. **Step against image size.** The task's step on ``--scene`` with square depth cameras of each of ``--sizes``
+   pixels a side: the whole step and the step's own render (``_capture_depth``), each as process CPU time (all
+   threads; lavapipe rasterises on worker threads) and as the main thread's time. The main thread's time outside
+   the render that does not shrink with the image is the step's fixed cost: Python, ManiSkill and the torch calls
+   on maps, rays and paths.
+2. **torch calls per step**, by the file that makes them (counted with a ``TorchFunctionMode``).
+3. **One op, torch against NumPy**, on 2,000 elements (the size of the step's ray and path arrays), microseconds,
+   and whether ``torch.addcmul`` rounds once (a fused multiply-add) on this build. NumPy has no fused
+   multiply-add, so where the step's floats come from ``addcmul`` a NumPy port cannot give the same bits.
+4. **One stage, torch against NumPy.** The ray casting's cell keys (``OccupancyGrid._passed_cell_keys``, about 30
+   torch calls on a few hundred rays; integer-valued floats only, so a NumPy transcription gives the same keys) on
+   the rays of the scene's own keyframes, checked equal: what porting a whole stage, Python lines included, gains.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import platform
+import statistics
+import sys
+import time
+from typing import Callable
+
+import numpy as np
+import torch
+from torch.overrides import TorchFunctionMode
+
+
+def _median_ms(values: list[float]) -> float:
+    return 1000.0 * statistics.median(values)
+
+
+def _make_env(scene: str, size: int):
+    import gymnasium as gym
+
+    import gleam_ms
+
+    return gym.make(gleam_ms.ENV_ID, scenes=scene, render_backend="cpu", camera_width=size, camera_height=size,
+                    max_episode_steps=10_000)
+
+
+def _random_steps(env, steps: int, seed: int, each: Callable[[Callable[[], object]], None]) -> None:
+    """``steps`` random goal_se2 steps after 10 warm-up steps; ``each(step)`` runs one of them."""
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+
+    def step():
+        out = env.step(rng.uniform(-0.5, 0.5, size=(3,)).astype(np.float32))
+        if bool(out[2].any() or out[3].any()):
+            env.reset()
+
+    for _ in range(10):
+        step()
+    for _ in range(steps):
+        each(step)
+
+
+def step_against_image_size(scene: str, size: int, steps: int, seed: int) -> dict[str, float]:
+    """Medians (ms) of the step and of its own render, process and main-thread CPU, at ``size``^2 images."""
+    env = _make_env(scene, size)
+    base = env.unwrapped
+    render = {"process": [], "thread": []}
+    capture = base._capture_depth
+
+    def timed_capture():
+        p, t = time.process_time(), time.thread_time()
+        out = capture()
+        render["process"].append(time.process_time() - p)
+        render["thread"].append(time.thread_time() - t)
+        return out
+
+    base._capture_depth = timed_capture  # the step's own render, timed where the step calls it
+    full = {"process": [], "thread": []}
+
+    def each(step):
+        p, t = time.process_time(), time.thread_time()
+        step()
+        full["process"].append(time.process_time() - p)
+        full["thread"].append(time.thread_time() - t)
+
+    _random_steps(env, steps, seed, each)
+    env.close()
+    row = {f"step {k}": _median_ms(v) for k, v in full.items()}
+    row.update({f"render {k}": _median_ms(v[-steps:]) for k, v in render.items()})
+    return row
+
+
+def torch_calls_per_step(scene: str, steps: int, seed: int) -> collections.Counter:
+    """Torch function and method calls per step (attribute reads aside), by the calling file (relative to the
+    package or to site-packages)."""
+    counts: collections.Counter = collections.Counter()
+
+    class Count(TorchFunctionMode):
+        def __torch_function__(self, func, types, args=(), kwargs=None):
+            if getattr(func, "__name__", "") == "__get__":  # attribute reads (.shape, .device): not ops
+                return func(*args, **(kwargs or {}))
+            frame = sys._getframe(1)
+            while frame is not None and f"{os.sep}torch{os.sep}" in frame.f_code.co_filename:
+                frame = frame.f_back
+            name = "?" if frame is None else frame.f_code.co_filename
+            for root in ("site-packages" + os.sep, "gleam_ms" + os.sep, "tasks" + os.sep):
+                if root in name:
+                    name = (root if root != "site-packages" + os.sep else "") + name.rsplit(root, 1)[1]
+                    break
+            counts[name] += 1
+            return func(*args, **(kwargs or {}))
+
+    env = _make_env(scene, 256)
+
+    def each(step):
+        with Count():
+            step()
+
+    _random_steps(env, steps, seed, each)
+    env.close()
+    return collections.Counter({k: v / steps for k, v in counts.items()})
+
+
+def _mean_us(fn: Callable[[], object], repeats: int = 20_000) -> float:
+    fn()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return 1e6 * (time.perf_counter() - start) / repeats
+
+
+def per_op_table() -> list[tuple[str, float, float]]:
+    """(op, torch us, NumPy us) on 2,000 float32 / int64 elements."""
+    g = torch.Generator().manual_seed(0)
+    a, b = torch.rand(2000, generator=g), torch.rand(2000, generator=g)
+    index = torch.randint(0, 2000, (2000,), generator=g)
+    an, bn, index_n = a.numpy(), b.numpy(), index.numpy()
+    one = np.float32(1.0)
+    return [
+        ("a + b", _mean_us(lambda: a + b), _mean_us(lambda: an + bn)),
+        ("a + 1.0", _mean_us(lambda: a + 1.0), _mean_us(lambda: an + one)),
+        ("floor(a)", _mean_us(lambda: torch.floor(a)), _mean_us(lambda: np.floor(an))),
+        ("a[index] (index_select / take)", _mean_us(lambda: a.index_select(0, index)),
+         _mean_us(lambda: an.take(index_n))),
+        ("a to int64", _mean_us(lambda: a.long()), _mean_us(lambda: an.astype(np.int64))),
+        ("a[:100] (a view)", _mean_us(lambda: a[:100]), _mean_us(lambda: an[:100])),
+    ]
+
+
+def addcmul_rounding(n: int = 1_000_003) -> tuple[float, float]:
+    """Fractions of random float32 triples where ``torch.addcmul(a, b, c)`` equals ``a + b * c`` rounded twice
+    (NumPy) and where it equals the product and sum rounded once (float64 products are exact)."""
+    g = torch.Generator().manual_seed(0)
+    a, b, c = (torch.randn(n, generator=g) * 10 for _ in range(3))
+    fused = torch.addcmul(a, b, c).numpy()
+    an, bn, cn = a.numpy(), b.numpy(), c.numpy()
+    twice = an + bn * cn
+    once = (an.astype(np.float64) + bn.astype(np.float64) * cn.astype(np.float64)).astype(np.float32)
+    return float((fused == twice).mean()), float((fused == once).mean())
+
+
+def _passed_cell_keys_numpy(padded, end_keys: np.ndarray, passes_end: np.ndarray, sensor_cell: np.ndarray):
+    """NumPy transcription of ``OccupancyGrid._passed_cell_keys`` (the same operations in the same order)."""
+    row_stride = padded.W + 2
+    env, rest = np.divmod(end_keys, (padded.H + 2) * row_stride)
+    start = sensor_cell[env]
+    delta = np.stack((rest // row_stride - 1, rest % row_stride - 1), axis=1) - start
+    magnitude = np.abs(delta)
+    minor_length, length = magnitude.min(1), magnitude.max(1)
+    last = length - 1 + passes_end
+    sign = np.sign(delta)
+    row_step, col_step = sign[:, 0] * row_stride, sign[:, 1]
+    row_major = magnitude[:, 0] >= magnitude[:, 1]
+    major_step, minor_step = np.where(row_major, row_step, col_step), np.where(row_major, col_step, row_step)
+    moves = last >= 0
+    first = np.where(moves, padded.env_base.numpy()[env] + start[:, 0] * row_stride + start[:, 1], padded.size)
+    dtype = np.float32 if padded.ray_dtype == torch.float32 else np.float64
+    last = np.maximum(last, 0)
+    k = np.minimum(np.arange(int(last.max()) + 1 if last.size else 1, dtype=dtype)[None], last.astype(dtype)[:, None])
+    minor = length.astype(dtype)[:, None] + k * (2 * minor_length).astype(dtype)[:, None]
+    minor = np.floor(minor / (2 * np.maximum(length, 1)).astype(dtype)[:, None])
+    keys = first.astype(dtype)[:, None] + k * (major_step * moves).astype(dtype)[:, None]
+    return (keys + minor * (minor_step * moves).astype(dtype)[:, None]).astype(np.int64)
+
+
+def stage_in_numpy(scene: str, seed: int, keyframes: int = 30, repeats: int = 10) -> tuple[int, float, float]:
+    """(keyframes, torch ms, NumPy ms) of the ray casting's cell keys on the rays of ``scene``'s own keyframes."""
+    from gleam_ms.ops.mapping import OccupancyGrid
+
+    captured = []
+    original = OccupancyGrid._passed_cell_keys
+
+    def capture(grid, end_keys, passes_end, sensor_cell):
+        captured.append((grid, end_keys.clone(), passes_end.clone(), sensor_cell.clone()))
+        return original(grid, end_keys, passes_end, sensor_cell)
+
+    OccupancyGrid._passed_cell_keys = capture
+    try:
+        env = _make_env(scene, 256)
+        _random_steps(env, keyframes, seed, lambda step: step())
+        env.close()
+    finally:
+        OccupancyGrid._passed_cell_keys = original
+    host = [(g._padded, e.numpy(), p.numpy(), s.numpy()) for g, e, p, s in captured]
+    for (grid, *rays), (padded, *rays_np) in zip(captured, host):
+        if not np.array_equal(original(grid, *rays).numpy(), _passed_cell_keys_numpy(padded, *rays_np)):
+            raise RuntimeError("the NumPy transcription of _passed_cell_keys gives other keys")
+    times = {"torch": [], "numpy": []}
+    for _ in range(repeats):  # interleaved, so that a busy moment slows both
+        for (grid, *rays), (padded, *rays_np) in zip(captured, host):
+            start = time.perf_counter()
+            original(grid, *rays)
+            times["torch"].append(time.perf_counter() - start)
+            start = time.perf_counter()
+            _passed_cell_keys_numpy(padded, *rays_np)
+            times["numpy"].append(time.perf_counter() - start)
+    return len(captured), _median_ms(times["torch"]), _median_ms(times["numpy"])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--scene", default="procthor-4-room:test:1")
+    parser.add_argument("--sizes", default="256,64", help="comma-separated camera sides in pixels")
+    parser.add_argument("--steps", type=int, default=60)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    load = os.getloadavg()[0]
+    print(f"# {args.scene}: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch "
+          f"{torch.__version__}, one torch thread, {args.steps} steps per row, load average {load:.1f} at the start")
+    print()
+    print("| images | step, process | render, process | full / render | step, main thread | render, main thread |"
+          " outside render, main thread |")
+    print("|---|---|---|---|---|---|---|")
+    for size in (int(s) for s in args.sizes.split(",")):
+        r = step_against_image_size(args.scene, size, args.steps, args.seed)
+        print(f"| 4 x {size}^2 | {r['step process']:.2f} | {r['render process']:.2f} | "
+              f"{r['step process'] / r['render process']:.2f} | {r['step thread']:.2f} | {r['render thread']:.2f} | "
+              f"{r['step thread'] - r['render thread']:.2f} |", flush=True)
+    print()
+    counts = torch_calls_per_step(args.scene, min(args.steps, 20), args.seed)
+    print(f"torch calls per step: {sum(counts.values()):.0f}")
+    print()
+    print("| file | torch calls per step |")
+    print("|---|---|")
+    for name, per_step in counts.most_common(12):
+        print(f"| {name} | {per_step:.0f} |")
+    print()
+    print("| op on 2,000 elements | torch, us | NumPy, us | torch / NumPy |")
+    print("|---|---|---|---|")
+    for name, t, n in per_op_table():
+        print(f"| {name} | {t:.2f} | {n:.2f} | {t / n:.1f} |")
+    twice, once = addcmul_rounding()
+    frames, torch_ms, numpy_ms = stage_in_numpy(args.scene, args.seed)
+    print()
+    print(f"torch.addcmul(a, b, c) on float32: equal to NumPy's a + b * c (two roundings) for {100 * twice:.1f} % of "
+          f"random triples, to the fused multiply-add (one rounding) for {100 * once:.1f} %.")
+    print()
+    print(f"The ray casting's cell keys on {frames} keyframes' rays (equal keys): torch {torch_ms:.3f} ms, NumPy "
+          f"{numpy_ms:.3f} ms a keyframe (median), torch / NumPy {torch_ms / numpy_ms:.2f}.")
+
+
+if __name__ == "__main__":
+    main()
