@@ -13,9 +13,10 @@ Three tables (process CPU ms, medians, one torch thread):
 3. **One op, torch against NumPy**, on 2,000 elements (the size of the step's ray and path arrays), microseconds,
    and whether ``torch.addcmul`` rounds once (a fused multiply-add) on this build. NumPy has no fused
    multiply-add, so where the step's floats come from ``addcmul`` a NumPy port cannot give the same bits.
-4. **One stage, torch against NumPy.** The ray casting's cell keys (``OccupancyGrid._passed_cell_keys``, about 30
-   torch calls on a few hundred rays; integer-valued floats only, so a NumPy transcription gives the same keys) on
-   the rays of the scene's own keyframes, checked equal: what porting a whole stage, Python lines included, gains.
+4. **One stage, torch against NumPy (and numba).** The ray casting's cell keys (``OccupancyGrid._passed_cell_keys``,
+   about 30 torch calls on a few hundred rays; integer-valued floats only, so a NumPy transcription gives the same
+   keys) on the rays of the scene's own keyframes, checked equal: what porting a whole stage, Python lines included,
+   gains. With numba installed (it is not a dependency of the package), also the same keys from one compiled loop.
 """
 
 from __future__ import annotations
@@ -186,8 +187,49 @@ def _passed_cell_keys_numpy(padded, end_keys: np.ndarray, passes_end: np.ndarray
     return (keys + minor * (minor_step * moves).astype(dtype)[:, None]).astype(np.int64)
 
 
-def stage_in_numpy(scene: str, seed: int, keyframes: int = 30, repeats: int = 10) -> tuple[int, float, float]:
-    """(keyframes, torch ms, NumPy ms) of the ray casting's cell keys on the rays of ``scene``'s own keyframes."""
+def _compiled_passed_cell_keys():
+    """``OccupancyGrid._passed_cell_keys`` as one numba loop over rays and steps (integer arithmetic: the float
+    keys of the torch code are exact integers), or None without numba."""
+    try:
+        import numba
+    except ImportError:
+        return None
+
+    @numba.njit(cache=False)
+    def keys_of(end_keys, passes_end, sensor_cell, env_base, rows, row_stride, spare):
+        n = end_keys.shape[0]
+        last = np.empty(n, np.int64)
+        for r in range(n):
+            rest = end_keys[r] % (rows * row_stride)
+            env = end_keys[r] // (rows * row_stride)
+            di = rest // row_stride - 1 - sensor_cell[env, 0]
+            dj = rest % row_stride - 1 - sensor_cell[env, 1]
+            last[r] = max(abs(di), abs(dj)) - 1 + passes_end[r]
+        steps = max(last.max(), 0) + 1 if n else 1
+        out = np.empty((n, steps), np.int64)
+        for r in range(n):
+            env = end_keys[r] // (rows * row_stride)
+            rest = end_keys[r] % (rows * row_stride)
+            si, sj = sensor_cell[env, 0], sensor_cell[env, 1]
+            di, dj = rest // row_stride - 1 - si, rest % row_stride - 1 - sj
+            length, minor_length = max(abs(di), abs(dj)), min(abs(di), abs(dj))
+            row_step, col_step = np.sign(di) * row_stride, np.sign(dj)
+            major, minor_step = (row_step, col_step) if abs(di) >= abs(dj) else (col_step, row_step)
+            moves = last[r] >= 0
+            first = env_base[env] + si * row_stride + sj if moves else spare
+            for step in range(steps):
+                k = min(step, max(last[r], 0))
+                minor = (length + k * 2 * minor_length) // (2 * max(length, 1))
+                out[r, step] = first + (k * major + minor * minor_step if moves else 0)
+        return out
+
+    return keys_of
+
+
+def stage_in_numpy(scene: str, seed: int, keyframes: int = 30, repeats: int = 10) -> dict[str, float]:
+    """Median ms a keyframe of the ray casting's cell keys on the rays of ``scene``'s own keyframes: torch, the
+    NumPy transcription and (with numba installed) a compiled loop, each checked to give torch's keys; and the
+    number of keyframes."""
     from gleam_ms.ops.mapping import OccupancyGrid
 
     captured = []
@@ -204,20 +246,29 @@ def stage_in_numpy(scene: str, seed: int, keyframes: int = 30, repeats: int = 10
         env.close()
     finally:
         OccupancyGrid._passed_cell_keys = original
-    host = [(g._padded, e.numpy(), p.numpy(), s.numpy()) for g, e, p, s in captured]
-    for (grid, *rays), (padded, *rays_np) in zip(captured, host):
-        if not np.array_equal(original(grid, *rays).numpy(), _passed_cell_keys_numpy(padded, *rays_np)):
-            raise RuntimeError("the NumPy transcription of _passed_cell_keys gives other keys")
-    times = {"torch": [], "numpy": []}
-    for _ in range(repeats):  # interleaved, so that a busy moment slows both
-        for (grid, *rays), (padded, *rays_np) in zip(captured, host):
-            start = time.perf_counter()
-            original(grid, *rays)
-            times["torch"].append(time.perf_counter() - start)
-            start = time.perf_counter()
-            _passed_cell_keys_numpy(padded, *rays_np)
-            times["numpy"].append(time.perf_counter() - start)
-    return len(captured), _median_ms(times["torch"]), _median_ms(times["numpy"])
+    ways = {"torch": lambda grid, *rays: original(grid, *rays).numpy(),
+            "numpy": lambda grid, *rays: _passed_cell_keys_numpy(grid._padded, *(r.numpy() for r in rays))}
+    compiled = _compiled_passed_cell_keys()
+    if compiled is not None:
+        def compiled_keys(grid, end_keys, passes_end, sensor_cell):
+            padded = grid._padded
+            return compiled(end_keys.numpy(), passes_end.numpy().astype(np.int64), sensor_cell.numpy(),
+                            padded.env_base.numpy(), padded.H + 2, padded.W + 2, padded.size)
+
+        ways["numba"] = compiled_keys
+    for grid, *rays in captured:
+        expected = ways["torch"](grid, *rays)
+        for name, way in ways.items():
+            if not np.array_equal(way(grid, *rays), expected):
+                raise RuntimeError(f"the {name} cell keys differ from torch's")
+    times: dict[str, list[float]] = {name: [] for name in ways}
+    for _ in range(repeats):  # interleaved, so that a busy moment slows each alike
+        for grid, *rays in captured:
+            for name, way in ways.items():
+                start = time.perf_counter()
+                way(grid, *rays)
+                times[name].append(time.perf_counter() - start)
+    return {"keyframes": len(captured), **{name: _median_ms(t) for name, t in times.items()}}
 
 
 def main() -> None:
@@ -254,13 +305,15 @@ def main() -> None:
     for name, t, n in per_op_table():
         print(f"| {name} | {t:.2f} | {n:.2f} | {t / n:.1f} |")
     twice, once = addcmul_rounding()
-    frames, torch_ms, numpy_ms = stage_in_numpy(args.scene, args.seed)
+    stage = stage_in_numpy(args.scene, args.seed)
     print()
     print(f"torch.addcmul(a, b, c) on float32: equal to NumPy's a + b * c (two roundings) for {100 * twice:.1f} % of "
           f"random triples, to the fused multiply-add (one rounding) for {100 * once:.1f} %.")
     print()
-    print(f"The ray casting's cell keys on {frames} keyframes' rays (equal keys): torch {torch_ms:.3f} ms, NumPy "
-          f"{numpy_ms:.3f} ms a keyframe (median), torch / NumPy {torch_ms / numpy_ms:.2f}.")
+    print(f"The ray casting's cell keys on {stage['keyframes']} keyframes' rays (equal keys), ms a keyframe (median): "
+          f"torch {stage['torch']:.3f}, NumPy {stage['numpy']:.3f} (torch / NumPy {stage['torch'] / stage['numpy']:.2f})"
+          + (f", numba {stage['numba']:.3f} (torch / numba {stage['torch'] / stage['numba']:.1f})." if "numba" in stage
+             else "; `pip install numba` adds a compiled loop."))
 
 
 if __name__ == "__main__":
