@@ -11,20 +11,11 @@ from __future__ import annotations
 
 import argparse
 import platform
-import time
-from typing import Callable
 
 import torch
 
 from gleam_ms.ops import masks
-
-
-def _mean_ms(fn: Callable[[], object], repeats: int) -> float:
-    fn()
-    start = time.perf_counter()
-    for _ in range(repeats):
-        fn()
-    return 1000.0 * (time.perf_counter() - start) / repeats
+from timing import mean_call_seconds  # benchmarks/timing.py (the script's own folder is on sys.path)
 
 
 def main() -> None:
@@ -58,7 +49,7 @@ def main() -> None:
     for name, plain, form in rows:
         a, b = plain(), form()  # (the float comparison's form gives 0/1 floats: compared as bool)
         same = bool(torch.equal(torch.as_tensor(a), torch.as_tensor(b).to(torch.as_tensor(a).dtype)))
-        t_plain, t_form = _mean_ms(plain, args.repeats), _mean_ms(form, args.repeats)
+        t_plain, t_form = (1000.0 * mean_call_seconds(f, args.repeats) for f in (plain, form))
         print(f"| {name} | {t_plain:.3f} | {t_form:.3f} | {t_plain / t_form:.1f} | {'yes' if same else 'no'} |")
 
 

@@ -2,7 +2,7 @@
 
     python benchmarks/bench_step_overhead.py [--scene procthor-4-room:test:1] [--sizes 256,64] [--steps 60]
 
-Three tables (process CPU ms, medians, one torch thread):
+Four parts (one torch thread; step times are medians in CPU ms, op times means in microseconds):
 
 1. **Step against image size.** The task's step on ``--scene`` with square depth cameras of each of ``--sizes``
    pixels a side: the whole step and the step's own render (``_capture_depth``), each as process CPU time (all
@@ -33,6 +33,8 @@ from typing import Callable
 import numpy as np
 import torch
 from torch.overrides import TorchFunctionMode
+
+from timing import mean_call_seconds  # benchmarks/timing.py (the script's own folder is on sys.path)
 
 
 def _median_ms(values: list[float]) -> float:
@@ -68,30 +70,29 @@ def step_against_image_size(scene: str, size: int, steps: int, seed: int) -> dic
     """Medians (ms) of the step and of its own render, process and main-thread CPU, at ``size``^2 images."""
     env = _make_env(scene, size)
     base = env.unwrapped
-    render = {"process": [], "thread": []}
+    times = {f"{part} {clock}": [] for part in ("step", "render") for clock in ("process", "thread")}
+    measuring = False
     capture = base._capture_depth
 
-    def timed_capture():
+    def timed(part: str, fn: Callable[[], object]):
         p, t = time.process_time(), time.thread_time()
-        out = capture()
-        render["process"].append(time.process_time() - p)
-        render["thread"].append(time.thread_time() - t)
+        out = fn()
+        if measuring:
+            times[f"{part} process"].append(time.process_time() - p)
+            times[f"{part} thread"].append(time.thread_time() - t)
         return out
 
-    base._capture_depth = timed_capture  # the step's own render, timed where the step calls it
-    full = {"process": [], "thread": []}
+    base._capture_depth = lambda: timed("render", capture)  # the step's own render, timed where the step calls it
 
     def each(step):
-        p, t = time.process_time(), time.thread_time()
-        step()
-        full["process"].append(time.process_time() - p)
-        full["thread"].append(time.thread_time() - t)
+        nonlocal measuring
+        measuring = True
+        timed("step", step)
+        measuring = False
 
     _random_steps(env, steps, seed, each)
     env.close()
-    row = {f"step {k}": _median_ms(v) for k, v in full.items()}
-    row.update({f"render {k}": _median_ms(v[-steps:]) for k, v in render.items()})
-    return row
+    return {key: _median_ms(values) for key, values in times.items()}
 
 
 def torch_calls_per_step(scene: str, steps: int, seed: int) -> collections.Counter:
@@ -107,9 +108,10 @@ def torch_calls_per_step(scene: str, steps: int, seed: int) -> collections.Count
             while frame is not None and f"{os.sep}torch{os.sep}" in frame.f_code.co_filename:
                 frame = frame.f_back
             name = "?" if frame is None else frame.f_code.co_filename
-            for root in ("site-packages" + os.sep, "gleam_ms" + os.sep, "tasks" + os.sep):
-                if root in name:
-                    name = (root if root != "site-packages" + os.sep else "") + name.rsplit(root, 1)[1]
+            for marker, kept in (("site-packages" + os.sep, ""), ("gleam_ms" + os.sep, "gleam_ms/"),
+                                 ("tasks" + os.sep, "tasks/")):
+                if marker in name:
+                    name = kept + name.rsplit(marker, 1)[1]
                     break
             counts[name] += 1
             return func(*args, **(kwargs or {}))
@@ -126,11 +128,7 @@ def torch_calls_per_step(scene: str, steps: int, seed: int) -> collections.Count
 
 
 def _mean_us(fn: Callable[[], object], repeats: int = 20_000) -> float:
-    fn()
-    start = time.perf_counter()
-    for _ in range(repeats):
-        fn()
-    return 1e6 * (time.perf_counter() - start) / repeats
+    return 1e6 * mean_call_seconds(fn, repeats)
 
 
 def per_op_table() -> list[tuple[str, float, float]]:
@@ -271,13 +269,26 @@ def stage_in_numpy(scene: str, seed: int, keyframes: int = 30, repeats: int = 10
     return {"keyframes": len(captured), **{name: _median_ms(t) for name, t in times.items()}}
 
 
+def _camera_sides(text: str) -> list[int]:
+    """``--sizes``: comma-separated positive camera sides in pixels."""
+    try:
+        sides = [int(part) for part in text.split(",")]
+    except ValueError:
+        sides = []
+    if not sides or min(sides) < 1:
+        raise argparse.ArgumentTypeError(f"expected comma-separated positive integers such as 256,64, got {text!r}")
+    return sides
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--scene", default="procthor-4-room:test:1")
-    parser.add_argument("--sizes", default="256,64", help="comma-separated camera sides in pixels")
+    parser.add_argument("--sizes", type=_camera_sides, default="256,64", help="comma-separated camera sides in pixels")
     parser.add_argument("--steps", type=int, default=60)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
+    if args.steps < 1:
+        parser.error(f"--steps must be at least 1, got {args.steps}")
     torch.set_num_threads(1)
     load = os.getloadavg()[0]
     print(f"# {args.scene}: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch "
@@ -286,7 +297,7 @@ def main() -> None:
     print("| images | step, process | render, process | full / render | step, main thread | render, main thread |"
           " outside render, main thread |")
     print("|---|---|---|---|---|---|---|")
-    for size in (int(s) for s in args.sizes.split(",")):
+    for size in args.sizes:
         r = step_against_image_size(args.scene, size, args.steps, args.seed)
         print(f"| 4 x {size}^2 | {r['step process']:.2f} | {r['render process']:.2f} | "
               f"{r['step process'] / r['render process']:.2f} | {r['step thread']:.2f} | {r['render thread']:.2f} | "
@@ -305,10 +316,10 @@ def main() -> None:
     for name, t, n in per_op_table():
         print(f"| {name} | {t:.2f} | {n:.2f} | {t / n:.1f} |")
     twice, once = addcmul_rounding()
-    stage = stage_in_numpy(args.scene, args.seed)
     print()
     print(f"torch.addcmul(a, b, c) on float32: equal to NumPy's a + b * c (two roundings) for {100 * twice:.1f} % of "
           f"random triples, to the fused multiply-add (one rounding) for {100 * once:.1f} %.")
+    stage = stage_in_numpy(args.scene, args.seed)
     print()
     print(f"The ray casting's cell keys on {stage['keyframes']} keyframes' rays (equal keys), ms a keyframe (median): "
           f"torch {stage['torch']:.3f}, NumPy {stage['numpy']:.3f} (torch / NumPy {stage['torch'] / stage['numpy']:.2f})"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import statistics
 import time
+from typing import Callable
 
 
 class Timer:
@@ -24,3 +25,12 @@ class Timer:
     def median_ms(self, which: str) -> float:
         """Median of ``"wall"`` or ``"cpu"``, milliseconds."""
         return 1000.0 * statistics.median(getattr(self, which))
+
+
+def mean_call_seconds(fn: Callable[[], object], repeats: int) -> float:
+    """Mean wall time of one call of ``fn`` over ``repeats`` calls, after one warm-up call, in seconds."""
+    fn()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return (time.perf_counter() - start) / repeats
