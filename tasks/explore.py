@@ -748,6 +748,14 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.episode.dirty[:] = True
         self._integrate_keyframe()
 
+    def target_voxels_seen_from(self, xy: torch.Tensor, yaw: torch.Tensor) -> list[torch.Tensor]:
+        """Privileged: per env, the 3D target voxels (sorted flat indices into the env's voxel block) that the
+        cameras at world ``xy`` (B, 2) / ``yaw`` (B,) would hit; the episode is left as it was
+        (:mod:`gleam_ms.tasks.view_sweep`). For the oracle explorer's view sets, never for honest policies."""
+        from gleam_ms.tasks.view_sweep import target_voxels_seen_from
+
+        return target_voxels_seen_from(self, xy, yaw)
+
     def keyframe_rays(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The rays of the latest keyframe, as the mapper fused them (for policies with their own maps).
 

@@ -257,6 +257,19 @@ class SurfaceCoverage3D:
             self._seen_surface += torch.bincount(fresh // (X * Y * Z), minlength=B).float()
         self._hit_with_spare.index_fill_(0, new, True)
 
+    def target_voxels_hit(self, points: torch.Tensor, valid: torch.Tensor) -> list[torch.Tensor]:
+        """Per env, the sorted flat indices (into that env's ``grid_shape`` block) of the target voxels that
+        ``points`` (B, N, 3) hit where ``valid`` (B, N) bool, whether seen before or not. Nothing is marked: this
+        asks what a keyframe *would* add (the privileged oracle's view sets), with the keys :meth:`update` uses."""
+        B, (X, Y, Z) = self.num_envs, self.grid_shape
+        key = self._voxel_keys(points.to(self.device), valid.to(self.device), None)
+        key = key.index_select(0, flat_nonzero(key < B * X * Y * Z))
+        key = key.index_select(0, flat_nonzero(self.surface.view(-1).index_select(0, key)))
+        key = torch.unique(key)  # sorted
+        env = torch.div(key, X * Y * Z, rounding_mode="floor")
+        counts = torch.bincount(env, minlength=B).tolist()
+        return [part - row * (X * Y * Z) for row, part in enumerate(torch.split(key, counts))]
+
     def _voxel_keys(self, points: torch.Tensor, valid: torch.Tensor, env_mask: Optional[torch.Tensor]) -> torch.Tensor:
         """(B * N,) long flat voxel keys of ``points`` (B, N, 3); the spare slot for invalid points, points outside
         the grid and the points of envs that ``env_mask`` (B,) bool leaves out (None: none).

@@ -1,7 +1,7 @@
 """Exploration policies: the paper's heuristic baselines and wrappers for trained models.
 
 ``load_policy(name_or_path, env, seed)`` returns an :class:`ExplorationPolicy` for ``"random"``,
-``"vacuum"``, ``"fbe"``, one of the paper's learned baselines (``"ans"``, ``"occant"``, ``"upen"``, ``"anm"``,
+``"vacuum"``, ``"fbe"``, the privileged ``"oracle"`` (reads ground truth: an upper bound, never a method), one of the paper's learned baselines (``"ans"``, ``"occant"``, ``"upen"``, ``"anm"``,
 with their shipped weights from :mod:`gleam_ms.checkpoints`, or ``"NAME:PATH"`` for other weights), ``"gleam"``
 (the recommended shipped GLEAM checkpoint) or the path of a stable-baselines3 checkpoint (``.zip``).
 """
@@ -20,10 +20,14 @@ from gleam_ms.policies.fbe import FrontierPolicy
 from gleam_ms.policies.random_policy import RandomPolicy
 from gleam_ms.policies.vacuum import VacuumPolicy
 
-__all__ = ["BASELINES", "LEARNED_BASELINES", "LearnedBaseline", "ExplorationPolicy", "split_policy_name", "policy_names", "sb3_path", "TRAINED_GLEAM", "FrontierPolicy", "RandomPolicy", "VacuumPolicy", "load_policy",
+__all__ = ["BASELINES", "PRIVILEGED", "is_privileged", "LEARNED_BASELINES", "LearnedBaseline", "ExplorationPolicy", "split_policy_name", "policy_names", "sb3_path", "TRAINED_GLEAM", "FrontierPolicy", "RandomPolicy", "VacuumPolicy", "load_policy",
            "world_goal_to_action"]
 
 BASELINES = {"random": RandomPolicy, "vacuum": VacuumPolicy, "fbe": FrontierPolicy}
+
+PRIVILEGED = ("oracle",)
+"""Policies that read ground truth (``gleam_ms.policies.oracle``): upper bounds and teachers, labelled privileged
+in every table and never ranked as methods."""
 
 
 
@@ -66,7 +70,12 @@ TRAINED_GLEAM = ("gleam", "gleam_2d", "gleam_cell")
 
 def policy_names() -> list[str]:
     """Every name ``--policy`` takes without a path."""
-    return sorted(BASELINES) + sorted(LEARNED_BASELINES) + list(TRAINED_GLEAM)
+    return sorted(BASELINES) + sorted(LEARNED_BASELINES) + list(TRAINED_GLEAM) + list(PRIVILEGED)
+
+
+def is_privileged(name_or_path: str) -> bool:
+    """Whether ``--policy name_or_path`` reads ground truth (its rows are marked privileged, never ranked)."""
+    return str(name_or_path).lower() in PRIVILEGED
 
 
 def sb3_path(name_or_path: str) -> str:
@@ -102,10 +111,15 @@ def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, determi
     env = getattr(env, "unwrapped", env)
     key = str(name_or_path).lower()
     learned, weights = split_policy_name(name_or_path)
-    if goal_mask and (key in BASELINES or learned in LEARNED_BASELINES):
+    if goal_mask and (key in BASELINES or key in PRIVILEGED or learned in LEARNED_BASELINES):
         raise ValueError(f"--goal-mask is for GLEAM (SB3 goal_cell) checkpoints, not {name_or_path!r}")
     if key in BASELINES:
         return BASELINES[key](seed=seed, **kwargs)
+    if key in PRIVILEGED:
+        from gleam_ms.policies.oracle import OraclePolicy, require_ground_truth
+
+        require_ground_truth(env)
+        return OraclePolicy(seed=seed, **kwargs)
     if learned in LEARNED_BASELINES:
         return LEARNED_BASELINES[learned].load(weights, env, seed, deterministic)
     path = sb3_path(name_or_path)

@@ -60,6 +60,8 @@ class ExplorationPolicy:
     """
 
     name: str = "policy"
+    privileged: bool = False
+    """Whether the policy reads ground truth (the oracle): such rows are labelled privileged and never ranked."""
 
     def __init__(self, seed: Optional[int] = None) -> None:
         self.seed = seed

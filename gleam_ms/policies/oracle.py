@@ -1,0 +1,256 @@
+"""The oracle explorer (**privileged**): greedy next-best views scored on the scene's true observable surface.
+
+It is an upper bound and a teacher, never a method: it reads ground truth that no honest policy gets (the target
+voxels the task's 3D coverage counts, which of them the episode has seen, and the real collision map). Every
+table and document labels it *privileged*, and it is never ranked against the methods.
+
+What it knows, and what it does not:
+
+* **Its candidates** are the viewpoints of a lattice over the scene's true navigable space
+  (:mod:`gleam_ms.policies.oracle_views`), each with the target voxels its four cameras see at heading 0.
+* **A candidate's gain** is the number of observable target voxels it would add: the sparse product of its row with
+  the voxels the episode has not seen yet. Rendering there adds exactly that many (a test counts them).
+* **It flies like every policy.** A goal is a ``goal_se2`` action (the move and a turn to heading 0) that the task
+  plans on the agent's own map, with the same planner, path limit, collision check and navigation fence. It only
+  picks goals that the task's planner accepts now, replaying each with :func:`gleam_ms.policies.base.task_paths`,
+  and drops any whose path the real collision map would stop (privileged, so it never collides).
+
+**Choice: observable voxels newly seen per keyframe** (the budget counts keyframes, not metres). A viewpoint the
+planner reaches now, within the action range, costs one keyframe; one it reaches only farther away costs
+``ceil(path / reach_m)`` keyframes (at least two). With ``lookahead=2`` (the default; measured stronger than
+plain greedy, see docs/results.md) a near candidate's value is its own gain plus the best gain of a second viewpoint
+within one move of it, on what the first leaves unseen; the ``lookahead_width`` best near candidates by gain are
+scored so. When the best rate lies farther away, it flies to the near viewpoint that is geodesically closest to
+that target on its own map (keeping the target while it stays within ``commitment`` of the best rate). Where no
+viewpoint with a gain is reachable on the map (what is left lies behind unseen space), it flies as FBE does.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Optional
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from gleam_ms.core.constants import FREE, OCCUPIED
+from gleam_ms.ops.masks import flat_nonzero
+from gleam_ms.ops.navigation import first_collision
+from gleam_ms.ops.planning import geodesic_distance
+from gleam_ms.policies.base import ExplorationPolicy, planner_cells, task_paths, world_goal_to_action
+from gleam_ms.policies.fbe import FrontierPolicy
+from gleam_ms.policies.oracle_views import ViewSet, build_view_sets
+
+__all__ = ["OraclePolicy", "require_ground_truth"]
+
+
+def require_ground_truth(env: Any) -> None:
+    """Refuse, in one line, a host that cannot give the oracle its privileged inputs: a GLEAM-Explore-v0 task
+    with a non-empty observable 3D target in every env."""
+    from gleam_ms.tasks.explore import GleamExploreEnv
+
+    if not isinstance(env, GleamExploreEnv):
+        raise ValueError(f"--policy oracle is privileged: it reads the scene's ground truth, which only a "
+                         f"GLEAM-Explore-v0 task gives (got {type(env).__name__}); use an honest policy elsewhere")
+    totals = env.surface_coverage.surface.flatten(1).sum(1)
+    empty = [env.scene_sources[i].name for i, n in zip(env.scene_idxs, totals.tolist()) if n == 0]
+    if empty:
+        raise ValueError(f"--policy oracle needs the scene's observable 3D surface, and {', '.join(empty)} has none "
+                         f"(0 target voxels); check the scene with python -m gleam_ms.tools.scene_check")
+    if env.control_mode != "goal_se2":
+        raise ValueError(f"--policy oracle acts in goal_se2 (it turns to the heading its views were rendered at), "
+                         f"not {env.control_mode}; drop --control-mode")
+
+
+class OraclePolicy(ExplorationPolicy):
+    """Privileged greedy next-best-view explorer (module doc)."""
+
+    name = "oracle"
+    privileged = True
+
+    def __init__(self, lookahead: int = 2, lookahead_width: int = 8, spacing_m: float = 0.5, max_views: int = 1500,
+                 reach_m: float = 6.0, candidates_checked: int = 12, commitment: float = 0.8,
+                 cache_dir: Optional[str] = None, seed: Optional[int] = None) -> None:
+        super().__init__(seed)
+        if lookahead not in (1, 2):
+            raise ValueError(f"lookahead must be 1 (greedy) or 2 (two goals deep), got {lookahead}")
+        self.lookahead = int(lookahead)
+        self.lookahead_width = int(lookahead_width)
+        self.spacing_m, self.max_views = float(spacing_m), int(max_views)
+        self.reach_m = float(reach_m)
+        self.candidates_checked = int(candidates_checked)
+        self.commitment = float(commitment)
+        self.cache_dir = cache_dir
+        self.fallback = FrontierPolicy(seed=seed)
+        self.views: list[ViewSet] = []
+        self._targets: list[torch.Tensor] = []
+        self._memo: dict[tuple, tuple[ViewSet, torch.Tensor]] = {}
+        self.travel_target: list[int] = []
+        """Per env, the viewpoint it is travelling to (-1 when none)."""
+        self.last_gain: Optional[np.ndarray] = None
+        """(B,) the predicted gain (voxels) of the last chosen goals; -1 where FBE chose (for tests and logs)."""
+
+    # ------------------------------------------------------------------ episodes
+    def reset(self, env: Any, env_idx=None, seed: Optional[int] = None) -> None:
+        super().reset(env, env_idx, seed)
+        require_ground_truth(env)
+        self.fallback.reset(env, env_idx, seed)
+        surface = env.surface_coverage.surface.reshape(env.num_envs, -1)
+        targets = [flat_nonzero(surface[b]) for b in range(env.num_envs)]
+        keys = [(env.scene_sources[i].name, int(t.numel())) for i, t in zip(env.scene_idxs, targets)]
+        if any(k not in self._memo for k in keys):
+            sets = build_view_sets(env, targets, self.spacing_m, self.max_views, self.cache_dir)
+            for k, s, t in zip(keys, sets, targets):
+                self._memo[k] = (s, t)
+        self.views = [self._memo[k][0] for k in keys]
+        self._targets = targets
+        self.travel_target = [-1] * env.num_envs
+
+    # ------------------------------------------------------------------ acting
+    def act(self, obs: Any, env: Any) -> torch.Tensor:
+        if len(self.views) != env.num_envs:
+            self.reset(env)
+        cfg, device = env.cfg, env.device
+        state = env.map_state()
+        b, h, w = state.shape
+        start = env.believed_cells()
+        reach_now = self._planner_distance(env, state, start)
+        hits = env.surface_coverage.hit.reshape(b, -1)
+        ranked: list[list[int]] = []
+        gains_of: list[np.ndarray] = []
+        for e in range(b):
+            unseen = (~hits[e].index_select(0, self._targets[e])).cpu().numpy().astype(np.float32)
+            order, gains = self._rank(env, e, unseen, reach_now[e], state[e])
+            ranked.append(order)
+            gains_of.append(gains)
+
+        goal_cells, chosen = self._first_safe(env, ranked, start)
+        goal_xy = env.gt.origin_xy + (goal_cells.float() + 0.5) * cfg.map_cell_size_m
+        turn = -env.believed_yaw  # the views were rendered at heading 0
+        action = world_goal_to_action(env, goal_xy, turn)
+        self.last_gain = np.array([gains_of[e][chosen[e]] if chosen[e] >= 0 else -1.0 for e in range(b)])
+        needs_fallback = torch.as_tensor([c < 0 for c in chosen], device=device)
+        if bool(needs_fallback.any()):
+            fbe = self.fallback.act(obs, env)
+            action = torch.where(needs_fallback[:, None], fbe, action)
+        else:
+            self.fallback.target_cell[:] = -1  # FBE's rejection bookkeeping concerns its own goals only
+        return action
+
+    def _planner_distance(self, env: Any, state: torch.Tensor, start: torch.Tensor) -> torch.Tensor:
+        """(B, H, W) geodesic cells from the agents to each cell as a goal, by the planner's two searches (a known-free
+        goal that the unseen-space rule closes is reached from its nearest open neighbour, as the planner opens it).
+        """
+        cfg = env.cfg
+        best = None
+        for narrow in (False, True):
+            cells = planner_cells(env, narrow)
+            d = geodesic_distance(cells, start, connectivity=cfg.path_connectivity)
+            finite = torch.where(torch.isinf(d), torch.full_like(d, 1e9), d)
+            via = -F.max_pool2d(-finite[:, None], 3, stride=1, padding=1)[:, 0] + math.sqrt(2.0)
+            opened = torch.where((state == FREE) & ~cells & (via < 1e8), via, torch.full_like(d, math.inf))
+            d = torch.minimum(d, opened)
+            best = d if best is None else torch.minimum(best, d)
+        return best
+
+    def _rank(self, env: Any, e: int, unseen: np.ndarray, distance: torch.Tensor,
+              state: torch.Tensor) -> tuple[list[int], np.ndarray]:
+        """Env ``e``'s candidate viewpoints, best first, and every viewpoint's gain (module doc)."""
+        cfg = env.cfg
+        views = self.views[e]
+        gains = views.visible @ unseen
+        cells = torch.as_tensor(views.cells, device=distance.device)
+        d = distance[cells[:, 0], cells[:, 1]].cpu().numpy().astype(np.float64)
+        blocked = (state[cells[:, 0], cells[:, 1]] == OCCUPIED).cpu().numpy()
+        xy = env.believed_xy[e].cpu().numpy().astype(np.float64)
+        yaw = float(env.believed_yaw[e])
+        delta = views.xy.astype(np.float64) - xy
+        forward = math.cos(yaw) * delta[:, 0] + math.sin(yaw) * delta[:, 1]
+        left = -math.sin(yaw) * delta[:, 0] + math.cos(yaw) * delta[:, 1]
+        limit = cfg.translation_range_m - 0.5 * cfg.map_cell_size_m
+        max_cells = cfg.max_path_length_m / cfg.map_cell_size_m - 1.0
+        reachable = np.isfinite(d) & ~blocked
+        near = reachable & (np.abs(forward) <= limit) & (np.abs(left) <= limit) & (d <= max_cells)
+        far = reachable & ~near
+        keyframes = np.maximum(2.0, np.ceil(d * cfg.map_cell_size_m / self.reach_m))
+        far_rate = np.where(far, gains / np.where(far, keyframes, 1.0), 0.0)
+
+        near_ix = np.flatnonzero(near)
+        value = gains[near_ix].astype(np.float64)
+        if self.lookahead == 2 and len(near_ix):
+            value = self._two_deep(views, unseen, near_ix, gains, cfg)
+        best_near = float(gains[near_ix].max()) if len(near_ix) else 0.0
+        best_far = float(far_rate.max()) if far.any() else 0.0
+        target = self.travel_target[e]
+        if target >= 0 and not (far[target] and far_rate[target] >= self.commitment * best_far and
+                                far_rate[target] > best_near):
+            target = -1
+        if target < 0 and best_far > best_near and best_far > 0:
+            target = int(far_rate.argmax())
+        self.travel_target[e] = target
+        if target >= 0:  # travel: the near viewpoints closest to the target on the agent's own map
+            toward = self._distance_from(env, state, views.cells[target], views.cells[near_ix])
+            order = near_ix[np.lexsort((-gains[near_ix], toward))]
+            return [int(k) for k in order if np.isfinite(toward[np.searchsorted(near_ix, k)])], gains
+        if best_near <= 0:
+            return [], gains
+        order = near_ix[np.lexsort((d[near_ix], -value))]
+        return [int(k) for k in order if gains[k] > 0], gains
+
+    def _two_deep(self, views: ViewSet, unseen: np.ndarray, near_ix: np.ndarray, gains: np.ndarray,
+                  cfg: Any) -> np.ndarray:
+        """Values of the near candidates: their gain, plus, for the ``lookahead_width`` best, the best gain of a
+        second viewpoint within one move of them (heading 0 there: an axis-aligned box) on what they leave unseen."""
+        value = gains[near_ix].astype(np.float64)
+        top = near_ix[np.argsort(-gains[near_ix], kind="stable")[: self.lookahead_width]]
+        top = top[gains[top] > 0]
+        if not len(top):
+            return value
+        limit = cfg.translation_range_m - 0.5 * cfg.map_cell_size_m
+        rows = views.visible[top]  # (m, M)
+        left_unseen = unseen[None, :] * (1.0 - rows.toarray())  # (m, M)
+        second = np.asarray(views.visible @ left_unseen.T)  # (K, m)
+        offset = np.abs(views.xy[:, None, :] - views.xy[None, top, :]).max(-1)  # (K, m) Chebyshev metres
+        second = np.where((offset <= limit) & (offset > 0), second, 0.0)
+        bonus = dict(zip(top.tolist(), second.max(0).tolist()))
+        return value + np.array([bonus.get(int(k), 0.0) for k in near_ix])
+
+    @staticmethod
+    def _distance_from(env: Any, state: torch.Tensor, source: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """Geodesic cells from ``source`` (2,) to ``cells`` (N, 2) over the planner's narrow cells of one map."""
+        e_state = state[None]
+        start = torch.as_tensor(np.asarray(source), dtype=torch.long, device=state.device)[None]
+        from gleam_ms.ops.navigation import planner_cells_of
+
+        traversable = planner_cells_of(e_state, start, env.cfg, narrow=True)
+        traversable[0, start[0, 0], start[0, 1]] = True
+        d = geodesic_distance(traversable, start, connectivity=env.cfg.path_connectivity)[0]
+        finite = torch.where(torch.isinf(d), torch.full_like(d, 1e9), d)
+        near = -F.max_pool2d(-finite[None, None], 3, stride=1, padding=1)[0, 0]
+        out = torch.minimum(d, near + math.sqrt(2.0))[torch.as_tensor(cells[:, 0]), torch.as_tensor(cells[:, 1])]
+        out = out.cpu().numpy().astype(np.float64)
+        return np.where(out >= 1e8, np.inf, out)
+
+    def _first_safe(self, env: Any, ranked: list[list[int]], start: torch.Tensor) -> tuple[torch.Tensor, list[int]]:
+        """Per env the first ranked viewpoint that the task's planner accepts and whose path the real collision map
+        does not stop: its cell (the agent's own where none) and its index (-1 where none)."""
+        b = len(ranked)
+        chosen = [-1] * b
+        goal = start.clone()
+        plan = None
+        for r in range(self.candidates_checked):
+            todo = [e for e in range(b) if chosen[e] < 0 and r < len(ranked[e])]
+            if not todo:
+                break
+            plan = plan or task_paths(env)
+            trial = start.clone()
+            for e in todo:
+                trial[e] = torch.as_tensor(self.views[e].cells[ranked[e][r]], device=start.device)
+            paths, lengths, accepted = plan(trial)
+            clear = first_collision(paths, lengths, env.gt.collision) < 0  # privileged: the real geometry
+            for e in todo:
+                if bool(accepted[e]) and bool(clear[e]):
+                    chosen[e] = ranked[e][r]
+                    goal[e] = trial[e]
+        return goal, chosen
