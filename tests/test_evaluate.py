@@ -55,7 +55,10 @@ def test_summary_means_per_group_and_table_layout():
     assert summary["overall"]["coverage"]["mean"] == pytest.approx(0.5)
     assert summary["groups"]["a"]["coverage"]["mean"] == pytest.approx(0.3)
     assert summary["groups"]["a"]["coverage"]["std"] == pytest.approx(0.1)
-    assert summary["overall"]["chamfer_3d"] == {"mean": 0.5, "std": 0.0, "n": 1}  # NaN left out
+    chamfer = summary["overall"]["chamfer_3d"]  # NaN left out; one value has no standard error
+    assert (chamfer["mean"], chamfer["std"], chamfer["n"]) == (0.5, 0.0, 1) and math.isnan(chamfer["se"])
+    # The standard error is the sample standard deviation over sqrt(n): 0.2 and 0.4 give 0.1.
+    assert summary["groups"]["a"]["coverage"]["se"] == pytest.approx(np.std([0.2, 0.4], ddof=1) / math.sqrt(2))
     table = format_table([("FBE", summary)])
     header = table.splitlines()[0]
     assert header.startswith("| Exploration policy | Overall Cov. ↑ | Overall AUC ↑ | Overall CD ↓ | a Cov. ↑")
@@ -148,7 +151,7 @@ def test_result_files_and_their_schema(env, tmp_path):
         on_disk = json.load(f)
     assert on_disk["num_episodes"] == 2 and on_disk["complete"] is True
     for key in ("coverage", "coverage_3d", "auc", "chamfer", "keyframes", "trajectory_length"):
-        assert set(on_disk["overall"][key]) == {"mean", "std", "n"}
+        assert set(on_disk["overall"][key]) == {"mean", "std", "se", "n"}
     assert set(on_disk["groups"]) == {"test-two-room"}
     assert summary["overall"]["coverage"]["mean"] == pytest.approx(np.mean([r["coverage"] for r in rows]))
     assert (tmp_path / "table.md").read_text().count("| Random |") == 2

@@ -1,4 +1,4 @@
-"""Means and standard deviations of episode rows, overall and per scene group (the numbers of ``summary.json``)."""
+"""Means, standard deviations and standard errors (``std(ddof=1) / sqrt(n)``) of episode rows, overall and per scene group (the numbers of ``summary.json``)."""
 
 from __future__ import annotations
 
@@ -17,13 +17,14 @@ def _stats(values: Sequence[float]) -> dict:
     finite = arr[np.isfinite(arr)]
     return {"mean": float(finite.mean()) if len(finite) else float("nan"),
             "std": float(finite.std()) if len(finite) else float("nan"),
+            "se": float(finite.std(ddof=1) / math.sqrt(len(finite))) if len(finite) > 1 else float("nan"),
             "n": int(len(finite))}
 
 
 def summarize(rows: Sequence[dict]) -> dict:
     """Means and standard deviations over episodes, overall and per scene group.
 
-    Returns ``{"overall": {metric: {"mean", "std", "n"}}, "groups": {group: {...}}, "num_episodes",
+    Returns ``{"overall": {metric: {"mean", "std", "se", "n"}}, "groups": {group: {...}}, "num_episodes",
     "num_scenes", "scenes_per_group"}``. NaNs (e.g. a Chamfer distance with nothing observed) are left out
     of the mean and ``n`` says how many values counted.
     """
