@@ -25,9 +25,10 @@ __all__ = ["BASELINES", "PRIVILEGED", "is_privileged", "LEARNED_BASELINES", "Lea
 
 BASELINES = {"random": RandomPolicy, "vacuum": VacuumPolicy, "fbe": FrontierPolicy}
 
-PRIVILEGED = ("oracle",)
-"""Policies that read ground truth (``gleam_ms.policies.oracle``): upper bounds and teachers, labelled privileged
-in every table and never ranked as methods."""
+PRIVILEGED = {"oracle": {}, "oracle_greedy": {"lookahead": 1}}
+"""Policies that read ground truth (``gleam_ms.policies.oracle``), with their options: upper bounds and teachers,
+labelled privileged in every table and never ranked as methods. ``oracle`` looks two goals deep, ``oracle_greedy``
+one (the ablation that chose the default, docs/results.md)."""
 
 
 
@@ -70,7 +71,7 @@ TRAINED_GLEAM = ("gleam", "gleam_2d", "gleam_cell")
 
 def policy_names() -> list[str]:
     """Every name ``--policy`` takes without a path."""
-    return sorted(BASELINES) + sorted(LEARNED_BASELINES) + list(TRAINED_GLEAM) + list(PRIVILEGED)
+    return sorted(BASELINES) + sorted(LEARNED_BASELINES) + list(TRAINED_GLEAM) + sorted(PRIVILEGED)
 
 
 def is_privileged(name_or_path: str) -> bool:
@@ -119,7 +120,7 @@ def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, determi
         from gleam_ms.policies.oracle import OraclePolicy, require_ground_truth
 
         require_ground_truth(env)
-        return OraclePolicy(seed=seed, **kwargs)
+        return OraclePolicy(seed=seed, **{**PRIVILEGED[key], **kwargs})
     if learned in LEARNED_BASELINES:
         return LEARNED_BASELINES[learned].load(weights, env, seed, deterministic)
     path = sb3_path(name_or_path)

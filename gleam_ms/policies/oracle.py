@@ -76,6 +76,7 @@ class OraclePolicy(ExplorationPolicy):
         if lookahead not in (1, 2):
             raise ValueError(f"lookahead must be 1 (greedy) or 2 (two goals deep), got {lookahead}")
         self.lookahead = int(lookahead)
+        self.name = "oracle" if self.lookahead == 2 else "oracle_greedy"
         self.lookahead_width = int(lookahead_width)
         self.spacing_m, self.max_views = float(spacing_m), int(max_views)
         self.reach_m = float(reach_m)
@@ -159,9 +160,11 @@ class OraclePolicy(ExplorationPolicy):
         """Env ``e``'s candidate viewpoints, best first, and every viewpoint's gain (module doc)."""
         cfg = env.cfg
         views = self.views[e]
-        gains = views.visible @ unseen
         cells = torch.as_tensor(views.cells, device=distance.device)
         d = distance[cells[:, 0], cells[:, 1]].cpu().numpy().astype(np.float64)
+        gains = np.zeros(views.num_views, np.float64)
+        counted = np.flatnonzero(np.isfinite(d))  # a viewpoint the map does not reach yet cannot be chosen
+        gains[counted] = views.visible[counted] @ unseen
         blocked = (state[cells[:, 0], cells[:, 1]] == OCCUPIED).cpu().numpy()
         xy = env.believed_xy[e].cpu().numpy().astype(np.float64)
         yaw = float(env.believed_yaw[e])
@@ -208,11 +211,14 @@ class OraclePolicy(ExplorationPolicy):
         if not len(top):
             return value
         limit = cfg.translation_range_m - 0.5 * cfg.map_cell_size_m
-        rows = views.visible[top]  # (m, M)
-        left_unseen = unseen[None, :] * (1.0 - rows.toarray())  # (m, M)
-        second = np.asarray(views.visible @ left_unseen.T)  # (K, m)
         offset = np.abs(views.xy[:, None, :] - views.xy[None, top, :]).max(-1)  # (K, m) Chebyshev metres
-        second = np.where((offset <= limit) & (offset > 0), second, 0.0)
+        within = (offset <= limit) & (offset > 0)
+        second_ix = np.flatnonzero(within.any(1) & (gains > 0))  # only these can add anything
+        if not len(second_ix):
+            return value
+        left_unseen = unseen[None, :] * (1.0 - views.visible[top].toarray())  # (m, M)
+        second = np.asarray(views.visible[second_ix] @ left_unseen.T)  # (K', m)
+        second = np.where(within[second_ix], second, 0.0)
         bonus = dict(zip(top.tolist(), second.max(0).tolist()))
         return value + np.array([bonus.get(int(k), 0.0) for k in near_ix])
 
