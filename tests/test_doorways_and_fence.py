@@ -79,6 +79,23 @@ def test_fbe_passes_every_doorway_the_drone_fits_through(doorway_env):
     assert visited == reachable, (sorted(visited), poses.round(2).tolist())
 
 
+def test_the_oracle_flies_through_the_doorways_without_a_collision(doorway_env):
+    env, rooms, angle = doorway_env
+    base = env.unwrapped
+    gt = base.scene_ground_truths()[0]
+    corridor = rooms[0] + np.asarray([0.0, -3.0]) @ _turn(rooms)
+    poses, info = _fly(env, "oracle", (*corridor, 0.0), keyframes=49)
+    assert not bool(info["collision"][0])
+    cells = gt.world_to_cell(poses)
+    assert gt.navigable[cells[:, 0], cells[:, 1]].all(), poses[~gt.navigable[cells[:, 0], cells[:, 1]]]
+    local = (poses - rooms[0]) @ _turn(rooms).T
+    spacing = float(np.linalg.norm(rooms[1] - rooms[0]))
+    visited = set(np.round(local[local[:, 1] > -ROOM_DEPTH + 0.25, 0] / spacing).astype(int).tolist())
+    # Behind the screens lies surface only a drone in the room sees: the oracle goes into the rooms for it.
+    assert len(visited) >= 2, (sorted(visited), float(info["coverage_3d"][0]))
+    assert float(info["coverage_3d"][0]) > 0.8
+
+
 def _turn(rooms: np.ndarray) -> np.ndarray:
     """Rotation (2, 2) from the house's own axes to the scene's: along the row of rooms, then across it."""
     along = (rooms[-1] - rooms[0]) / np.linalg.norm(rooms[-1] - rooms[0])
@@ -118,7 +135,7 @@ def test_the_planner_keeps_its_margin_where_it_can_and_the_drone_radius_where_it
 
 
 REPO = Path(__file__).resolve().parents[1]
-POLICIES = ("random", "vacuum", "fbe", str(REPO / "checkpoints" / "gleam_ppo_cell_diverse_cpu.zip"))
+POLICIES = ("random", "vacuum", "fbe", "oracle", str(REPO / "checkpoints" / "gleam_ppo_cell_diverse_cpu.zip"))
 
 
 @pytest.fixture(scope="module")

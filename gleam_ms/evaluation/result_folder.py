@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import Optional, Sequence
 
-from gleam_ms.evaluation.result_files import read_episodes
+from gleam_ms.evaluation.result_files import read_curves, read_episodes
 from gleam_ms.evaluation.summary import summarize
 
 __all__ = ["PUBLISHED_FILES", "ResultFolder", "load_folder", "check_shared_starts"]
@@ -27,6 +27,8 @@ class ResultFolder:
     """As the marker names it (relative to the repository root)."""
     summary: dict
     episodes: list[dict]
+    curves: dict = dataclasses.field(default_factory=dict)
+    """{(scene, episode): coverage after keyframes 0 .. budget} from ``curves.csv`` (empty when not published)."""
 
     @property
     def version(self) -> tuple[Optional[str], tuple[str, ...]]:
@@ -59,7 +61,7 @@ def load_folder(root: Path, name: str) -> ResultFolder:
     with open(folder / "starts.json") as f:
         starts = json.load(f).get("scenes", {})
     _check_starts_match(name, episodes, starts)
-    return ResultFolder(name, summary, episodes)
+    return ResultFolder(name, summary, episodes, read_curves(folder / "curves.csv"))
 
 
 def _check_summary_matches(name: str, summary: dict, episodes: list[dict]) -> None:

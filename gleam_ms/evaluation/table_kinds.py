@@ -9,6 +9,7 @@ from typing import Callable, Sequence
 
 from gleam_ms.evaluation.paper_tables import paired_table, paper_main_table, paper_noise_table
 from gleam_ms.evaluation.result_folder import ResultFolder
+from gleam_ms.evaluation.scale_tables import SCALE_TABLE_KINDS
 from gleam_ms.evaluation.summary import layout_coverage_mean
 from gleam_ms.evaluation.tables import details_table, main_table
 
@@ -97,12 +98,14 @@ TABLE_KINDS: dict[str, Callable[..., str]] = {
     "paper": paper_main_table,
     "paper_noise": paper_noise_table,
     "paired": paired_table,
+    **SCALE_TABLE_KINDS,
 }
 """Marker kind -> table: ``main`` (the paper's main table, per scene group), ``details`` (episodes, 3D metrics,
 keyframes, trajectory, collisions, success, wall time), ``short`` (the README's one-line-per-method table),
 ``noise`` (the noise-robustness table), ``endings`` (end reasons, rejected goals, episodes without a move),
 ``paper`` / ``paper_noise`` (ours beside the paper's main / noise table) and ``paired`` (every row against the
-first), with paired standard errors (:mod:`gleam_ms.evaluation.paper_tables`)."""
+first), with paired standard errors (:mod:`gleam_ms.evaluation.paper_tables`); ``scale``, ``scale_procedural``
+and ``scale_awkward`` (the 131-scene evaluation, with the oracle's bound: :mod:`gleam_ms.evaluation.scale_tables`)."""
 
 
 def _row(cells: Sequence[str]) -> str:

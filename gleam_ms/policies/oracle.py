@@ -36,7 +36,7 @@ import torch.nn.functional as F
 
 from gleam_ms.core.constants import FREE, OCCUPIED
 from gleam_ms.ops.masks import flat_nonzero
-from gleam_ms.ops.navigation import first_collision
+from gleam_ms.ops.navigation import decode_goal_se2, first_collision
 from gleam_ms.ops.planning import geodesic_distance
 from gleam_ms.policies.base import ExplorationPolicy, planner_cells, task_paths, world_goal_to_action
 from gleam_ms.policies.fbe import FrontierPolicy
@@ -117,12 +117,10 @@ class OraclePolicy(ExplorationPolicy):
         b, h, w = state.shape
         start = env.believed_cells()
         reach_now = self._planner_distance(env, state, start)
-        hits = env.surface_coverage.hit.reshape(b, -1)
         ranked: list[list[int]] = []
         gains_of: list[np.ndarray] = []
         for e in range(b):
-            unseen = (~hits[e].index_select(0, self._targets[e])).cpu().numpy().astype(np.float32)
-            order, gains = self._rank(env, e, unseen, reach_now[e], state[e])
+            order, gains = self._rank(env, e, self.unseen_targets(env, e), reach_now[e], state[e])
             ranked.append(order)
             gains_of.append(gains)
 
@@ -133,11 +131,25 @@ class OraclePolicy(ExplorationPolicy):
         self.last_gain = np.array([gains_of[e][chosen[e]] if chosen[e] >= 0 else -1.0 for e in range(b)])
         needs_fallback = torch.as_tensor([c < 0 for c in chosen], device=device)
         if bool(needs_fallback.any()):
-            fbe = self.fallback.act(obs, env)
+            fbe = self._without_collision(env, self.fallback.act(obs, env))
             action = torch.where(needs_fallback[:, None], fbe, action)
         else:
             self.fallback.target_cell[:] = -1  # FBE's rejection bookkeeping concerns its own goals only
         return action
+
+    def unseen_targets(self, env: Any, e: int) -> np.ndarray:
+        """(M,) float32 1 where env ``e``'s target voxel (lexicographic order) has not been seen yet, else 0."""
+        hits = env.surface_coverage.hit[e].reshape(-1)
+        return (~hits.index_select(0, self._targets[e])).cpu().numpy().astype(np.float32)
+
+    def view_gains(self, env: Any, e: int, views: Optional[np.ndarray] = None) -> np.ndarray:
+        """(K,) float64 target voxels each viewpoint of env ``e`` would add now (only ``views``, when given; the
+        others 0): the product of the view set with :meth:`unseen_targets`."""
+        view_set = self.views[e]
+        rows = np.arange(view_set.num_views) if views is None else np.asarray(views, np.int64)
+        gains = np.zeros(view_set.num_views, np.float64)
+        gains[rows] = view_set.visible[rows] @ self.unseen_targets(env, e)
+        return gains
 
     def _planner_distance(self, env: Any, state: torch.Tensor, start: torch.Tensor) -> torch.Tensor:
         """(B, H, W) geodesic cells from the agents to each cell as a goal, by the planner's two searches (a known-free
@@ -162,8 +174,9 @@ class OraclePolicy(ExplorationPolicy):
         views = self.views[e]
         cells = torch.as_tensor(views.cells, device=distance.device)
         d = distance[cells[:, 0], cells[:, 1]].cpu().numpy().astype(np.float64)
+        # A viewpoint the map does not reach yet cannot be chosen: its gain is not needed.
         gains = np.zeros(views.num_views, np.float64)
-        counted = np.flatnonzero(np.isfinite(d))  # a viewpoint the map does not reach yet cannot be chosen
+        counted = np.flatnonzero(np.isfinite(d))
         gains[counted] = views.visible[counted] @ unseen
         blocked = (state[cells[:, 0], cells[:, 1]] == OCCUPIED).cpu().numpy()
         xy = env.believed_xy[e].cpu().numpy().astype(np.float64)
@@ -237,6 +250,21 @@ class OraclePolicy(ExplorationPolicy):
         out = torch.minimum(d, near + math.sqrt(2.0))[torch.as_tensor(cells[:, 0]), torch.as_tensor(cells[:, 1])]
         out = out.cpu().numpy().astype(np.float64)
         return np.where(out >= 1e8, np.inf, out)
+
+    @staticmethod
+    def _without_collision(env: Any, action: torch.Tensor) -> torch.Tensor:
+        """``action`` (B, 3) ``goal_se2``, where the task's path to its goal would touch the real geometry replaced
+        by staying (privileged: FBE, which the oracle falls back on, cannot see what its path grazes)."""
+        cfg = env.cfg
+        goal_xy, _ = decode_goal_se2(action, env.believed_xy, env.believed_yaw, cfg.translation_range_m,
+                                     cfg.rotation_range_rad)
+        h, w = env.gt.shape
+        cells = torch.floor((goal_xy - env.gt.origin_xy) / cfg.map_cell_size_m).long()
+        cells = torch.stack([cells[:, 0].clamp(0, h - 1), cells[:, 1].clamp(0, w - 1)], -1)
+        paths, lengths, accepted = task_paths(env)(cells)
+        unsafe = accepted & (first_collision(paths, lengths, env.gt.collision) >= 0)
+        stay = world_goal_to_action(env, env.believed_xy.clone())
+        return torch.where(unsafe[:, None], stay, action)
 
     def _first_safe(self, env: Any, ranked: list[list[int]], start: torch.Tensor) -> tuple[torch.Tensor, list[int]]:
         """Per env the first ranked viewpoint that the task's planner accepts and whose path the real collision map

@@ -16,6 +16,12 @@ headings). It is the upper bound a policy can reach, and a check that the ground
 renderer: a scene whose oracle coverage is far below 1 has targets the cameras cannot see. ``oracle_coverage_3d``
 is the same sweep's 3D coverage of the observable voxels: rendered depth, at 1 m spacing against the target's
 0.5 m lattice of traced lines of sight, so the sweep measures the target without defining it.
+
+The sweep has unlimited viewpoints: it bounds the target, not an episode. ``oracle_50_coverage_3d`` is what the
+privileged oracle explorer (:mod:`gleam_ms.policies.oracle`) reaches in one episode of 50 keyframes (the start
+keyframe and 49 moves, from the scene's first start pose of seed 0, through the task's planner, not stopped by the
+success end), with ``oracle_50_keyframes_to_90`` the keyframes it took to 90 % of the 3D target (-1: never): the
+bound a 50-keyframe policy can be read against.
 """
 
 from __future__ import annotations
@@ -34,7 +40,10 @@ from gleam_ms.cli_errors import add_debug_flag, run_cli
 from gleam_ms.scene_builders.catalog import resolve_scenes
 from gleam_ms.scene_builders.ground_truth import compute_maps_2d, observable_layout, sweep_viewpoints
 
-__all__ = ["sweep_viewpoints", "oracle_coverage", "check_scene", "main"]
+__all__ = ["sweep_viewpoints", "oracle_coverage", "oracle_episode", "check_scene", "main"]
+
+ORACLE_KEYFRAMES = 50
+"""Keyframes of the oracle episode, the start one included (the paper's budget)."""
 
 
 def oracle_coverage(env, spacing_m: float = 1.0) -> dict:
@@ -68,6 +77,29 @@ def oracle_coverage(env, spacing_m: float = 1.0) -> dict:
     }
 
 
+def oracle_episode(env, keyframes: int = ORACLE_KEYFRAMES) -> dict:
+    """Run the privileged oracle for ``keyframes`` keyframes (start included) from a fresh reset of env 0 (seed 0).
+
+    Only a collision ends it early (the oracle avoids them); success does not. Returns ``oracle_50_coverage_3d``,
+    ``oracle_50_keyframes_to_90`` (-1 when 90 % is never reached) and the 3D coverage curve.
+    """
+    from gleam_ms.policies import load_policy
+
+    obs, _ = env.reset(seed=0)
+    task = env.unwrapped
+    policy = load_policy("oracle", task, seed=0)
+    policy.reset(task)
+    curve = [float(task.coverage_3d[0])]
+    for _ in range(keyframes - 1):
+        obs, _, _, _, info = env.step(policy.act(obs, task))
+        curve.append(float(info["coverage_3d"][0]))
+        if bool(info["collision"][0]):
+            break
+    reached = [k for k, c in enumerate(curve) if c >= 0.9]
+    return {"oracle_50_coverage_3d": curve[-1], "oracle_50_keyframes_to_90": reached[0] if reached else -1,
+            "oracle_50_curve": curve}
+
+
 def _observable_share(maps: dict) -> float:
     # The naive outline borders any free cell over the floor, or one the drone reaches (which at a wall's foot
     # may have no floor sampled under it): the layout is a part of it, so the share is at most 1.
@@ -94,6 +126,7 @@ def check_scene(source, env_kwargs: Optional[dict] = None, spacing_m: float = 1.
         maps = compute_maps_2d(scene.geometry, cfg)
         cell_area = cfg.cell_size_m ** 2
         sweep = oracle_coverage(env, spacing_m)
+        episode = oracle_episode(env)
     finally:
         env.close()
     report = {
@@ -112,6 +145,8 @@ def check_scene(source, env_kwargs: Optional[dict] = None, spacing_m: float = 1.
         "oracle_coverage": round(sweep["oracle_coverage"], 4),
         "oracle_coverage_3d": round(sweep["oracle_coverage_3d"], 4),
         "oracle_coverage_exact": round(sweep["oracle_coverage_exact"], 4),
+        "oracle_50_coverage_3d": round(episode["oracle_50_coverage_3d"], 4),
+        "oracle_50_keyframes_to_90": episode["oracle_50_keyframes_to_90"],
         "viewpoints": sweep["viewpoints"],
     }
     return {"report": report, "maps": maps, "sweep": sweep, "cell_size_m": cfg.cell_size_m}
