@@ -183,9 +183,17 @@ def _subset_loss(clean: Any, noisy: Any, predicate: Callable[[dict], bool]) -> t
 
 def paired_table(rows: Rows, head: str = "") -> str:
     """Every row against the first (the reference, e.g. FBE): 3D and 2D coverage, the paired gaps to the reference
-    with their standard errors, whether each 3D gap is within noise, and how the episodes ended."""
+    with their standard errors, whether each 3D gap is within noise, and how the episodes ended. When a row ran the
+    privileged oracle, a last column gives the share of the reference's 3D gap to the oracle that each row closes,
+    ``(row - reference) / (oracle - reference)`` (:mod:`gleam_ms.evaluation.scale_tables`), and the oracle's label
+    says it is privileged."""
+    from gleam_ms.evaluation.scale_tables import gap_closed, privileged_label, ran_oracle
+
+    oracle = next((folder for _, folder in rows if ran_oracle(folder)), None)
     header = [head or "policy", "episodes", "3D cov.", "2D cov.", "3D gap (paired ± SE)", "2D gap (paired ± SE)",
               "3D gap within noise", "success / collision / stagnation / rejected-goal ends"]
+    if oracle is not None:
+        header.append("share of the 3D gap to the oracle closed")
     lines = [_row(header), "|" + "---|" * len(header)]
     reference = rows[0][1] if rows else None
     for k, (label, folder) in enumerate(rows):
@@ -198,7 +206,11 @@ def paired_table(rows: Rows, head: str = "") -> str:
             noise = "yes" if _within_noise(m3, se3) else "no"
         ends = [sum(r.get("end_reason") == e for r in folder.episodes)
                 for e in ("success", "collision", "stagnation", "unviable_goal")]
-        lines.append(_row([label, str(folder.summary["num_episodes"]), _pct(_mean(folder, "coverage_3d")),
-                           _pct(layout_coverage_mean(folder.summary)), gap3, gap2, noise,
-                           " / ".join(str(n) for n in ends)]))
+        cells = [privileged_label(label, folder), str(folder.summary["num_episodes"]),
+                 _pct(_mean(folder, "coverage_3d")), _pct(layout_coverage_mean(folder.summary)), gap3, gap2, noise,
+                 " / ".join(str(n) for n in ends)]
+        if oracle is not None:
+            cells.append("(bound)" if folder is oracle else "-" if k == 0 else
+                         gap_closed(folder, reference, oracle, "coverage_3d"))
+        lines.append(_row(cells))
     return "\n".join(lines) + "\n"

@@ -35,6 +35,7 @@ from gleam_ms.evaluation.page_markers import (TABLE_BLOCK, VERSION_BLOCK, VERSIO
 from gleam_ms.evaluation.page_version import version_sentence
 from gleam_ms.evaluation.result_files import write_text_atomic
 from gleam_ms.evaluation.result_folder import ResultFolder, check_shared_starts, load_folder
+from gleam_ms.evaluation.scale_tables import privileged_label
 from gleam_ms.evaluation.table_kinds import TABLE_KINDS
 
 DEFAULT_DOCS = ("README.md", "docs/results.md")
@@ -68,7 +69,8 @@ def render_page(text: str, doc: str, root: Path, options: frozenset[str] = froze
         spec = parse_table_spec(match.group("spec"), where)
         folders = [folder(name) for name in spec.folders]
         check_shared_starts(folders, where)
-        rows = [(label or f.summary.get("policy_label") or Path(f.path).name, f)
+        # A privileged row (the oracle reads ground truth) says so in every table, whatever its marker calls it.
+        rows = [(privileged_label(label or f.summary.get("policy_label") or Path(f.path).name, f), f)
                 for label, f in zip(spec.labels, folders)]
         return match.group(1) + "\n" + TABLE_KINDS[spec.kind](rows, spec.head) + match.group(4)
 

@@ -27,7 +27,7 @@ import numpy as np
 from gleam_ms.evaluation.paper_tables import paired_difference
 from gleam_ms.policies import is_privileged
 
-__all__ = ["scale_table", "SCALE_TABLE_KINDS", "milestones"]
+__all__ = ["scale_table", "SCALE_TABLE_KINDS", "milestones", "gap_closed", "privileged_label", "ran_oracle"]
 
 MILESTONES = (10, 20, 30)
 _ENDINGS = ("success", "stagnation", "collision", "unviable_goal", "budget")
@@ -81,8 +81,20 @@ def _find(rows: Rows, predicate: Callable[[Any], bool]) -> Optional[Any]:
     return next((folder for _, folder in rows if predicate(folder)), None)
 
 
-def _closure(folder: Any, fbe: Any, oracle: Any, metric: str) -> str:
-    """``(row - FBE) / (oracle - FBE)`` of ``metric``, over the episodes the three rows share."""
+def ran_oracle(folder: Any) -> bool:
+    """Whether the folder's policy is the (default, two-deep) privileged oracle."""
+    return _policy(folder).lower() == "oracle"
+
+
+def privileged_label(label: str, folder: Any) -> str:
+    """``label``, marked privileged when the folder's policy reads ground truth (whatever the marker says)."""
+    if is_privileged(_policy(folder)) and "privileged" not in label.lower():
+        return f"{label} (privileged: reads ground truth; the bound, not a method)"
+    return label
+
+
+def gap_closed(folder: Any, fbe: Any, oracle: Any, metric: str) -> str:
+    """``(row - FBE) / (oracle - FBE)`` of ``metric`` as a percentage, over the episodes the three rows share."""
     keys = set.intersection(*({(r["scene"], int(r["episode"])) for r in f.episodes} for f in (folder, fbe, oracle)))
     if not keys:
         return "-"
@@ -101,7 +113,7 @@ def scale_table(rows: Rows, head: str = "", keep: Optional[Callable[[dict], bool
     accepts (all when None)."""
     rows = [(label, _subset(folder, keep)) for label, folder in rows]
     fbe = _find(rows, lambda f: _policy(f).lower() == "fbe")
-    oracle = _find(rows, lambda f: _policy(f).lower() == "oracle")
+    oracle = _find(rows, ran_oracle)
     header = [head or "policy", "scenes", "episodes", "3D cov. ± SE", "2D cov. ± SE", "AUC ± SE",
               *(f"cov. @{k}" for k in MILESTONES), "keyframes to success (episodes)",
               "3D vs FBE (paired ± SE)", "AUC vs FBE (paired ± SE)", "FBE's gap to oracle closed: 3D / AUC",
@@ -110,8 +122,7 @@ def scale_table(rows: Rows, head: str = "", keep: Optional[Callable[[dict], bool
     for label, folder in rows:
         episodes = folder.episodes
         privileged = is_privileged(_policy(folder))
-        if privileged and "privileged" not in label.lower():
-            label = f"{label} (privileged: reads ground truth; the bound, not a method)"
+        label = privileged_label(label, folder)
         cfg = folder.summary.get("resolved_config", {})
         at, to_success, reached = milestones(folder, float(cfg.get("success_coverage", 0.9)))
         vs_fbe3 = vs_fbe_auc = closed = "-"
@@ -119,7 +130,7 @@ def scale_table(rows: Rows, head: str = "", keep: Optional[Callable[[dict], bool
             vs_fbe3 = _pm(*paired_difference(folder, fbe, "coverage_3d")[:2], sign=True)
             vs_fbe_auc = _pm(*paired_difference(folder, fbe, "auc")[:2], sign=True)
         if fbe is not None and oracle is not None and not privileged:
-            closed = f"{_closure(folder, fbe, oracle, 'coverage_3d')} / {_closure(folder, fbe, oracle, 'auc')}"
+            closed = f"{gap_closed(folder, fbe, oracle, 'coverage_3d')} / {gap_closed(folder, fbe, oracle, 'auc')}"
         elif privileged:
             closed = "(bound)"
         ends = [sum(r.get("end_reason") == e for r in episodes) for e in _ENDINGS]

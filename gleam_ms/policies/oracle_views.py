@@ -10,7 +10,8 @@ target, not a render.
 
 Columns follow the scene's target voxels in lexicographic (i, j, k) order, which does not depend on the padding of
 a batch's voxel grid, so a set is cached on disk beside the ground truth (``<cache>/views/<scene>-<digest>.npz``,
-the digest covering the ground truth's content, the camera model and the lattice) and reused by later runs.
+the digest covering the ground truth's content, the camera model and the lattice; ``$GLEAM_MS_VIEW_CACHE`` names
+another folder for them) and reused by later runs.
 Building one costs one render per viewpoint (about 0.2 viewpoints per m^2 of navigable floor).
 """
 
@@ -19,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional, Union
@@ -119,12 +121,13 @@ def build_view_sets(task: Any, target_flat: list[torch.Tensor], spacing_m: float
         task: the unwrapped task; its scenes' ground truths and its renderer are used (privileged).
         target_flat: per env, the sorted flat indices of its target voxels in the task's voxel grid (the columns).
         spacing_m, max_views: the lattice (module doc).
-        cache_dir: the cache's root (default: the ground-truth cache's, ``$GLEAM_MS_CACHE`` or ``~/.cache/gleam_ms``).
+        cache_dir: the folder above ``views/`` (default: ``$GLEAM_MS_VIEW_CACHE``, else the ground-truth cache's root,
+            ``$GLEAM_MS_CACHE`` or ``~/.cache/gleam_ms``).
         progress: log each env's sweep.
     """
     from gleam_ms.scene_builders.catalog import default_cache_dir
 
-    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    root = Path(cache_dir or os.environ.get("GLEAM_MS_VIEW_CACHE") or default_cache_dir())
     gts = task.scene_ground_truths()
     sets: list[Optional[ViewSet]] = [None] * task.num_envs
     paths, lattices = [], []
