@@ -260,6 +260,27 @@ def test_comparison_plot_of_result_folders(tmp_path):
     assert out.exists() and out.stat().st_size > 10_000
 
 
+def test_curves_of_a_subset_with_standard_error_bands_and_the_oracle_labelled_privileged(tmp_path):
+    from gleam_ms.tools.plots import load_curves, plot_coverage_curves
+
+    folder = tmp_path / "oracle"
+    folder.mkdir()
+    with open(folder / "curves.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["policy", "scene", "episode"] + [f"k{k}" for k in range(3)])
+        writer.writerow(["oracle", "procthor-4-room-1000000", 0, 0.2, 0.5, 0.9])
+        writer.writerow(["oracle", "awkward-l-loft", 0, 0.1, 0.3, 0.6])
+    (folder / "summary.json").write_text(json.dumps({"policy": "oracle", "settings": {"policy": "oracle"}}))
+    label, procedural = load_curves(folder, "procedural")
+    assert label.endswith("(privileged)") and procedural.tolist() == [[0.2, 0.5, 0.9]]
+    assert load_curves(folder, "awkward")[1].tolist() == [[0.1, 0.3, 0.6]]
+    assert load_curves(folder)[1].shape == (2, 3)
+    out = plot_coverage_curves([folder], tmp_path / "se.png", band="se", subset="all")
+    assert out.exists()
+    with pytest.raises(ValueError, match="band"):
+        plot_coverage_curves([folder], tmp_path / "x.png", band="iqr")
+
+
 @pytest.mark.render
 def test_stochastic_is_part_of_the_protocol_and_old_folders_still_resume(env, tmp_path):
     evaluate(settings_for(tmp_path, episodes_per_scene=1), env=env)

@@ -107,7 +107,7 @@ def test_view_set_round_trips_through_its_file(tmp_path):
 
 
 def test_oracle_is_privileged_and_refuses_a_host_without_ground_truth(capsys):
-    assert is_privileged("oracle") and is_privileged("oracle_greedy") and not is_privileged("fbe")
+    assert is_privileged("oracle") and is_privileged("oracle_lookahead") and not is_privileged("fbe")
     assert "oracle" in policy_names() and OraclePolicy.privileged
     host = FakeEnv(room_map(), (1.0, 1.0))  # a policy host with maps and a pose, and no ground truth (e.g. a real drone)
 

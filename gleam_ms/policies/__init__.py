@@ -25,10 +25,11 @@ __all__ = ["BASELINES", "PRIVILEGED", "is_privileged", "LEARNED_BASELINES", "Lea
 
 BASELINES = {"random": RandomPolicy, "vacuum": VacuumPolicy, "fbe": FrontierPolicy}
 
-PRIVILEGED = {"oracle": {}, "oracle_greedy": {"lookahead": 1}}
+PRIVILEGED = {"oracle": {"lookahead": 1}, "oracle_lookahead": {"lookahead": 2}}
 """Policies that read ground truth (``gleam_ms.policies.oracle``), with their options: upper bounds and teachers,
-labelled privileged in every table and never ranked as methods. ``oracle`` looks two goals deep, ``oracle_greedy``
-one (the ablation that chose the default, docs/results.md)."""
+labelled privileged in every table and never ranked as methods. ``oracle`` is greedy (one goal deep),
+``oracle_lookahead`` looks two goals deep: the ablation that chose the default (docs/results.md), a tie, so the
+cheaper one."""
 
 
 

@@ -17,12 +17,15 @@ What it knows, and what it does not:
 
 **Choice: observable voxels newly seen per keyframe** (the budget counts keyframes, not metres). A viewpoint the
 planner reaches now, within the action range, costs one keyframe; one it reaches only farther away costs
-``ceil(path / reach_m)`` keyframes (at least two). With ``lookahead=2`` (the default; measured stronger than
-plain greedy, see docs/results.md) a near candidate's value is its own gain plus the best gain of a second viewpoint
-within one move of it, on what the first leaves unseen; the ``lookahead_width`` best near candidates by gain are
-scored so. When the best rate lies farther away, it flies to the near viewpoint that is geodesically closest to
-that target on its own map (keeping the target while it stays within ``commitment`` of the best rate). Where no
-viewpoint with a gain is reachable on the map (what is left lies behind unseen space), it flies as FBE does.
+``ceil(path / reach_m)`` keyframes (at least two). The best near viewpoint wins unless a farther one has a better
+rate; then it flies to the near viewpoint that is geodesically closest to that target on its own map (keeping the
+target while it stays within ``commitment`` of the best rate). Where no viewpoint with a gain is reachable on the
+map (what is left lies behind unseen space), it flies as FBE does, never along a path the real geometry blocks.
+
+**Lookahead.** ``lookahead=2`` (``--policy oracle_lookahead``) values a near candidate by its own gain plus the best
+gain of a second viewpoint within one move of it, on what the first leaves unseen (for the ``lookahead_width`` best
+near candidates). On 25 scenes of the 131-scene set it tied plain greedy (docs/results.md, "The oracle's
+lookahead"), so the default is greedy, the cheaper of the two.
 """
 
 from __future__ import annotations
@@ -69,14 +72,14 @@ class OraclePolicy(ExplorationPolicy):
     name = "oracle"
     privileged = True
 
-    def __init__(self, lookahead: int = 2, lookahead_width: int = 8, spacing_m: float = 0.5, max_views: int = 1500,
+    def __init__(self, lookahead: int = 1, lookahead_width: int = 8, spacing_m: float = 0.5, max_views: int = 1500,
                  reach_m: float = 6.0, candidates_checked: int = 12, commitment: float = 0.8,
                  cache_dir: Optional[str] = None, seed: Optional[int] = None) -> None:
         super().__init__(seed)
         if lookahead not in (1, 2):
             raise ValueError(f"lookahead must be 1 (greedy) or 2 (two goals deep), got {lookahead}")
         self.lookahead = int(lookahead)
-        self.name = "oracle" if self.lookahead == 2 else "oracle_greedy"
+        self.name = "oracle" if self.lookahead == 1 else "oracle_lookahead"
         self.lookahead_width = int(lookahead_width)
         self.spacing_m, self.max_views = float(spacing_m), int(max_views)
         self.reach_m = float(reach_m)
