@@ -96,8 +96,10 @@ def main() -> int:
     if args.episodes < 2:
         ap.error("--episodes must be >= 2 (the first builds the oracle's view set, the next read it back)")
     print(f"{os.cpu_count()} logical cores, load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
-    with tempfile.TemporaryDirectory(prefix="bench_oracle_views.") as tmp:
-        times = {p: keyframe_times(args.scene, p, args.episodes, Path(tmp)) for p in args.policies}
+    times = {}
+    for name in args.policies:  # each policy's view sets from an empty cache of its own
+        with tempfile.TemporaryDirectory(prefix="bench_oracle_views.") as tmp:
+            times[name] = keyframe_times(args.scene, name, args.episodes, Path(tmp))
     base = times.get("fbe", next(iter(times.values())))["total"]
     print(f"\n{args.scene}, --protocol paper, 4 x 256^2 cameras, {args.episodes} episodes per policy\n")
     print("| policy | keyframes | act ms | step ms | keyframe ms (wall) | keyframe ms (CPU) | vs FBE | "
