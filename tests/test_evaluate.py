@@ -173,6 +173,8 @@ def test_resume_runs_only_the_missing_episodes(env, tmp_path):
     assert first.episodes == 1 and second.episodes == 2
     assert [r["episode"] for r in rows] == [0, 1, 2] and rows[0] == before[0]
     assert summary["num_episodes"] == 3 and len(read_curves(tmp_path / "curves.csv")) == 3
+    # The cut row is not lost: it waits in episodes.csv.rejected.
+    assert (tmp_path / "episodes.csv.rejected").read_text().splitlines()[1] == "random,test-two-room-v2,test-two-room,0,1"
     with pytest.raises(ValueError, match="other settings"):
         evaluate(settings_for(tmp_path, episodes_per_scene=3, resume=True, budget=5), env=env)
 
@@ -207,6 +209,7 @@ def test_a_scene_that_fails_to_load_is_reported_and_skipped(tmp_path, capsys):
         env.close()
     assert "test-broken" in summary["failed_scenes"] and "corrupt" in summary["failed_scenes"]["test-broken"]
     assert summary["num_episodes"] == 1 and "failed to load" in capsys.readouterr().err
+    assert summary["complete"] is False  # a missing scene is a missing result
 
 
 class FlakyRandom(CountingRandom):

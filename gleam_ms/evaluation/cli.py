@@ -51,6 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "each); not a protocol setting: episodes are the same for every value")
     p.add_argument("--starts", default=None, help="reuse the start poses of this starts.json")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/episodes.csv")
+    p.add_argument("--force", action="store_true",
+                   help="write into an OUT that another tool or configuration wrote (its files are renamed *.bak)")
     p.add_argument("--pose-noise", type=float, default=None, metavar="STD",
                    help="pose noise standard deviation, metres (pose_noise_std_m; default 0; the paper's table labels "
                         "its values sigma^2 yet gives metres: see docs/evaluation.md)")
@@ -137,7 +139,7 @@ def settings_from_args(args: argparse.Namespace) -> EvalSettings:
                         control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
                         config=flag_config(args), progress=not args.no_progress,
                         skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic, goal_mask=args.goal_mask,
-                        workers=args.workers, ray_address=args.ray_address)
+                        workers=args.workers, ray_address=args.ray_address, force=args.force)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -164,12 +166,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     summary = evaluate(settings)
     print((Path(settings.out) / "table.md").read_text())
     if summary.get("failed_scenes"):
-        print(f"failed scenes: {summary['failed_scenes']}", file=sys.stderr)
+        print(f"incomplete: {len(summary['failed_scenes'])} scenes failed to load and their episodes are missing: "
+              f"{summary['failed_scenes']}", file=sys.stderr)
     if summary.get("failed_episodes"):
-        print(f"{len(summary['failed_episodes'])} episodes raised and are missing: {summary['failed_episodes']}",
-              file=sys.stderr)
-        return 1
-    return 0
+        print(f"incomplete: {len(summary['failed_episodes'])} episodes raised and are missing: "
+              f"{summary['failed_episodes']}; --resume retries them", file=sys.stderr)
+    return 0 if summary.get("complete") else 1
 
 
 if __name__ == "__main__":  # an alias of ``python -m gleam_ms.evaluate``

@@ -77,6 +77,63 @@ def read_episodes(path: str | os.PathLike) -> list[dict]:
     return [r for r in rows if r is not None]
 
 
+_FRACTIONS = ("coverage", "coverage_3d", "auc")
+_NON_NEGATIVE = ("episode", "keyframes", "trajectory_length", "collisions", "rejected_goals", "wall_time_s")
+
+
+def row_problem(row: dict) -> Optional[str]:
+    """Why a parsed ``episodes.csv`` row cannot be a result (a value out of its range), or None."""
+    for key in _FRACTIONS:
+        if not -1e-6 <= row[key] <= 1 + 1e-6:
+            return f"{key} {row[key]} is outside [0, 1]"
+    if math.isfinite(row["coverage_2d"]) and not -1e-6 <= row["coverage_2d"] <= 1 + 1e-6:
+        return f"coverage_2d {row['coverage_2d']} is outside [0, 1]"
+    for key in _NON_NEGATIVE:
+        if not row[key] >= 0:
+            return f"{key} {row[key]} is negative"
+    return None
+
+
+def split_episode_rows(path: str | os.PathLike) -> tuple[list[dict], list[tuple[str, str]]]:
+    """The usable rows of an ``episodes.csv`` (parsed, in file order) and the others as (raw line, reason): rows that
+    do not parse (a write cut short), values out of range, and repeats of an episode already read."""
+    path = Path(path)
+    if not path.exists():
+        return [], []
+    with open(path, newline="") as f:
+        lines = f.read().splitlines()
+    if not lines:
+        return [], []
+    header = next(csv.reader([lines[0]]))
+    good, rejected, seen = [], [], set()
+    for line in lines[1:]:
+        if not line.strip():
+            continue
+        values = next(csv.reader([line]), [])
+        row = _parse_row(dict(zip(header, values))) if len(values) == len(header) else None
+        reason = "does not parse" if row is None else row_problem(row)
+        if reason is None and (row["scene"], row["episode"]) in seen:
+            reason = f"repeats episode {row['scene']}#{row['episode']}"
+        if reason is not None:
+            rejected.append((line, reason))
+            continue
+        seen.add((row["scene"], row["episode"]))
+        good.append(row)
+    return good, rejected
+
+
+def append_rejected(path: Path, header: Sequence[str], lines: Sequence[str]) -> Path:
+    """Append raw CSV ``lines`` to ``path.rejected`` (with ``header`` when the file is new); returns its path."""
+    target = path.with_name(path.name + ".rejected")
+    new = not target.exists()
+    with open(target, "a", newline="") as f:
+        if new:
+            csv.writer(f).writerow(header)
+        for line in lines:
+            f.write(line + "\n")
+    return target
+
+
 def read_curves(path: str | os.PathLike) -> dict[tuple[str, int], np.ndarray]:
     """``curves.csv`` as {(scene, episode): coverage after each keyframe}; incomplete rows dropped."""
     path = Path(path)

@@ -9,7 +9,7 @@ import math
 from pathlib import Path
 from typing import Optional, Sequence
 
-from gleam_ms.evaluation.result_files import read_curves, read_episodes
+from gleam_ms.evaluation.result_files import read_curves, split_episode_rows
 from gleam_ms.evaluation.summary import summarize
 
 __all__ = ["PUBLISHED_FILES", "ResultFolder", "load_folder", "check_shared_starts"]
@@ -52,11 +52,17 @@ def load_folder(root: Path, name: str) -> ResultFolder:
     with open(folder / "summary.json") as f:
         summary = json.load(f)
     if not summary.get("complete", False):
-        failed = sorted(summary.get("failed_episodes", {}))
-        why = f"episodes {', '.join(failed)} raised" if failed else "episodes still to run"
+        failed, scenes = sorted(summary.get("failed_episodes", {})), sorted(summary.get("failed_scenes", {}))
+        why = (f"episodes {', '.join(failed)} raised" if failed else
+               f"scenes {', '.join(scenes)} failed to load" if scenes else "episodes still to run")
         raise ValueError(f"{name} is an incomplete run (summary.json complete=false: {why}); finish it with "
                          "gleam_ms.evaluate --resume before publishing it")
-    episodes = sorted(read_episodes(folder / "episodes.csv"), key=lambda r: (r["scene_index"], r["episode"]))
+    rows, rejected = split_episode_rows(folder / "episodes.csv")
+    if rejected:
+        line, reason = rejected[0]
+        raise ValueError(f"{name}/episodes.csv has {len(rejected)} rows that are not results (first: {reason}); "
+                         "resume the run (it moves them to episodes.csv.rejected and runs those episodes again)")
+    episodes = sorted(rows, key=lambda r: (r["scene_index"], r["episode"]))
     _check_summary_matches(name, summary, episodes)
     with open(folder / "starts.json") as f:
         starts = json.load(f).get("scenes", {})

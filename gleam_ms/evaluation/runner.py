@@ -9,16 +9,32 @@ import time
 from pathlib import Path
 from typing import Any
 
+from gleam_ms.core.output_folder import claim_folder, config_digest, set_aside
 from gleam_ms.evaluation.environment import check_env_matches, make_env_skipping_broken
 from gleam_ms.evaluation.episode_runner import BatchOutcome, EpisodeRunner, EvalEpisode
 from gleam_ms.evaluation.machine import code_version, machine_description
 from gleam_ms.evaluation.portable_paths import portable_command, portable_record
-from gleam_ms.evaluation.result_files import (EPISODE_FIELDS, AppendCsv, format_number, rewrite_clean,
-                                              write_json_atomic, write_text_atomic, read_curves, read_episodes)
+from gleam_ms.evaluation.result_files import (EPISODE_FIELDS, AppendCsv, append_rejected, format_number,
+                                              read_curves, read_episodes, rewrite_clean, split_episode_rows,
+                                              write_json_atomic, write_text_atomic)
 from gleam_ms.evaluation.settings import PROTOCOL_ADDED_LATER, EvalSettings, normalised_config
 from gleam_ms.evaluation.starts import StartPoses
 from gleam_ms.evaluation.summary import summarize
 from gleam_ms.evaluation.tables import policy_label, settings_line, format_table
+
+
+TOOL = "gleam_ms.evaluate"
+RESULT_FILES = ("episodes.csv", "curves.csv", "summary.json", "config.json", "table.md", "starts.json")
+"""The files an evaluation writes in its folder."""
+
+
+def _is_evaluation_folder(folder: Path) -> bool:
+    """A result folder written before folders had a manifest: its config.json records an evaluation."""
+    try:
+        record = json.loads((folder / "config.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(record, dict) and "protocol" in record and "settings" in record
 
 
 def check_resume(out: Path, settings: EvalSettings) -> None:
@@ -70,7 +86,10 @@ class EvaluationRun:
         """Check, choose scenes and starts, prepare the folder, run what is left, return the summary."""
         self.check_backend()
         self.out.mkdir(parents=True, exist_ok=True)
-        check_resume(self.out, self.settings)
+        if self.settings.resume or not self.settings.force:  # --force starts over; it never mixes settings
+            check_resume(self.out, self.settings)
+        claim_folder(self.out, TOOL, config_digest(self.settings.protocol()), force=self.settings.force,
+                     adopt=_is_evaluation_folder, writes=RESULT_FILES)
         sources = self.scene_sources()
         starts = self.start_poses()
         rows, curve_header = self.previous_results()
@@ -132,17 +151,38 @@ class EvaluationRun:
         episodes_csv, curves_csv = out / "episodes.csv", out / "curves.csv"
         curve_header = ["policy", "scene", "episode"] + [f"k{k}" for k in range(settings.budget + 1)]
         if not settings.resume:
+            # A fresh run keeps nothing of an earlier one, and deletes nothing: earlier rows (--force, or a run cut
+            # short before its first episode) are set aside as *.bak.
             for path in (episodes_csv, curves_csv):
-                if path.exists():
-                    path.unlink()
+                if path.exists() and len(path.read_text().splitlines()) > 1:
+                    print(f"[gleam_ms.evaluate] {path} set aside as {set_aside(path)}", file=sys.stderr)
+                elif path.exists():
+                    path.unlink()  # a header alone: nothing to keep
             return [], curve_header
-        rows = read_episodes(episodes_csv)
+        rows, rejected = split_episode_rows(episodes_csv)
         done = {(r["scene"], r["episode"]) for r in rows}
         curves = {k: v for k, v in read_curves(curves_csv).items() if k in done}
+        if rejected:
+            # Never dropped: rows that cannot be used go to episodes.csv.rejected (their curves to curves.csv.rejected).
+            kept = append_rejected(episodes_csv, EPISODE_FIELDS, [line for line, _ in rejected])
+            reasons = sorted({reason for _, reason in rejected})
+            print(f"[gleam_ms.evaluate] {len(rejected)} rows of {episodes_csv} cannot be used "
+                  f"({'; '.join(reasons[:3])}): moved to {kept}; their episodes run again", file=sys.stderr)
+            self._set_aside_curves(curves_csv, curve_header, done)
         rewrite_clean(episodes_csv, EPISODE_FIELDS, ([format_number(r[k]) for k in EPISODE_FIELDS] for r in rows))
         rewrite_clean(curves_csv, curve_header,
                       ([settings.policy, s, e] + [f"{v:.6g}" for v in c] for (s, e), c in curves.items()))
         return rows, curve_header
+
+    @staticmethod
+    def _set_aside_curves(curves_csv: Path, header: list[str], done: set) -> None:
+        """Move the curve lines of episodes not kept to ``curves.csv.rejected`` (the file is rewritten next)."""
+        if not curves_csv.exists():
+            return
+        lines = curves_csv.read_text().splitlines()[1:]
+        stale = [line for line in lines if line.strip() and _curve_key(line) not in done]
+        if stale:
+            append_rejected(curves_csv, header, stale)
 
     def write_config(self) -> str:
         """Write ``config.json`` (protocol, settings, machine, command); returns the machine's description."""
@@ -201,6 +241,17 @@ def _run_here(settings: EvalSettings, sources: list, starts: StartPoses, starts_
     finally:
         if own_env and env is not None:
             env.close()
+
+
+def _curve_key(line: str) -> tuple[str, int]:
+    """(scene, episode) of a ``curves.csv`` line, or ("", -1) when it does not parse."""
+    import csv
+
+    values = next(csv.reader([line]), [])
+    try:
+        return values[1], int(values[2])
+    except (IndexError, ValueError):
+        return "", -1
 
 
 class ResultSink:
@@ -268,7 +319,8 @@ class ResultSink:
                        failed_scenes=self.failed_scenes,
                        failed_episodes=self.failed_episodes, machine=self.machine,
                        scenes_requested=self.scenes_requested,
-                       complete=self.remaining <= 0 and not self.failed_episodes, **code_version())
+                       complete=self.remaining <= 0 and not self.failed_episodes and not self.failed_scenes,
+                       **code_version())
         write_json_atomic(self.out / "summary.json", portable_record(summary, Path.cwd()))
         if rows:
             label = policy_label(settings.policy, settings.stochastic)

@@ -101,6 +101,9 @@ class EvalSettings:
     workers: int = 1
     """Worker processes, each with its own env, taking whole scenes (Ray, the ``ray`` extra, when > 1 or with
     ``ray_address``). Not part of the protocol: per-episode results are the same for every value."""
+    force: bool = False
+    """Write into a folder that another tool (or another configuration) wrote: its files in the way are renamed
+    ``*.bak`` first (:mod:`gleam_ms.core.output_folder`), never deleted."""
     ray_address: Optional[str] = None
     """An existing Ray cluster to run the workers on (``ray.init(address=...)``); None: a local, loopback-only
     Ray instance when ``workers > 1``."""
