@@ -18,6 +18,9 @@ of :mod:`gleam_ms.tasks.rendering`. ``info_on_video`` stays off (ManiSkill 3.0.1
 the frame header already shows the numbers). ``--num-envs N > 1`` (GPU backend) runs N envs and records the
 ``--video-envs`` subset (default the first 4) tiled in one video per round of ``--budget`` steps (the envs
 reset together). The bird's-eye edge ``--size`` shrinks until the tiled frame fits ``--max-frame``.
+
+An ``--out`` that already holds files is refused (a new recording would overwrite its videos and trajectories);
+``--force`` renames them ``*.bak`` first (:mod:`gleam_ms.core.output_folder`).
 """
 
 from __future__ import annotations
@@ -38,7 +41,11 @@ import gleam_ms
 from gleam_ms.cli_common import add_budget, add_device, add_overrides, overrides
 from gleam_ms.cli_errors import add_debug_flag, run_cli
 from gleam_ms.policies import load_policy
+from gleam_ms.core.output_folder import claim_folder, config_digest
 from gleam_ms.tools.video_layout import DEFAULT_MAX_FRAME, parse_frame_bound, video_envs, video_frame_size, video_grid
+
+MIN_SIZE = 64
+"""Smallest bird's-eye edge, pixels: below it the frame's panels and text do not fit."""
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -66,9 +73,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     add_overrides(p)
     p.add_argument("--no-trajectory", action="store_true", help="do not write traj.h5 / traj.json")
     p.add_argument("--camera-size", type=int, default=None, help="depth camera width = height (default: task's)")
+    p.add_argument("--force", action="store_true",
+                   help="record into an --out that already holds files (they are renamed *.bak, never deleted)")
     p.add_argument("--rerun", default=None, metavar="FILE.rrd",
                    help="also write a 3D episode log for the Rerun viewer (pip install 'gleam-ms[rerun]'; env 0)")
-    return add_debug_flag(p).parse_args(argv)
+    args = add_debug_flag(p).parse_args(argv)
+    if args.size < MIN_SIZE:
+        p.error(f"--size must be at least {MIN_SIZE} pixels (the bird's-eye render's edge), got {args.size}")
+    return args
 
 
 def video_frame(img, nrows: int) -> np.ndarray:
@@ -111,7 +123,10 @@ def record(args: argparse.Namespace) -> dict:
     import imageio.v2 as imageio
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    recording = {k: v for k, v in vars(args).items() if k not in ("out", "force", "debug")}
+    for moved in claim_folder(out, "examples/record_video.py", config_digest(recording), force=args.force,
+                              exclusive=True):
+        print(f"set aside {moved}")
     backend = args.backend if args.backend in ("cpu", "gpu") else ("cpu" if args.num_envs == 1 else "gpu")
     shown = video_envs(args.video_envs, args.num_envs)
     nrows = video_grid(len(shown))[0]

@@ -92,3 +92,33 @@ def test_a_fresh_run_sets_earlier_rows_aside_when_forced(env, tmp_path):
     evaluate(settings_for(tmp_path, episodes_per_scene=1, policy="fbe", force=True), env=env)
     assert (tmp_path / "episodes.csv.bak").read_text() == before
     assert json.loads((tmp_path / "summary.json").read_text())["policy"] == "fbe"
+
+
+def _record_video(*argv):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "record_video.py"
+    return subprocess.run([sys.executable, str(script), *argv], capture_output=True, text=True, timeout=300)
+
+
+def test_record_video_refuses_an_out_with_earlier_recordings_and_a_size_it_cannot_draw(tmp_path):
+    (tmp_path / "0.mp4").write_bytes(b"an earlier video")
+    proc = _record_video("--out", str(tmp_path), "--budget", "2")
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1 and "did not write" in lines[0] and "--force" in lines[0]
+    assert (tmp_path / "0.mp4").read_bytes() == b"an earlier video"
+    proc = _record_video("--out", str(tmp_path / "new"), "--size", "0")
+    assert proc.returncode == 2 and "--size must be at least 64" in proc.stderr
+    assert not (tmp_path / "new").exists()
+
+
+def test_a_tool_without_resume_refuses_its_own_earlier_output(tmp_path):
+    digest = config_digest({"policy": "fbe"})
+    claim_folder(tmp_path, "examples/record_video.py", digest, exclusive=True)
+    (tmp_path / "0.mp4").write_bytes(b"video")
+    with pytest.raises(FolderClaimError, match="would overwrite"):
+        claim_folder(tmp_path, "examples/record_video.py", digest, exclusive=True)
+    assert claim_folder(tmp_path, "examples/record_video.py", digest, exclusive=True, force=True) == \
+        [tmp_path / "0.mp4.bak"]

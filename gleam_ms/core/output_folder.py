@@ -7,7 +7,8 @@ configuration, so that no tool writes over another's files, or over its own writ
 * a folder claimed by the same tool with the same configuration digest is the tool's to continue;
 * a folder claimed by another tool, or by this tool with another digest, is refused in one line, unless ``force``;
 * a folder with files but no manifest is refused unless ``adopt`` recognises it as the tool's own, written before
-  manifests existed (then it is claimed), or ``force``.
+  manifests existed (then it is claimed), or ``force``;
+* a tool that cannot continue a folder (``exclusive``: no resume, e.g. the video recorder) refuses any file there.
 
 With ``force`` the files that the tool is about to write and that are in the way are renamed to ``NAME.bak``
 (``NAME.bak1``, ...) first: a forced run never deletes a file.
@@ -59,7 +60,7 @@ def set_aside(path: Path) -> Path:
 
 def claim_folder(folder: Path, tool: str, digest: str, *, force: bool = False,
                  adopt: Optional[Callable[[Path], bool]] = None, writes: Sequence[str] = (),
-                 flag: str = "--out") -> list[Path]:
+                 flag: str = "--out", exclusive: bool = False) -> list[Path]:
     """Make ``folder`` the output folder of ``tool`` with configuration ``digest`` (module doc).
 
     Args:
@@ -70,6 +71,8 @@ def claim_folder(folder: Path, tool: str, digest: str, *, force: bool = False,
         adopt: recognises a folder of this tool from before manifests (its own files, no manifest).
         writes: the file names the tool writes (set aside under ``force`` when they exist and are not its own).
         flag: the option that chose the folder, for the message.
+        exclusive: the tool cannot continue a folder (it has no resume): any file already there, even its own, is
+            refused without ``force``, and set aside with it.
 
     Returns:
         The files set aside (``force`` only).
@@ -95,6 +98,10 @@ def claim_folder(folder: Path, tool: str, digest: str, *, force: bool = False,
         else:
             found = sorted(p.name for p in folder.iterdir())[:4]
             problem = f"{folder} holds files {tool} did not write ({', '.join(found)})"
+    existing = sorted(p.name for p in folder.iterdir() if p.name != MANIFEST)
+    if problem is None and exclusive and existing:
+        problem = f"{folder} already holds this tool's output ({', '.join(existing[:4])}), which a new run would overwrite"
+        writes = existing
     moved: list[Path] = []
     if problem is not None:
         if not force:
