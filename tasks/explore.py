@@ -235,6 +235,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         self.map = OccupancyGrid(b, self.gt.shape, cell_size_m=cfg.map_cell_size_m, device=device)
         gts = [self._scene(i).ground_truth for i in self.scene_idxs]
         self._env_ground_truths = gts
+        self._scene_digests = torch.stack([state_io.scene_digest(gt) for gt in gts]).to(device)
         self.surface_coverage = SurfaceCoverage3D(b, SurfaceCoverage3D.grid_shape_for(gts), device=device)
         # Under the "observation" noise model the noisy inputs build the policy's maps and the true ones are scored:
         # a second map and 3D grid keep the two apart (None otherwise: one map is both).
@@ -672,10 +673,14 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
 
         A state without ``"task"`` (an older trajectory) restores the actors' poses only.
         """
-        super().set_state_dict(state, env_idx)
         if state_io.TASK_KEY not in state:
+            super().set_state_dict(state, env_idx)
             return
-        state_io.restore(self._task_state_parts(), state[state_io.TASK_KEY], env_idx)
+        # Check the whole task entry before writing anything, the actors' poses included.
+        writes = state_io.prepare(self._task_state_parts(), state[state_io.TASK_KEY], env_idx)
+        super().set_state_dict(state, env_idx)
+        for write in writes:
+            write()
         # What the task derives from the episode: the map codes, the egocentric map, the keyframe's images and rays.
         self._refresh_map_codes()
         self._ego_cache = None
@@ -688,7 +693,7 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         return state_io.TaskStateParts(
             episode=self.episode, grid=self.map, surface=self.surface_coverage, pose_noise=self.pose_noise,
             truth_grid=self.truth_map, reconstruction=self.reconstruction_3d,
-            elapsed_steps=self._elapsed_steps, scene_idxs=self.scene_idxs,
+            elapsed_steps=self._elapsed_steps, scene_idxs=self.scene_idxs, scene_digests=self._scene_digests,
             path_capacity=state_io.path_capacity(self.cfg.max_path_length_m, self.cfg.map_cell_size_m))
 
     # ------------------------------------------------------------------ reward

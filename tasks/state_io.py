@@ -13,7 +13,9 @@ them into the ``state["task"]`` entry and back:
 - ``truth_map``, ``reconstruction`` (only under the "observation" noise model with noise on): the map of the
   true images that coverage scores, and the 3D voxels of the noisy ones;
 - ``elapsed_steps``: ManiSkill's step counter (the time limit and the end-of-episode bonus read it);
-- ``scene_idxs``: which scene each env holds; a state restores only into the same scenes.
+- ``scene_idxs``: which scene each env holds, and ``scene_digests``: a content digest of each (its ground truth); a
+  state restores only into the same scenes, not merely ones at the same index. Every entry is checked before
+  anything is written (:func:`prepare`), so a state that does not fit leaves the env as it was.
 
 Every entry has one row per env, so RecordEpisode can stack states over time and ``env_idx`` restores some
 rows. ``episode/last_path`` is padded to a fixed width for that (:func:`path_capacity`). What the task derives
@@ -36,7 +38,7 @@ from gleam_ms.ops.mapping import OccupancyGrid
 from gleam_ms.ops.metrics import SurfaceCoverage3D
 from gleam_ms.tasks.episode_state import EpisodeState
 
-__all__ = ["TASK_KEY", "TaskStateParts", "capture", "path_capacity", "restore"]
+__all__ = ["TASK_KEY", "TaskStateParts", "capture", "path_capacity", "prepare", "restore", "scene_digest"]
 
 TASK_KEY = "task"
 """The key of the task's entry in ``env.get_state_dict()``."""
@@ -60,11 +62,26 @@ class TaskStateParts:
     """The scene of each env."""
     path_capacity: int
     """Width ``episode/last_path`` is padded to."""
+    scene_digests: Optional[torch.Tensor] = None
+    """(B, 16) uint8 content digest of each env's scene (its ground truth): a state restores only into the scene it
+    was saved in, not merely one at the same index. None: not checked."""
     truth_grid: Optional[OccupancyGrid] = None
     """The map of the true images that coverage scores, where it is kept apart from ``grid`` (noise model
     "observation"); None otherwise."""
     reconstruction: Optional[SurfaceCoverage3D] = None
     """The 3D voxels of the noisy images, where kept apart from ``surface``; None otherwise."""
+
+
+def scene_digest(ground_truth: Any) -> torch.Tensor:
+    """(16,) uint8 content digest of a scene's ground truth (its maps and 3D target): what a state belongs to."""
+    import hashlib
+
+    import numpy as np
+
+    h = hashlib.sha256()
+    for name in ("origin_xy", "occupancy", "navigable", "voxel_origin", "observable_voxels"):
+        h.update(np.ascontiguousarray(np.asarray(getattr(ground_truth, name))).tobytes())
+    return torch.frombuffer(bytearray(h.digest()[:16]), dtype=torch.uint8).clone()
 
 
 def path_capacity(max_path_length_m: float, cell_size_m: float) -> int:
@@ -85,6 +102,8 @@ def capture(parts: TaskStateParts) -> dict[str, Any]:
         elapsed_steps=parts.elapsed_steps.clone(),
         scene_idxs=torch.tensor(parts.scene_idxs, dtype=torch.long, device=device),
     )
+    if parts.scene_digests is not None:
+        state["scene_digests"] = parts.scene_digests.clone()
     if parts.truth_grid is not None:
         state["truth_map"] = _capture_grid(parts.truth_grid)
     if parts.reconstruction is not None:
@@ -96,19 +115,38 @@ def _capture_grid(grid: OccupancyGrid) -> dict[str, torch.Tensor]:
     return dict(log_odds=grid.log_odds.clone(), origin_xy=grid.origin_xy.clone())
 
 
-def _restore_grid(grid: OccupancyGrid, saved: Mapping[str, Any], rows: torch.Tensor, name: str) -> None:
-    grid.log_odds[rows] = _rows(saved["log_odds"], grid.log_odds, len(rows), f"{name}/log_odds")
-    grid.origin_xy[rows] = _rows(saved["origin_xy"], grid.origin_xy, len(rows), f"{name}/origin_xy")
+def _grid_writes(grid: OccupancyGrid, saved: Mapping[str, Any], rows: torch.Tensor, name: str) -> list:
+    log_odds = _rows(saved["log_odds"], grid.log_odds, len(rows), f"{name}/log_odds")
+    origin = _rows(saved["origin_xy"], grid.origin_xy, len(rows), f"{name}/origin_xy")
+
+    def write() -> None:
+        grid.log_odds[rows] = log_odds
+        grid.origin_xy[rows] = origin
+    return [write]
 
 
-def _restore_hits(surface: SurfaceCoverage3D, saved: Mapping[str, Any], rows: torch.Tensor, name: str) -> None:
+def _hit_writes(surface: SurfaceCoverage3D, saved: Mapping[str, Any], rows: torch.Tensor, name: str) -> list:
     hit_bits = _tensor(saved["hit_bits"], torch.uint8, rows.device)
-    surface.load_hits(rows, _unpack_bits(hit_bits, surface.grid_shape, f"{name}/hit_bits"))
+    hits = _unpack_bits(hit_bits, surface.grid_shape, f"{name}/hit_bits")
+    if hits.shape[0] != len(rows):
+        raise ValueError(f"state entry task/{name}/hit_bits holds {hits.shape[0]} rows, {len(rows)} envs are restored")
+    return [lambda: surface.load_hits(rows, hits)]
 
 
 def restore(parts: TaskStateParts, state: Mapping[str, Any], env_idx: Optional[torch.Tensor] = None) -> None:
     """Write a :func:`capture`\\ d entry (tensors or numpy arrays, e.g. read back from a trajectory file) into the
-    rows ``env_idx`` of every part (all rows if None); ``state`` holds one row per restored env."""
+    rows ``env_idx`` of every part (all rows if None); ``state`` holds one row per restored env. Everything is
+    checked before anything is written (:func:`prepare`)."""
+    for write in prepare(parts, state, env_idx):
+        write()
+
+
+def prepare(parts: TaskStateParts, state: Mapping[str, Any], env_idx: Optional[torch.Tensor] = None) -> list:
+    """Check a :func:`capture`\\ d entry against the env and return the writes that restore it (callables, in order).
+
+    Nothing is written here: a state from another scene or configuration raises (one line) while the env is as it
+    was, so the caller can check the whole state before it writes any of it (the actors' poses included).
+    """
     device = parts.elapsed_steps.device
     rows = torch.arange(len(parts.scene_idxs), device=device) if env_idx is None else \
         torch.as_tensor(env_idx, dtype=torch.long, device=device).reshape(-1)
@@ -117,6 +155,14 @@ def restore(parts: TaskStateParts, state: Mapping[str, Any], env_idx: Optional[t
     if saved_scenes != held:
         raise ValueError(f"the state was saved in scenes {saved_scenes}, these envs hold scenes {held}: reset with "
                          f"options={{'reconfigure': True, 'build_config_idxs': {saved_scenes}}} first")
+    if parts.scene_digests is not None and "scene_digests" in state:
+        saved_digests = _tensor(state["scene_digests"], torch.uint8, device).reshape(len(rows), -1)
+        differ = [int(r) for r, a, b in zip(rows.tolist(), saved_digests, parts.scene_digests[rows])
+                  if not torch.equal(a, b)]
+        if differ:
+            raise ValueError(f"the state was saved in another scene than envs {differ} hold (same index, other "
+                             "content: another scene spec or an edited mesh); restore it into the env it came from")
+    writes: list = []
     episode = parts.episode
     saved = state["episode"]
     for name in EpisodeState.field_names():
@@ -124,24 +170,30 @@ def restore(parts: TaskStateParts, state: Mapping[str, Any], env_idx: Optional[t
             continue
         buf = getattr(episode, name).clone()  # new tensors: callers may hold the old ones (and caches key on them)
         buf[rows] = _rows(saved[name], buf, len(rows), f"episode/{name}")
-        setattr(episode, name, buf)
-    _restore_paths(episode, _tensor(saved["last_path"], torch.long, device), rows, parts.path_capacity)
-    _restore_grid(parts.grid, state["map"], rows, "map")
-    _restore_hits(parts.surface, state["surface"], rows, "surface")
-    for part, key, restore_part in ((parts.truth_grid, "truth_map", _restore_grid),
-                                    (parts.reconstruction, "reconstruction", _restore_hits)):
+        writes.append(lambda name=name, buf=buf: setattr(episode, name, buf))
+    writes.append(_path_write(episode, _tensor(saved["last_path"], torch.long, device), rows, parts.path_capacity))
+    writes += _grid_writes(parts.grid, state["map"], rows, "map")
+    writes += _hit_writes(parts.surface, state["surface"], rows, "surface")
+    for part, key, part_writes in ((parts.truth_grid, "truth_map", _grid_writes),
+                                   (parts.reconstruction, "reconstruction", _hit_writes)):
         if (part is None) != (key not in state):
             raise ValueError(f"state entry task/{key} is {'missing' if part is not None else 'present'}, and this "
                              "env's noise settings need the opposite: restore into an env of the same config")
         if part is not None:
-            restore_part(part, state[key], rows, key)
+            writes += part_writes(part, state[key], rows, key)
     noise = parts.pose_noise
-    noise.offset_xy = noise.offset_xy.clone()  # _draw rebinds these; never write into a tensor a caller holds
-    noise.offset_yaw = noise.offset_yaw.clone()
-    noise.offset_xy[rows] = _rows(state["pose_noise"]["offset_xy"], noise.offset_xy, len(rows), "pose_noise/offset_xy")
-    noise.offset_yaw[rows] = _rows(state["pose_noise"]["offset_yaw"], noise.offset_yaw, len(rows),
-                                   "pose_noise/offset_yaw")
-    parts.elapsed_steps[rows] = _rows(state["elapsed_steps"], parts.elapsed_steps, len(rows), "elapsed_steps")
+    offset_xy = _rows(state["pose_noise"]["offset_xy"], noise.offset_xy, len(rows), "pose_noise/offset_xy")
+    offset_yaw = _rows(state["pose_noise"]["offset_yaw"], noise.offset_yaw, len(rows), "pose_noise/offset_yaw")
+    elapsed = _rows(state["elapsed_steps"], parts.elapsed_steps, len(rows), "elapsed_steps")
+
+    def write_noise_and_steps() -> None:
+        noise.offset_xy = noise.offset_xy.clone()  # _draw rebinds these; never write into a tensor a caller holds
+        noise.offset_yaw = noise.offset_yaw.clone()
+        noise.offset_xy[rows] = offset_xy
+        noise.offset_yaw[rows] = offset_yaw
+        parts.elapsed_steps[rows] = elapsed
+    writes.append(write_noise_and_steps)
+    return writes
 
 
 def _tensor(value: Any, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
@@ -188,12 +240,15 @@ def _pad_paths(paths: torch.Tensor, lengths: torch.Tensor, capacity: int) -> tor
     return out
 
 
-def _restore_paths(episode: EpisodeState, saved: torch.Tensor, rows: torch.Tensor, capacity: int) -> None:
-    """Write saved (n, capacity, 2) paths into ``rows`` of ``last_path``, as wide as the longest path."""
-    if saved.shape[1:] != (capacity, 2):
+def _path_write(episode: EpisodeState, saved: torch.Tensor, rows: torch.Tensor, capacity: int):
+    """The write of saved (n, capacity, 2) paths into ``rows`` of ``last_path``, as wide as the longest path."""
+    if saved.shape[1:] != (capacity, 2) or saved.shape[0] != len(rows):
         raise ValueError(f"state entry task/episode/last_path has shape {tuple(saved.shape)}, this env needs "
-                         f"(n, {capacity}, 2)")
-    paths = _pad_paths(episode.last_path, episode.last_path_lengths, capacity)
-    paths[rows] = saved
-    width = int(episode.last_path_lengths.max()) if episode.last_path_lengths.numel() else 0
-    episode.last_path = paths[:, :width].contiguous()
+                         f"({len(rows)}, {capacity}, 2)")
+
+    def write() -> None:
+        paths = _pad_paths(episode.last_path, episode.last_path_lengths, capacity)
+        paths[rows] = saved
+        width = int(episode.last_path_lengths.max()) if episode.last_path_lengths.numel() else 0
+        episode.last_path = paths[:, :width].contiguous()
+    return write

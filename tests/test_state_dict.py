@@ -128,3 +128,29 @@ def test_a_state_of_other_scenes_is_refused():
     saved["scene_idxs"] = torch.tensor([0, 1])
     with pytest.raises(ValueError, match="saved in scenes"):
         state_io.restore(parts, saved)
+
+
+@pytest.mark.render
+def test_a_state_of_another_scene_at_the_same_index_is_refused_before_anything_is_written():
+    """Two envs, each with one scene at index 0 (two different houses): a state of one is refused by the other, by
+    the scenes' content, and the refused env steps on exactly as if nothing had been tried."""
+    kwargs = dict(camera_width=32, camera_height=32, render_backend="cpu", obs_mode="state_dict")
+    here = gym.make(gleam_ms.ENV_ID, scenes="procthor-4-room-1000000", **kwargs)
+    there = gym.make(gleam_ms.ENV_ID, scenes="procthor-4-room-1000001", **kwargs)
+    twin = gym.make(gleam_ms.ENV_ID, scenes="procthor-4-room-1000000", **kwargs)
+    try:
+        for env in (here, there, twin):
+            env.reset(seed=0)
+        there.step(np.array([0.2, 0.0, 0.3], np.float32))
+        foreign = there.unwrapped.get_state_dict()
+        before = here.unwrapped.get_state_dict()
+        with pytest.raises(ValueError, match="another scene"):
+            here.unwrapped.set_state_dict(foreign)
+        _assert_same(before, here.unwrapped.get_state_dict(), "state")  # actors and task alike: nothing written
+        action = np.array([0.3, 0.1, -0.2], np.float32)
+        stepped, reference = here.step(action), twin.step(action)
+        assert float(stepped[4]["coverage_3d"][0]) == float(reference[4]["coverage_3d"][0])
+        np.testing.assert_array_equal(here.unwrapped.agent_xy.numpy(), twin.unwrapped.agent_xy.numpy())
+    finally:
+        for env in (here, there, twin):
+            env.close()
