@@ -76,9 +76,20 @@ def overrides(items: Optional[Sequence[str]]) -> dict:
 def add_torch_threads(parser: argparse.ArgumentParser, default: Optional[int], help: str = "",
                       old: Sequence[str] = ("--threads",)) -> None:
     """``--torch-threads N`` (``old``: hidden former names)."""
-    parser.add_argument("--torch-threads", dest="torch_threads", type=int, default=default, metavar="N",
+    parser.add_argument("--torch-threads", dest="torch_threads", type=positive_int, default=default, metavar="N",
                         help=help or "torch threads of this process")
-    add_alias(parser, old, "torch_threads", type=int)
+    add_alias(parser, old, "torch_threads", type=positive_int)
+
+
+def positive_int(text: str) -> int:
+    """An ``argparse`` type: an integer >= 1 (argparse turns the error into one usage line)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
 
 
 def _flag_options(name: str, hint: Any) -> dict:

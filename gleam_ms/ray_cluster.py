@@ -42,6 +42,27 @@ def is_loopback(address: str) -> bool:
     return (mapped or ip).is_loopback
 
 
+CONNECT_TIMEOUT_S = 10.0
+"""How long a ``HOST:PORT`` cluster address may take to accept a connection before it counts as unreachable."""
+
+
+def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """ValueError (one line) when a ``HOST:PORT`` address does not accept a TCP connection within ``timeout_s``
+    (Ray itself retries such an address for minutes); other forms ("auto", "ray://...") are left to Ray."""
+    import socket
+
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit() or "//" in address:
+        return
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as err:
+        raise ValueError(f"cannot reach the Ray cluster at --ray-address {address} within {timeout_s:.0f} s "
+                         f"({err.strerror or err}): check the address, or leave --ray-address out for a local "
+                         "instance") from None
+
+
 def connect(address: Optional[str], num_cpus: int) -> tuple[ModuleType, bool]:
     """Ray, ready to take actors: joined to the cluster at ``address``, or a local loopback-only instance.
 
@@ -69,7 +90,12 @@ def connect(address: Optional[str], num_cpus: int) -> tuple[ModuleType, bool]:
     if ray.is_initialized():
         return ray, False
     if address is not None:
-        ray.init(address=address, log_to_driver=True)
+        check_reachable(address)
+        try:
+            ray.init(address=address, log_to_driver=True)
+        except ConnectionError as err:
+            raise ValueError(f"no Ray cluster at --ray-address {address} ({str(err).splitlines()[0]}): start one "
+                             "(ray start --head) or leave --ray-address out for a local instance") from None
         return ray, True
     ray.init(num_cpus=num_cpus, include_dashboard=False, _node_ip_address="127.0.0.1", log_to_driver=True)
     node_ips = [n["NodeManagerAddress"] for n in ray.nodes()]

@@ -25,7 +25,14 @@ class EpisodeBudgetFromSpec(gym.Wrapper):
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
         spec = env.spec
-        env.unwrapped.episode_budget = None if spec is None else spec.max_episode_steps
+        budget = None if spec is None else spec.max_episode_steps
+        if budget is None:  # the task registers 50: only max_episode_steps=-1 (gymnasium's "no limit") leaves none
+            raise ValueError("max_episode_steps must be an integer >= 1 (the moves of an episode; the registered "
+                             "budget is 50): -1, gymnasium's 'no time limit', leaves an exploration episode without "
+                             "its keyframe budget")
+        if budget is not None and (not isinstance(budget, int) or isinstance(budget, bool) or budget < 1):
+            raise ValueError(f"max_episode_steps must be an integer >= 1 (the moves of an episode), got {budget!r}")
+        env.unwrapped.episode_budget = budget
 
 
 def register_budget_wrapper(env_id: str) -> None:

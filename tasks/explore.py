@@ -330,6 +330,8 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
 
     # ------------------------------------------------------------------ step
     def _validate_action(self, action) -> torch.Tensor:
+        if self.rig is None:  # _clear() dropped the scene: close() was called
+            raise RuntimeError(f"this {ENV_ID} env is closed: make a new one with gym.make to step again")
         return batch_action(action, self._control_mode_name, self.num_envs, self.cfg.ego_map_size ** 2,
                             device=self.device)
 

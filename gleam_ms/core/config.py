@@ -272,6 +272,7 @@ def _range(low: float, high: float = math.inf, low_open: bool = False, high_open
 _POSITIVE = _range(0, low_open=True)
 _NON_NEGATIVE = _range(0)
 _FRACTION = _range(0, 1)
+_FINITE_NON_NEGATIVE = (lambda v: _NON_NEGATIVE[0](v) and math.isfinite(v), "a finite number >= 0")
 _POSITIVE_INT = (lambda v: isinstance(v, numbers.Integral) and not isinstance(v, bool) and v >= 1, "an integer >= 1")
 _OPTIONAL_POSITIVE_INT = (lambda v: v is None or _POSITIVE_INT[0](v), "None or an integer >= 1")
 _BOOL = (lambda v: isinstance(v, (bool, np.bool_)), "true or false")
@@ -299,7 +300,7 @@ _CHECKS: dict[str, tuple] = dict(
     interior_point_xy=(lambda v: v is None or _numbers(v, 2), "None or two numbers (x, y)"),
     interior_region_xy=(lambda v: v is None or _region_ok(v), "None or four numbers (x0, y0, x1, y1) with x0 < x1 "
                         "and y0 < y1"),
-    depth_noise_std_m=_NON_NEGATIVE, pose_noise_std_m=_NON_NEGATIVE,
+    depth_noise_std_m=_FINITE_NON_NEGATIVE, pose_noise_std_m=_FINITE_NON_NEGATIVE,
 )
 """Per-field requirements (a predicate and its text for the error); choice fields come from their Literal."""
 

@@ -83,7 +83,13 @@ def claim_folder(folder: Path, tool: str, digest: str, *, force: bool = False,
     from gleam_ms import __version__
 
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".{MANIFEST}.probe"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as err:
+        raise FolderClaimError(f"cannot write into {folder} ({err.strerror or err}): choose another {flag}") from None
     manifest = read_manifest(folder)
     ours = manifest is not None and manifest.get("tool") == tool and manifest.get("config_digest") == digest
     problem = None

@@ -116,6 +116,9 @@ def flag_config(args: argparse.Namespace) -> dict:
     config = overrides(args.set)
     given = {field_name: getattr(args, dest) for dest, field_name in NOISE_FLAG_FIELDS.items()
              if getattr(args, dest) is not None}
+    if args.stagnation_keyframes is not None and args.stagnation_keyframes < 1:
+        raise ValueError(f"--stagnation-keyframes must be >= 1, got {args.stagnation_keyframes}; --no-stagnation "
+                         "turns the rule off")
     if args.stagnation is False and args.stagnation_keyframes is not None:
         raise ValueError("--no-stagnation and --stagnation-keyframes contradict each other; give one")
     if args.stagnation is False:
@@ -163,7 +166,15 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         import torch
 
         torch.set_num_threads(args.torch_threads)
-    summary = evaluate(settings)
+    try:
+        summary = evaluate(settings)
+    except KeyboardInterrupt:
+        from gleam_ms.evaluation.result_files import read_episodes
+
+        saved = len(read_episodes(Path(settings.out) / "episodes.csv"))
+        print(f"interrupted: {saved} episodes are saved in {settings.out}; run the same command with --resume to "
+              "go on from there", file=sys.stderr)
+        return 130
     print((Path(settings.out) / "table.md").read_text())
     if summary.get("failed_scenes"):
         print(f"incomplete: {len(summary['failed_scenes'])} scenes failed to load and their episodes are missing: "

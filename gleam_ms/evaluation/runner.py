@@ -103,8 +103,7 @@ class EvaluationRun:
         finally:
             sink.close()
         if not rows:
-            raise RuntimeError(f"no episode could be evaluated (failed scenes: {sink.failed_scenes}; failed "
-                               f"episodes: {sink.failed_episodes})")
+            raise ValueError(f"no episode could be evaluated: {_failures(sink)}")
         return sink.write_outputs()
 
     def check_backend(self) -> None:
@@ -241,6 +240,18 @@ def _run_here(settings: EvalSettings, sources: list, starts: StartPoses, starts_
     finally:
         if own_env and env is not None:
             env.close()
+
+
+def _failures(sink: "ResultSink") -> str:
+    """One line on what failed: how many scenes and episodes, and the first error of each kind."""
+    parts = []
+    if sink.failed_scenes:
+        name, error = next(iter(sink.failed_scenes.items()))
+        parts.append(f"{len(sink.failed_scenes)} scenes failed to load (first, {name}: {error})")
+    if sink.failed_episodes:
+        key, error = next(iter(sink.failed_episodes.items()))
+        parts.append(f"{len(sink.failed_episodes)} episodes raised (first, {key}: {error})")
+    return "; ".join(parts) or "nothing was run"
 
 
 def _curve_key(line: str) -> tuple[str, int]:

@@ -98,8 +98,14 @@ def compare_table(dirs: Sequence[str | os.PathLike], names: Optional[Sequence[st
         path = Path(d) / "summary.json"
         if not path.exists():
             raise FileNotFoundError(f"{path} does not exist: run gleam_ms.evaluate with --out {d} first")
-        with open(path) as f:
-            s = json.load(f)
+        try:
+            with open(path) as f:
+                s = json.load(f)
+        except ValueError as err:
+            raise ValueError(f"{path} is not JSON ({err}): it is not a gleam_ms.evaluate summary") from None
+        if not isinstance(s, dict) or not isinstance(s.get("overall"), dict) or "coverage" not in s["overall"]:
+            raise ValueError(f"{path} is not a gleam_ms.evaluate summary (no overall coverage): compare the --out "
+                             "folders of evaluations")
         label = names[i] if names else s.get("policy_label") or s.get("settings", {}).get("policy") or Path(d).name
         summaries.append((label, s))
     settings = {json.dumps({k: v for k, v in s.get("settings", {}).items() if k not in ("policy", "config")},

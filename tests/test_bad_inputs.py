@@ -1,0 +1,124 @@
+"""Bad input ends in one ``error:`` line with its fix, never a traceback or a silent no-op; an interrupted evaluation
+says what it saved; nothing hangs on an unreachable cluster."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import gleam_ms
+from gleam_ms.cli_errors import run_cli
+from gleam_ms.core.config import ExploreConfig
+from gleam_ms.core.output_folder import FolderClaimError, claim_folder
+from gleam_ms.evaluate import evaluate
+from gleam_ms.evaluation.cli import main as evaluate_main
+from gleam_ms.evaluation.starts import StartPoses
+from gleam_ms.ray_cluster import check_reachable
+from test_evaluate import settings_for
+from test_policies import TWO_ROOMS, make_test_env
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _one_error_line(capsys) -> str:
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), lines
+    return lines[0]
+
+
+def test_stagnation_keyframes_zero_is_refused_not_ignored(tmp_path, capsys):
+    assert run_cli(evaluate_main, ["--policy", "fbe", "--stagnation-keyframes", "0", "--out", str(tmp_path)]) == 2
+    assert "--stagnation-keyframes must be >= 1" in _one_error_line(capsys)
+
+
+def test_infinite_noise_is_refused(tmp_path, capsys):
+    assert run_cli(evaluate_main, ["--policy", "fbe", "--depth-noise", "inf", "--out", str(tmp_path)]) == 2
+    assert "depth_noise_std_m must be a finite number" in _one_error_line(capsys)
+    with pytest.raises(ValueError, match="finite"):
+        ExploreConfig(pose_noise_std_m=math.inf)
+
+
+def test_torch_threads_zero_is_a_usage_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        evaluate_main(["--policy", "fbe", "--torch-threads", "0", "--out", str(tmp_path)])
+    assert exit_info.value.code == 2 and "--torch-threads: must be an integer >= 1" in capsys.readouterr().err
+
+
+def test_compare_of_a_malformed_summary_is_one_line(tmp_path, capsys):
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "summary.json").write_text("{not json")
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "summary.json").write_text(json.dumps({"overall": {}}))
+    for folder in ("a", "b"):
+        assert run_cli(evaluate_main, ["--compare", str(tmp_path / folder)]) == 2
+        assert "is not a gleam_ms.evaluate summary" in _one_error_line(capsys)
+
+
+def test_an_unwritable_output_folder_is_one_line(tmp_path):
+    (tmp_path / "file").write_text("")
+    with pytest.raises(FolderClaimError, match="cannot write into"):
+        claim_folder(tmp_path / "file" / "out", "gleam_ms.evaluate", "d")
+
+
+def test_an_unreachable_cluster_fails_fast():
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match="cannot reach the Ray cluster at --ray-address 127.0.0.1:1"):
+        check_reachable("127.0.0.1:1", timeout_s=5)
+    assert time.perf_counter() - t0 < 6
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = make_test_env(scenes=[TWO_ROOMS])
+    yield env
+    env.close()
+
+
+@pytest.mark.render
+def test_every_start_invalid_is_one_error_not_a_traceback(env, tmp_path):
+    starts = StartPoses(seed=0, poses={TWO_ROOMS.name: [[5.0, 1.0, 0.0], [float("nan"), 1.0, 0.0]]})  # in a wall
+    starts.save(tmp_path / "starts.json")
+    with pytest.raises(ValueError, match="no episode could be evaluated: 2 episodes raised"):
+        evaluate(settings_for(tmp_path / "out", starts=str(tmp_path / "starts.json")), env=env)
+
+
+@pytest.mark.render
+def test_max_episode_steps_must_be_positive_and_a_closed_env_says_so():
+    with pytest.raises(ValueError, match="max_episode_steps must be an integer >= 1"):
+        gym.make(gleam_ms.ENV_ID, scenes=[TWO_ROOMS], camera_width=32, camera_height=32, render_backend="cpu",
+                 max_episode_steps=-1)
+    env = gym.make(gleam_ms.ENV_ID, scenes=[TWO_ROOMS], camera_width=32, camera_height=32, render_backend="cpu")
+    env.reset(seed=0)
+    env.close()
+    with pytest.raises(RuntimeError, match="env is closed: make a new one"):
+        env.step(np.zeros(3, np.float32))
+
+
+@pytest.mark.render
+def test_ctrl_c_says_what_was_saved_and_how_to_resume(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "gleam_ms.evaluate", "--policy", "random", "--scenes",
+                             "procthor-4-room:test:1", "--episodes-per-scene", "20", "--budget", "5", "--no-progress",
+                             "--set", "camera_width=32", "--set", "camera_height=32", "--out", str(out)],
+                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=REPO)
+    deadline = time.time() + 240
+    while time.time() < deadline and proc.poll() is None:
+        episodes = out / "episodes.csv"
+        if episodes.exists() and len(episodes.read_text().splitlines()) >= 2:
+            break
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted:" in err and "episodes are saved in" in err and "--resume" in err
+    assert "Traceback" not in err
