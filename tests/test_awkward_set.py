@@ -38,7 +38,7 @@ def cache(tmp_path_factory):
 def checks(cache):
     """One scene check (maps + oracle sweep) per awkward mesh of ``awkward:test``."""
     meshes = [s for s in resolve_scenes("awkward:test") if s.kind == "awkward_mesh"]
-    return {s.program: check_scene(s, SWEEP_CAMERA) for s in meshes}
+    return {s.program: check_scene(s, SWEEP_CAMERA, oracle_keyframes=0) for s in meshes}
 
 
 def test_awkward_test_holds_diverse_test_houses_then_the_meshes():

@@ -122,3 +122,13 @@ def test_ctrl_c_says_what_was_saved_and_how_to_resume(tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted:" in err and "episodes are saved in" in err and "--resume" in err
     assert "Traceback" not in err
+
+
+def test_the_scene_check_keeps_to_its_viewpoint_budget():
+    from gleam_ms.scene_builders.ground_truth import sweep_viewpoints
+    from gleam_ms.tools.scene_check import sweep_spacing
+
+    navigable = np.ones((1000, 750), bool)  # a 100 x 75 m floor
+    spacing = sweep_spacing(navigable, 0.1, 1.0, max_viewpoints=1500)
+    assert spacing > 1.0 and len(sweep_viewpoints(navigable, 0.1, spacing)) <= 1500
+    assert sweep_spacing(np.ones((60, 60), bool), 0.1, 1.0) == pytest.approx(1.0)  # a small floor keeps its spacing

@@ -33,7 +33,7 @@ def mesh_dir(tmp_path_factory):
 @pytest.fixture(scope="module")
 def checks(mesh_dir):
     """One scene check (maps + oracle sweep) per awkward mesh, computed once for the module."""
-    return {name: check_scene(resolve_scenes(path)[0], SWEEP_CAMERA) for name, path in mesh_dir.items()}
+    return {name: check_scene(resolve_scenes(path)[0], SWEEP_CAMERA, oracle_keyframes=0) for name, path in mesh_dir.items()}
 
 
 @pytest.mark.parametrize("name", sorted(ALL))
@@ -101,7 +101,7 @@ def test_outward_normal_room_renders_from_inside(mesh_dir):
 
 @pytest.mark.parametrize("program", sorted(PROGRAMS))
 def test_every_procedural_program_oracle_sweep(program):
-    report = check_scene(resolve_scenes(f"procthor-{program}:test:1")[0], SWEEP_CAMERA)["report"]
+    report = check_scene(resolve_scenes(f"procthor-{program}:test:1")[0], SWEEP_CAMERA, oracle_keyframes=0)["report"]
     assert report["oracle_coverage"] >= 0.97, report
     # The observable 3D target is what the rig sees: even 64 px cameras from 1 m apart render nearly all of it.
     assert report["oracle_coverage_3d"] >= 0.95 and report["observable_share_3d"] < 1.0, report
@@ -168,6 +168,9 @@ def test_env_interior_point_and_check_cli(mesh_dir, tmp_path):
                  "--camera-size", "64"]) == 0
     report = json.loads(out_json.read_text())[0]
     assert 0.97 <= report["oracle_coverage"] <= 1.0 and out_png.stat().st_size > 1000
+    # In one room the privileged oracle's 50-keyframe episode sees as much as the unlimited 1 m sweep (both at the
+    # check's 64^2 cameras, whose sparse far pixels miss voxels either way).
+    assert report["oracle_50_coverage_3d"] >= report["oracle_coverage_3d"] - 0.02
 
 
 def test_check_cli_and_config_reject_bad_input():

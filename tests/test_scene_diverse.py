@@ -185,7 +185,7 @@ open-air), without a ceiling (open-air), 566 m^2 (institutional, the smallest of
 def test_oracle_sweep_reaches_the_layout(family):
     from gleam_ms.tools.scene_check import check_scene
 
-    report = check_scene(resolve_scenes(SWEEP_SCENES[family])[0], SWEEP_CAMERA)["report"]
+    report = check_scene(resolve_scenes(SWEEP_SCENES[family])[0], SWEEP_CAMERA, oracle_keyframes=0)["report"]
     assert report["oracle_coverage"] >= 0.97, report
 
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -46,11 +47,25 @@ ORACLE_KEYFRAMES = 50
 """Keyframes of the oracle episode, the start one included (the paper's budget)."""
 
 
-def oracle_coverage(env, spacing_m: float = 1.0) -> dict:
+MAX_VIEWPOINTS = 1500
+"""The sweep's default viewpoint budget: a bigger floor gets a wider spacing (about a minute of renders at 128^2)."""
+
+
+def sweep_spacing(navigable, cell_size_m: float, spacing_m: float, max_viewpoints: int = MAX_VIEWPOINTS) -> float:
+    """The smallest spacing >= ``spacing_m`` (in whole cells) whose sweep has at most ``max_viewpoints`` viewpoints."""
+    spacing = max(float(spacing_m), math.sqrt(float(navigable.sum()) * cell_size_m ** 2 / max(max_viewpoints, 1)))
+    spacing = math.ceil(spacing / cell_size_m - 1e-9) * cell_size_m
+    while len(sweep_viewpoints(navigable, cell_size_m, spacing)) > max_viewpoints:
+        spacing += cell_size_m
+    return spacing
+
+
+def oracle_coverage(env, spacing_m: float = 1.0, max_viewpoints: int = MAX_VIEWPOINTS, progress: bool = False) -> dict:
     """Sweep the viewpoints of env 0's scene with a reset ``GLEAM-Explore-v0`` env (num_envs=1).
 
-    Returns ``oracle_coverage`` (0..1), ``oracle_coverage_exact`` (tolerance 0), the number of viewpoints and
-    the (H, W) bool maps ``layout`` and ``covered``.
+    The spacing grows from ``spacing_m`` until the sweep has at most ``max_viewpoints`` viewpoints (said on stderr
+    when it does). Returns ``oracle_coverage`` (0..1), ``oracle_coverage_exact`` (tolerance 0), the number of
+    viewpoints, the spacing used and the (H, W) bool maps ``layout`` and ``covered``.
     """
     import torch
 
@@ -60,8 +75,16 @@ def oracle_coverage(env, spacing_m: float = 1.0) -> dict:
     task = env.unwrapped
     scene = task._scene(task.scene_idxs[0])
     gt = scene.ground_truth
-    views = sweep_viewpoints(gt.navigable, gt.cell_size_m, spacing_m)
+    spacing = sweep_spacing(gt.navigable, gt.cell_size_m, spacing_m, max_viewpoints)
+    if spacing > spacing_m + 1e-9:
+        print(f"[scene_check] {scene.name}: sweep spacing {spacing:.1f} m instead of {spacing_m:g} m, to keep to "
+              f"{max_viewpoints} viewpoints (--max-viewpoints, --spacing)", file=sys.stderr)
+    views = sweep_viewpoints(gt.navigable, gt.cell_size_m, spacing)
     ever_occupied = torch.zeros(1, *task.gt.shape, dtype=torch.bool, device=task.device)
+    if progress:
+        from tqdm.auto import tqdm
+
+        views = tqdm(views, desc=f"sweep {scene.name}", unit="view", dynamic_ncols=True)
     for cell in views:
         xy = torch.as_tensor(gt.cell_centre(cell), dtype=torch.float32)[None]
         task.observe_from(xy, torch.zeros(1))
@@ -72,6 +95,7 @@ def oracle_coverage(env, spacing_m: float = 1.0) -> dict:
         "oracle_coverage_3d": float(task.coverage_3d[0]),
         "oracle_coverage_exact": float(layout_coverage(ever_occupied, layout, tolerance_cells=0)[0]),
         "viewpoints": int(len(views)),
+        "spacing_m": spacing,
         "layout": layout[0].cpu().numpy(),
         "covered": task.covered[0].cpu().numpy(),
     }
@@ -107,8 +131,11 @@ def _observable_share(maps: dict) -> float:
     return float(maps["layout"].sum() / max(int(naive.sum()), 1))
 
 
-def check_scene(source, env_kwargs: Optional[dict] = None, spacing_m: float = 1.0) -> dict:
-    """Load one scene source, report its maps and run the oracle sweep (see the module doc)."""
+def check_scene(source, env_kwargs: Optional[dict] = None, spacing_m: float = 1.0,
+                max_viewpoints: int = MAX_VIEWPOINTS, progress: bool = False,
+                oracle_keyframes: int = ORACLE_KEYFRAMES) -> dict:
+    """Load one scene source, report its maps, run the oracle sweep and the oracle's episode of
+    ``oracle_keyframes`` keyframes (0: none; its fields are then None) (see the module doc)."""
     import gymnasium as gym
 
     import gleam_ms  # noqa: F401  (registers the task)
@@ -125,8 +152,9 @@ def check_scene(source, env_kwargs: Optional[dict] = None, spacing_m: float = 1.
         cfg = task.gt_config
         maps = compute_maps_2d(scene.geometry, cfg)
         cell_area = cfg.cell_size_m ** 2
-        sweep = oracle_coverage(env, spacing_m)
-        episode = oracle_episode(env)
+        sweep = oracle_coverage(env, spacing_m, max_viewpoints, progress)
+        episode = oracle_episode(env, oracle_keyframes) if oracle_keyframes else \
+            {"oracle_50_coverage_3d": None, "oracle_50_keyframes_to_90": None}
     finally:
         env.close()
     report = {
@@ -145,9 +173,11 @@ def check_scene(source, env_kwargs: Optional[dict] = None, spacing_m: float = 1.
         "oracle_coverage": round(sweep["oracle_coverage"], 4),
         "oracle_coverage_3d": round(sweep["oracle_coverage_3d"], 4),
         "oracle_coverage_exact": round(sweep["oracle_coverage_exact"], 4),
-        "oracle_50_coverage_3d": round(episode["oracle_50_coverage_3d"], 4),
+        "oracle_50_coverage_3d": None if episode["oracle_50_coverage_3d"] is None else
+        round(episode["oracle_50_coverage_3d"], 4),
         "oracle_50_keyframes_to_90": episode["oracle_50_keyframes_to_90"],
         "viewpoints": sweep["viewpoints"],
+        "spacing_m": round(sweep["spacing_m"], 2),
     }
     return {"report": report, "maps": maps, "sweep": sweep, "cell_size_m": cfg.cell_size_m}
 
@@ -196,18 +226,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     parser.add_argument("--json", type=Path, help="write the reports (a list, one per scene) to this file")
     parser.add_argument("--png", type=Path, help="write a top-down picture (one per scene: NAME is appended)")
     parser.add_argument("--spacing", type=float, default=1.0, help="distance between sweep viewpoints, metres")
+    parser.add_argument("--max-viewpoints", type=int, default=MAX_VIEWPOINTS,
+                        help="viewpoint budget of the sweep: a bigger floor gets a wider spacing (said on stderr)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar over the sweep's viewpoints")
     parser.add_argument("--camera-size", type=int, default=128, help="depth image size of the sweep's cameras")
     parser.add_argument("--max-scenes", type=int, default=None, help="check only the first N scenes")
     add_overrides(parser, help="ExploreConfig override (JSON value), repeatable, e.g. --set interior_point_xy=[1,2]")
     args = add_debug_flag(parser).parse_args(argv)
     if args.spacing <= 0:
         raise ValueError(f"--spacing must be > 0 metres, got {args.spacing}")
+    if args.max_viewpoints < 1:
+        raise ValueError(f"--max-viewpoints must be >= 1, got {args.max_viewpoints}")
     sources = resolve_scenes(args.spec)[: args.max_scenes]
     reports = []
     for source in sources:
         result = check_scene(source, dict(camera_width=args.camera_size, camera_height=args.camera_size,
                                           **overrides(args.set)),
-                             spacing_m=args.spacing)
+                             spacing_m=args.spacing, max_viewpoints=args.max_viewpoints,
+                             progress=not args.no_progress)
         report = result["report"]
         reports.append(report)
         print(json.dumps(report))
