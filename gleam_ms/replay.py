@@ -22,7 +22,28 @@ import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
-__all__ = ["main", "replay_folder"]
+__all__ = ["check_recording", "main", "replay_folder"]
+
+
+def check_recording(traj_path: Path, meta: Path) -> None:
+    """ValueError (one line) unless ``traj_path`` is an HDF5 file of trajectories (``traj_0``, ...) and ``meta``
+    its JSON: ManiSkill's tool would fail with a traceback deep inside h5py or json."""
+    import json
+
+    import h5py
+
+    try:
+        with h5py.File(traj_path, "r") as f:
+            names = list(f.keys())
+    except OSError as err:
+        raise ValueError(f"{traj_path} is not an HDF5 trajectory file ({str(err).splitlines()[0]}); replay a "
+                         "traj.h5 written by RecordEpisode(save_trajectory=True)") from None
+    if not any(name.startswith("traj_") for name in names):
+        raise ValueError(f"{traj_path} holds no trajectories (traj_0, traj_1, ...): it is not a RecordEpisode file")
+    try:
+        json.loads(meta.read_text())
+    except ValueError as err:
+        raise ValueError(f"{meta} is not JSON ({err}): the recording's metadata is damaged") from None
 
 
 def replay_folder(traj_path: Path, replay_dir: Optional[Path]) -> Path:
@@ -32,6 +53,7 @@ def replay_folder(traj_path: Path, replay_dir: Optional[Path]) -> Path:
     if not traj_path.is_file() or not meta.is_file():
         raise FileNotFoundError(f"no recording {traj_path} with its {meta.name}; record one with "
                                 "RecordEpisode(save_trajectory=True)")
+    check_recording(traj_path, meta)
     folder = Path(replay_dir) if replay_dir is not None else traj_path.parent / "replay"
     if folder.resolve() == traj_path.parent:
         raise ValueError(f"--replay-dir {folder} is the recording's own folder: the replay would overwrite its video")

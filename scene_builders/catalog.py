@@ -292,7 +292,8 @@ def _diverse_set(s: str, match: re.Match) -> list[SceneSource]:
     if which == "awkward":
         out += [_awkward_mesh(shape) for shape in AWKWARD_SHAPES]
     if not out:
-        raise ValueError(f"{s!r} is empty; ask for a count, e.g. '{s}:10'")
+        base = s if count is None else s.rsplit(":", 1)[0]
+        raise ValueError(f"{s!r} is empty; ask for a count of at least 1, e.g. '{base}:10'")
     return out
 
 
@@ -386,8 +387,11 @@ def resolve_scenes(spec: Union[str, os.PathLike, Sequence], **options) -> list[S
                 raise ValueError(f"unknown ProcTHOR category {p!r} in {s!r}; " + _VALID_FORMS)
         out = [_procedural(p, sd) for p in progs for sd in split_seeds(p, split, None if n is None else int(n))]
         if not out:
-            raise ValueError(f"{s!r} is empty: GLEAM-Bench has 0 {split} scenes of {prog!r}; ask for a count, "
-                             f"e.g. '{s}:10' (10 held-out houses from the {split} seed range)")
+            base = f"procthor{'-' + prog if prog else ''}:{split}"
+            what = f"a count of 0 selects none" if n is not None else \
+                f"GLEAM-Bench has 0 {split} scenes of {prog!r}"
+            raise ValueError(f"{s!r} is empty: {what}; ask for a count of at least 1, e.g. '{base}:10' (10 houses "
+                             f"{'' if prog else 'per category '}from the {split} seed range)")
         return out
     m = _SINGLE_RE.match(s)
     if m and m.group("prog") in PROGRAMS:

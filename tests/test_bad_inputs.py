@@ -132,3 +132,32 @@ def test_the_scene_check_keeps_to_its_viewpoint_budget():
     spacing = sweep_spacing(navigable, 0.1, 1.0, max_viewpoints=1500)
     assert spacing > 1.0 and len(sweep_viewpoints(navigable, 0.1, spacing)) <= 1500
     assert sweep_spacing(np.ones((60, 60), bool), 0.1, 1.0) == pytest.approx(1.0)  # a small floor keeps its spacing
+
+
+@pytest.mark.parametrize("spec", ["procthor:test:0", "procthor-4-room:test:0", "diverse:test:0",
+                                  "diverse-offices:train:0"])
+def test_an_empty_scene_spec_suggests_one_that_works(spec):
+    import re
+
+    from gleam_ms.scene_builders.catalog import resolve_scenes
+
+    with pytest.raises(ValueError, match="is empty") as error:
+        resolve_scenes(spec)
+    suggestion = re.search(r"e\.g\. '([^']+)'", str(error.value)).group(1)
+    assert resolve_scenes(suggestion)
+
+
+def test_replay_of_a_file_that_is_no_recording_is_one_line(tmp_path, capsys):
+    from gleam_ms.replay import main as replay_main
+
+    (tmp_path / "traj.h5").write_bytes(b"not an hdf5 file")
+    (tmp_path / "traj.json").write_text("{}")
+    assert run_cli(replay_main, ["--traj-path", str(tmp_path / "traj.h5")]) == 2
+    assert "is not an HDF5 trajectory file" in _one_error_line(capsys)
+    import h5py
+
+    with h5py.File(tmp_path / "empty.h5", "w"):
+        pass
+    (tmp_path / "empty.json").write_text("{}")
+    assert run_cli(replay_main, ["--traj-path", str(tmp_path / "empty.h5")]) == 2
+    assert "holds no trajectories" in _one_error_line(capsys)
