@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import re
 from dataclasses import dataclass
@@ -93,6 +94,8 @@ TEST_SEED_OFFSET = 1_000_000
 AWKWARD_PER_FAMILY = 3
 """Test houses per diverse family in ``awkward:test``."""
 MESH_EXTENSIONS = (".obj", ".ply", ".glb", ".gltf", ".stl", ".dae", ".off")
+
+log = logging.getLogger(__name__)
 
 
 def default_cache_dir() -> Path:
@@ -224,6 +227,10 @@ class SceneSource:
                 _save_gt(gt, path)
             except OSError:
                 pass  # read-only cache: still usable, just not cached
+        if not np.asarray(gt.layout).any():
+            log.warning("%s has no layout cells (no wall or obstacle within the drone's band at %.2f m): its 2D coverage "
+                        "is always 0 and only 3D coverage measures it; check the scene's units and up axis, or its "
+                        "flight height", self.path or self.name, cfg.flight_height_m)
         return Scene(geometry=geom, ground_truth=gt)
 
 

@@ -161,3 +161,32 @@ def test_replay_of_a_file_that_is_no_recording_is_one_line(tmp_path, capsys):
     (tmp_path / "empty.json").write_text("{}")
     assert run_cli(replay_main, ["--traj-path", str(tmp_path / "empty.h5")]) == 2
     assert "holds no trajectories" in _one_error_line(capsys)
+
+
+@pytest.mark.render
+def test_every_scene_failing_to_load_is_one_line(tmp_path, capsys):
+    (tmp_path / "broken.obj").write_text("this is not a mesh\n")
+    argv = ["--policy", "fbe", "--scenes", str(tmp_path / "broken.obj"), "--episodes-per-scene", "1", "--no-progress",
+            "--out", str(tmp_path / "out")]
+    assert run_cli(evaluate_main, argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error: every scene failed to load (1; first,") and "has no triangles" in err[-1]
+
+
+def test_a_scene_without_layout_cells_says_its_2d_coverage_cannot_move(tmp_path, caplog):
+    from dataclasses import dataclass
+
+    from gleam_ms.core.scene import SceneGeometry
+    from gleam_ms.scene_builders.catalog import SceneSource
+
+    @dataclass(frozen=True)
+    class FloorAndCeiling(SceneSource):
+        def geometry(self, cache_dir=None) -> SceneGeometry:
+            boxes = np.array([[2, 2, -0.025, 2, 2, 0.025], [2, 2, 2.625, 2, 2, 0.025]], np.float32)
+            return SceneGeometry(name="floor-and-ceiling", boxes=boxes, box_kinds=["floor", "ceiling"],
+                                 bounds=np.array([[0, 0, -0.05], [4, 4, 2.65]], np.float32),
+                                 metadata={"footprint_rects": [[0.0, 0.0, 4.0, 4.0]]})
+
+    with caplog.at_level("WARNING"):
+        FloorAndCeiling(name="floor-and-ceiling", group="test", kind="boxes").load(cache_dir=tmp_path)
+    assert "has no layout cells" in caplog.text and "2D coverage is always 0" in caplog.text

@@ -75,5 +75,7 @@ def make_env_skipping_broken(settings: EvalSettings, sources: Sequence[Any], fai
             raise
         pool = [src for k, src in enumerate(pool) if k not in bad]
         if not pool:
-            raise RuntimeError(f"every scene failed to load: {failed}") from error
+            name, why = next(iter(failed.items()))
+            raise ValueError(f"every scene failed to load ({len(failed)}; first, {name}: {why}); check them with "
+                             "python -m gleam_ms.tools.scene_check") from error
         return make_eval_env(settings, scenes=pool), pool
