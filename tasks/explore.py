@@ -332,6 +332,11 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
     def _validate_action(self, action) -> torch.Tensor:
         if self.rig is None:  # _clear() dropped the scene: close() was called
             raise RuntimeError(f"this {ENV_ID} env is closed: make a new one with gym.make to step again")
+        if self.episode_budget is not None:
+            spent = torch.nonzero(self._elapsed_steps >= self.episode_budget)[:, 0].tolist()
+            if spent:  # a move past the budget would count keyframes the protocol does not have
+                raise RuntimeError(f"envs {spent} have used their budget of {self.episode_budget} moves (the episode "
+                                   "was truncated): reset them before stepping again")
         return batch_action(action, self._control_mode_name, self.num_envs, self.cfg.ego_map_size ** 2,
                             device=self.device)
 

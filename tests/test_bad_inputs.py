@@ -190,3 +190,21 @@ def test_a_scene_without_layout_cells_says_its_2d_coverage_cannot_move(tmp_path,
     with caplog.at_level("WARNING"):
         FloorAndCeiling(name="floor-and-ceiling", group="test", kind="boxes").load(cache_dir=tmp_path)
     assert "has no layout cells" in caplog.text and "2D coverage is always 0" in caplog.text
+
+
+@pytest.mark.render
+def test_no_step_past_the_budget():
+    env = gym.make(gleam_ms.ENV_ID, scenes=[TWO_ROOMS], camera_width=32, camera_height=32, render_backend="cpu",
+                   max_episode_steps=2)
+    try:
+        env.reset(seed=0)
+        stay = np.zeros(3, np.float32)
+        env.step(stay)
+        truncated = env.step(stay)[3]
+        assert bool(truncated[0])
+        with pytest.raises(RuntimeError, match="used their budget of 2 moves"):
+            env.step(stay)
+        env.reset(seed=0)
+        env.step(stay)  # a new episode steps again
+    finally:
+        env.close()
