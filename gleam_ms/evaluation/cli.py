@@ -51,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
                                     "each); not a protocol setting: episodes are the same for every value")
     p.add_argument("--starts", default=None, help="reuse the start poses of this starts.json")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in OUT/episodes.csv")
+    p.add_argument("--trust-checkpoint", action="store_true",
+                   help="an SB3 --policy zip without a policy card is yours: load it with SB3 (which can run code "
+                        "stored in the file) without the warning")
     p.add_argument("--force", action="store_true",
                    help="write into an OUT that another tool or configuration wrote (its files are renamed *.bak)")
     p.add_argument("--pose-noise", type=float, default=None, metavar="STD",
@@ -142,7 +145,8 @@ def settings_from_args(args: argparse.Namespace) -> EvalSettings:
                         control_mode=args.control_mode or control_mode_for(args.policy), device=args.device,
                         config=flag_config(args), progress=not args.no_progress,
                         skip_failed_episodes=not args.fail_fast, stochastic=args.stochastic, goal_mask=args.goal_mask,
-                        workers=args.workers, ray_address=args.ray_address, force=args.force)
+                        workers=args.workers, ray_address=args.ray_address, force=args.force,
+                        trust_checkpoint=args.trust_checkpoint)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

@@ -226,7 +226,7 @@ def _run_here(settings: EvalSettings, sources: list, starts: StartPoses, starts_
         if policy is None:
             policy = load_policy(settings.policy, env.unwrapped, seed=settings.seed,
                                  deterministic=not settings.stochastic,
-                                 goal_mask=settings.goal_mask)
+                                 goal_mask=settings.goal_mask, trust_checkpoint=settings.trust_checkpoint)
         runner = EpisodeRunner(settings, env, policy, pool, starts, starts_path)
         n_envs = env.unwrapped.num_envs
         while queue:

@@ -101,6 +101,9 @@ class EvalSettings:
     workers: int = 1
     """Worker processes, each with its own env, taking whole scenes (Ray, the ``ray`` extra, when > 1 or with
     ``ray_address``). Not part of the protocol: per-episode results are the same for every value."""
+    trust_checkpoint: bool = False
+    """Load an SB3 ``--policy`` zip that has no policy card with SB3's loader (cloudpickle, which can run code stored
+    in the file) without the warning that says so (docs/security.md). Not part of the protocol."""
     force: bool = False
     """Write into a folder that another tool (or another configuration) wrote: its files in the way are renamed
     ``*.bak`` first (:mod:`gleam_ms.core.output_folder`), never deleted."""

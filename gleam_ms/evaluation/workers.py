@@ -46,7 +46,7 @@ class EvalWorker:
         env, pool = make_env_skipping_broken(settings, sources, self.failed_scenes)
         self.names = {src.name: k for k, src in enumerate(pool)}
         policy = load_policy(settings.policy, env.unwrapped, seed=settings.seed, deterministic=not settings.stochastic,
-                                 goal_mask=settings.goal_mask)
+                                 goal_mask=settings.goal_mask, trust_checkpoint=settings.trust_checkpoint)
         self.runner = EpisodeRunner(settings, env, policy, pool, starts, starts_path=None)
 
     def ready(self) -> dict[str, str]:

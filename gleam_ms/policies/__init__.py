@@ -96,7 +96,7 @@ def split_policy_name(name_or_path: str) -> tuple[str, Optional[str]]:
 
 
 def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, deterministic: bool = True,
-                goal_mask: bool = False, **kwargs: Any) -> ExplorationPolicy:
+                goal_mask: bool = False, trust_checkpoint: bool = False, **kwargs: Any) -> ExplorationPolicy:
     """A policy by baseline name, or an SB3 checkpoint by path.
 
     Args:
@@ -108,6 +108,8 @@ def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, determi
         deterministic: trained models act greedily (the reference evaluation's ``deterministic=True``).
         goal_mask: an SB3 ``goal_cell`` model chooses only among reachable, safe goals
             (:mod:`gleam_ms.policies.goal_mask`); other policies refuse it.
+        trust_checkpoint: an SB3 zip without a policy card is loaded by SB3 (cloudpickle, which can run code in
+            the file) without the warning that says so (docs/security.md).
         kwargs: baseline constructor options (e.g. ``std`` for random).
     """
     env = getattr(env, "unwrapped", env)
@@ -128,6 +130,7 @@ def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, determi
     if path.endswith(".zip") or os.path.exists(path):
         from gleam_ms.policies.sb3_policy import load_sb3_policy
 
-        return load_sb3_policy(path, env, deterministic=deterministic, seed=seed, goal_mask=goal_mask)
+        return load_sb3_policy(path, env, deterministic=deterministic, seed=seed, goal_mask=goal_mask,
+                               trust_checkpoint=trust_checkpoint)
     raise ValueError(f"unknown policy {name_or_path!r}: use one of {policy_names()}, "
                      f"NAME:PATH for a learned baseline's weights, or the path of an SB3 .zip")

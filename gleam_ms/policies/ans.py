@@ -121,6 +121,10 @@ def _load_ppo(path: str):
                                 "(docs/baselines.md)")
     from stable_baselines3 import PPO
 
+    from gleam_ms.policies.policy_card import card_path, load_with_card
+
+    if card_path(path).exists():  # the shipped weights: nothing in the file is unpickled
+        return load_with_card(path, device="cpu")
     try:
         return PPO.load(path, device="cpu")
     except Exception as error:  # noqa: BLE001 - corrupt file, other format: one line saying so

@@ -82,7 +82,11 @@ def _start(out: Path, cfg: TrainConfig, n: int) -> tuple[list, list, list, int]:
     progress = _progress_path(out)
     if not progress.exists():
         return models, optimisers, samples, 0
-    saved = torch.load(progress, map_location="cpu", weights_only=False)
+    try:  # tensors, numbers and plain containers only: a resume unpickles no code
+        saved = torch.load(progress, map_location="cpu", weights_only=True)
+    except Exception as err:  # noqa: BLE001 - an unreadable or unsafe file: one line
+        raise ValueError(f"{str(progress)!r} cannot be read without unpickling code ({type(err).__name__}); delete it "
+                         "to start over") from None
     def same(config: dict) -> dict:  # more epochs may be asked for, nothing else may change
         return {k: v for k, v in config.items() if k != "epochs"}
 

@@ -30,7 +30,7 @@ import torch
 
 from gleam_ms.core.atomic import atomic_path
 
-__all__ = ["save_checkpoint", "resolve_checkpoint", "load_checkpoint", "restore_rng_state", "rng_state",
+__all__ = ["save_checkpoint", "resolve_checkpoint", "load_checkpoint", "load_rng_state", "restore_rng_state", "rng_state",
            "CheckpointError", "export_policy"]
 
 
@@ -39,16 +39,32 @@ class CheckpointError(ValueError):
 
 
 def rng_state() -> dict[str, Any]:
-    return {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate(),
+    """The trainer's RNG states in types ``torch.load(weights_only=True)`` reads back (tensors, tuples, numbers):
+    a resume unpickles no code."""
+    name, keys, position, has_gauss, cached = np.random.get_state()
+    return {"torch": torch.get_rng_state(),
+            "numpy": (name, torch.from_numpy(np.asarray(keys, np.int64)), int(position), int(has_gauss),
+                      float(cached)),
+            "python": random.getstate(),
             "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None}
 
 
 def restore_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
-    np.random.set_state(state["numpy"])
+    name, keys, position, has_gauss, cached = state["numpy"]
+    np.random.set_state((name, np.asarray(keys, np.int64).astype(np.uint32), position, has_gauss, cached))
     random.setstate(state["python"])
     if state.get("cuda") is not None and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def load_rng_state(path: Path) -> dict[str, Any]:
+    """A saved :func:`rng_state`, read with ``weights_only=True`` (no code runs); one line for a file that is not."""
+    try:
+        return torch.load(path, weights_only=True)
+    except Exception as err:  # noqa: BLE001 - any unreadable or unsafe file gets the same one line
+        raise CheckpointError(f"{str(path)!r} is not an RNG state this version reads without unpickling code "
+                              f"({type(err).__name__}); delete it to resume without restoring the RNG streams") from None
 
 
 def _atomic_write_json(path: Path, data: dict) -> None:
@@ -123,7 +139,7 @@ def load_checkpoint(path: Union[str, Path], env=None, device: str = "auto", rest
         raise
     rng_path = zip_path.parent / meta["rng"]
     if restore_rng and rng_path.exists():
-        restore_rng_state(torch.load(rng_path, weights_only=False))
+        restore_rng_state(load_rng_state(rng_path))
     return model, meta
 
 
