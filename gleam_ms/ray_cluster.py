@@ -63,6 +63,29 @@ def check_reachable(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
                          "instance") from None
 
 
+def resolve_cluster_address(address: str) -> str:
+    """The cluster ``--ray-address`` names: itself, or for ``"auto"`` ``$RAY_ADDRESS`` or the cluster that
+    ``ray start`` last started on this machine (Ray's ``<tmp>/ray/ray_current_cluster``).
+
+    Ray's own "auto" falls back to any Ray process it finds running here, which may be another evaluation's private
+    local instance, and then waits minutes for it; an "auto" with no cluster started is refused in one line instead.
+    """
+    if address != "auto":
+        return address
+    if os.environ.get("RAY_ADDRESS"):
+        return os.environ["RAY_ADDRESS"]
+    import tempfile
+    from pathlib import Path
+
+    current = Path(tempfile.gettempdir()) / "ray" / "ray_current_cluster"
+    found = current.read_text().strip() if current.is_file() else ""
+    if not found:
+        raise ValueError("--ray-address auto found no cluster: no RAY_ADDRESS and no cluster started here with "
+                         "'ray start --head'; start one, name its HOST:PORT, or leave --ray-address out for a local "
+                         "instance")
+    return found
+
+
 def connect(address: Optional[str], num_cpus: int) -> tuple[ModuleType, bool]:
     """Ray, ready to take actors: joined to the cluster at ``address``, or a local loopback-only instance.
 
@@ -90,6 +113,7 @@ def connect(address: Optional[str], num_cpus: int) -> tuple[ModuleType, bool]:
     if ray.is_initialized():
         return ray, False
     if address is not None:
+        address = resolve_cluster_address(address)
         check_reachable(address)
         try:
             ray.init(address=address, log_to_driver=True)

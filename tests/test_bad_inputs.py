@@ -208,3 +208,19 @@ def test_no_step_past_the_budget():
         env.step(stay)  # a new episode steps again
     finally:
         env.close()
+
+
+def test_ray_address_auto_without_a_started_cluster_is_refused_without_contacting_anything(tmp_path, monkeypatch):
+    import tempfile
+
+    from gleam_ms.ray_cluster import resolve_cluster_address
+
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # no <tmp>/ray/ray_current_cluster here
+    with pytest.raises(ValueError, match="--ray-address auto found no cluster"):
+        resolve_cluster_address("auto")
+    (tmp_path / "ray").mkdir()
+    (tmp_path / "ray" / "ray_current_cluster").write_text("127.0.0.1:6379\n")
+    assert resolve_cluster_address("auto") == "127.0.0.1:6379"
+    monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:7000")
+    assert resolve_cluster_address("auto") == "127.0.0.1:7000" and resolve_cluster_address("10.0.0.1:1") == "10.0.0.1:1"
