@@ -63,7 +63,8 @@ from gleam_ms.core.atomic import atomic_path
 from gleam_ms.core.file_digest import file_sha256
 from gleam_ms.core.scene import Scene, SceneGeometry, SceneGroundTruth
 from gleam_ms.scene_builders.awkward_meshes import AWKWARD_SHAPES, awkward_mesh_file
-from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, compute_ground_truth, config_hash
+from gleam_ms.scene_builders.ground_truth import (GroundTruthConfig, check_ground_truth_fits, compute_ground_truth,
+                                                config_hash)
 from gleam_ms.scene_builders.diverse import DIVERSE_COUNTS, FAMILIES, diverse_name, generate_diverse
 from gleam_ms.scene_builders.procedural import PROGRAMS, generate_apartment, scene_name
 
@@ -216,6 +217,7 @@ class SceneSource:
             except Exception:  # corrupt / truncated file: recompute
                 gt = None
         if gt is None:
+            check_ground_truth_fits(geom, cfg)
             gt = compute_ground_truth(geom, cfg)
             if not gt.navigable.any():
                 raise ValueError(

@@ -573,6 +573,45 @@ def _voxel_frame(bounds: np.ndarray, cfg: GroundTruthConfig):
     return lo, vs, (int(shape[0]), int(shape[1]), int(shape[2]))
 
 
+GT_BYTES_FIXED = 300e6
+GT_BYTES_PER_VOXEL = 200.0
+"""Peak memory of :func:`compute_ground_truth`, measured: about 0.4 GB above the process for a 15 x 15 m house
+(0.6 M voxels), 1.8 GB for a 64 x 44 m institutional floor (8.9 M voxels)."""
+
+
+def ground_truth_bytes(geometry: SceneGeometry, config: Optional[GroundTruthConfig] = None) -> tuple[float, int]:
+    """(estimated peak bytes, voxels) of computing ``geometry``'s ground truth (its voxel grid over the bounds)."""
+    _, _, shape = _voxel_frame(geometry.bounds, config or GroundTruthConfig())
+    voxels = int(np.prod(shape, dtype=np.int64))
+    return GT_BYTES_FIXED + GT_BYTES_PER_VOXEL * voxels, voxels
+
+
+def available_memory_bytes() -> Optional[float]:
+    """The memory the system says is available now (Linux ``MemAvailable``), or None where it cannot tell."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def check_ground_truth_fits(geometry: SceneGeometry, config: Optional[GroundTruthConfig] = None,
+                            available: Optional[float] = None) -> None:
+    """ValueError (one line, with the numbers) when computing the ground truth would need more memory than is
+    available: a mesh in the wrong units, or a site far bigger than a building, runs out of memory minutes later."""
+    needed, voxels = ground_truth_bytes(geometry, config)
+    available = available_memory_bytes() if available is None else available
+    if available is None or needed <= available:
+        return
+    size = np.round(np.diff(np.asarray(geometry.bounds, np.float64), axis=0)[0], 1).tolist()
+    raise ValueError(f"{geometry.name}: its ground truth needs about {needed / 1e9:.1f} GB ({voxels:,} voxels over "
+                     f"{size[0]} x {size[1]} x {size[2]} m), {available / 1e9:.1f} GB are available: check the "
+                     "mesh's units= (a file in cm reads 100x too large), or crop it to the building")
+
+
 def occupied_voxels(P: np.ndarray, origin, vs, shape) -> np.ndarray:
     """(X, Y, Z) bool voxels holding at least one of the surface points ``P`` (N, 3) (clipped into the grid)."""
     idx = np.floor((P - origin) / vs).astype(np.int64)

@@ -224,3 +224,18 @@ def test_ray_address_auto_without_a_started_cluster_is_refused_without_contactin
     assert resolve_cluster_address("auto") == "127.0.0.1:6379"
     monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:7000")
     assert resolve_cluster_address("auto") == "127.0.0.1:7000" and resolve_cluster_address("10.0.0.1:1") == "10.0.0.1:1"
+
+
+def test_a_scene_too_big_for_memory_is_refused_before_its_ground_truth_is_built():
+    from gleam_ms.core.scene import SceneGeometry
+    from gleam_ms.scene_builders.ground_truth import check_ground_truth_fits, ground_truth_bytes
+
+    site = SceneGeometry(name="site", boxes=np.zeros((0, 6), np.float32), box_kinds=[],
+                         bounds=np.array([[0, 0, 0], [400, 300, 3]], np.float32), metadata={})
+    needed, voxels = ground_truth_bytes(site)
+    assert voxels == 4000 * 3000 * 30 and needed > 24e9  # what ran out of memory on a 24 GiB machine
+    with pytest.raises(ValueError, match=r"needs about \d+\.\d GB .* 400\.0 x 300\.0 x 3\.0 m.*units="):
+        check_ground_truth_fits(site, available=24e9)
+    house = SceneGeometry(name="house", boxes=np.zeros((0, 6), np.float32), box_kinds=[],
+                          bounds=np.array([[0, 0, 0], [15, 15, 2.7]], np.float32), metadata={})
+    check_ground_truth_fits(house, available=24e9)
