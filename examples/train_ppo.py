@@ -61,6 +61,8 @@ class Args:
                                                                   "checkpoint dir): weights, Adam state, step "
                                                                   "counter and trainer RNGs; the run's saved "
                                                                   "arguments are the defaults"})
+    force: bool = field(default=False, metadata={"help": "start a new run in an --out that already holds one (or "
+                                                         "another tool's files): they are renamed *.bak, never deleted"})
     init_from: Optional[str] = field(default=None, metadata={"help": "start from these weights and Adam state with a "
                                                                      "fresh step counter (curriculum stage 2)"})
     checkpoint_freq: int = field(default=20_000, metadata={"help": "save a checkpoint every this many env steps"})
@@ -279,9 +281,15 @@ def main(argv: Optional[list[str]] = None) -> int:
     from gleam_ms.rl.checkpoints import CheckpointError
     from gleam_ms.rl.vec_env import make_vec_env
 
+    from gleam_ms.core.output_folder import claim_folder
+
     torch.set_num_threads(args.torch_threads)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    # The folder is this trainer's: a new run never overwrites an earlier one (--resume continues it, --force sets
+    # its files aside); a folder of another tool is refused.
+    for moved in claim_folder(out, "examples/train_ppo.py", "training", force=args.force,
+                              adopt=lambda folder: (folder / "args.json").is_file(), exclusive=not args.resume):
+        print(f"[train] set aside {moved}", flush=True)
     scenes = scene_specs(args)
     try:  # fail here, not inside a worker process, on a bad scene spec
         from gleam_ms.scene_builders.catalog import resolve_scenes

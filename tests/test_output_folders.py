@@ -122,3 +122,17 @@ def test_a_tool_without_resume_refuses_its_own_earlier_output(tmp_path):
         claim_folder(tmp_path, "examples/record_video.py", digest, exclusive=True)
     assert claim_folder(tmp_path, "examples/record_video.py", digest, exclusive=True, force=True) == \
         [tmp_path / "0.mp4.bak"]
+
+
+def test_a_new_training_run_never_overwrites_an_earlier_one(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    (tmp_path / "args.json").write_text("{}")  # an earlier run's files
+    (tmp_path / "episodes.csv").write_text(TRAINING_LOG)
+    script = Path(__file__).resolve().parents[1] / "examples" / "train_ppo.py"
+    proc = subprocess.run([sys.executable, str(script), "--scenes", "default", "--out", str(tmp_path),
+                           "--total-timesteps", "16"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "would overwrite" in proc.stderr and "--force" in proc.stderr, proc.stderr
+    assert (tmp_path / "episodes.csv").read_text() == TRAINING_LOG
