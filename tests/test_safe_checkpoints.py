@@ -137,6 +137,7 @@ def test_the_learned_baselines_global_policies_load_by_card_and_act_as_ppo_load(
     path = REPO / "checkpoints" / name
     assert card_path(path).exists()
     safe, reference = load_with_card(path), PPO.load(path, device="cpu")
+    assert safe.gleam_global_map == reference.gleam_global_map  # which map it was trained on, read by OccAnt
     obs = np.random.default_rng(0).random((3, *reference.observation_space.shape)).astype(np.float32)
     for deterministic in (True, False):
         safe.set_random_seed(5)

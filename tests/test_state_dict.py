@@ -60,7 +60,8 @@ def test_set_then_step_equals_never_having_left(kwargs):
     later = [env.action_space.sample() for _ in range(3)]  # the third reaches the time limit
     reference = _run(env, later)
 
-    _run(env, [env.action_space.sample() for _ in range(2)])  # diverge
+    base.set_state_dict(saved)  # diverge from the saved state (a truncated env takes no further step)
+    _run(env, [env.action_space.sample() for _ in range(2)])
     base.set_state_dict(saved)
     torch.set_rng_state(saved_rng)
     _assert_same(base.get_obs(), saved_obs, "obs at the restore")

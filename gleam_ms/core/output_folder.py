@@ -47,6 +47,16 @@ def read_manifest(folder: Path) -> Optional[dict]:
         return None
 
 
+def package_version() -> str:
+    """gleam-ms's installed version (the core layer does not import the package's top, which registers the task)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("gleam-ms")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 def set_aside(path: Path) -> Path:
     """Rename ``path`` to the first free ``NAME.bak``, ``NAME.bak1``, ... and return the new path."""
     k = 0
@@ -80,8 +90,7 @@ def claim_folder(folder: Path, tool: str, digest: str, *, force: bool = False,
     Raises:
         FolderClaimError: the folder is another tool's or another configuration's, and not ``force``.
     """
-    from gleam_ms import __version__
-
+    __version__ = package_version()
     folder = Path(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)

@@ -8,7 +8,7 @@ the spaces, the schedules. A crafted ``.zip`` runs code that way before anything
   (``gleam_ms``, ``stable_baselines3``, ``torch``); everything else in the arguments is JSON (numbers, strings,
   lists, dicts);
 * the observation and action spaces (``Box`` / ``Discrete`` / ``Dict`` of them);
-* the SHA-256 of the zip it describes.
+* the SHA-256 of the zip it describes, and the package's own records on the model (``gleam_*`` attributes, JSON).
 
 :func:`load_with_card` builds the policy from the card and reads its weights from the zip's ``policy.pth`` with
 ``torch.load(weights_only=True)``: no code from the file runs. The result offers what the evaluation uses of an SB3
@@ -130,10 +130,12 @@ def write_card(zip_path: Union[str, Path], out: Optional[Union[str, Path]] = Non
     zip_path = Path(zip_path)
     model = PPO.load(zip_path, device="cpu")
     kwargs = dict(model.policy_kwargs)
+    # The package's own records on the model (e.g. ``gleam_global_map``: which map ANS / OccAnt was trained on).
+    records = {name: value for name, value in vars(model).items() if name.startswith("gleam_")}
     card = {"format": CARD_FORMAT, "algorithm": "PPO", "zip_sha256": file_sha256(zip_path),
             "policy_class": _class_ref(type(model.policy))["class"], "policy_kwargs": _encode(kwargs),
             "observation_space": _space_to_json(model.observation_space),
-            "action_space": _space_to_json(model.action_space)}
+            "action_space": _space_to_json(model.action_space), "records": _encode(records)}
     out = Path(out) if out is not None else card_path(zip_path)
     with atomic_path(out) as tmp:
         Path(tmp).write_text(json.dumps(card, indent=1) + "\n")
@@ -186,7 +188,12 @@ def load_with_card(zip_path: Union[str, Path], device: str = "cpu") -> CardPolic
     policy.load_state_dict(weights)
     policy.to(device)
     policy.set_training_mode(False)
-    return CardPolicy(policy, observation_space, action_space)
+    loaded = CardPolicy(policy, observation_space, action_space)
+    for name, value in _decode(card.get("records", {"dict": {}})).items():
+        if not name.startswith("gleam_"):
+            raise ValueError(f"{path}: record {name!r} is not one of the package's (gleam_*)")
+        setattr(loaded, name, value)
+    return loaded
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
