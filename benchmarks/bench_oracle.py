@@ -11,7 +11,7 @@ an empty cache; warm: read back from the cache). The issue's bound is at most 2x
 
 Table 2: evaluation throughput (``gleam_ms.evaluate`` as the command line runs it, one episode per scene, paper
 protocol, 50 keyframes) on a sample of the 131-scene set (by default the first scene of every category and family
-plus the three awkward meshes: 11 scenes), for each policy and number of workers: episodes per minute and the
+plus the three awkward meshes: 14 scenes), for each policy and number of workers: episodes per minute and the
 projected time of the 131 scenes. The oracle's view sets start from an empty cache in every run
 (``$GLEAM_MS_VIEW_CACHE`` points at a fresh folder), as in a first evaluation; ground truths come from the usual
 cache. Timings are comparable only within one sitting.
