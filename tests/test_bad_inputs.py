@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -24,8 +23,8 @@ from gleam_ms.evaluate import evaluate
 from gleam_ms.evaluation.cli import main as evaluate_main
 from gleam_ms.evaluation.starts import StartPoses
 from gleam_ms.ray_cluster import check_reachable
-from test_evaluate import settings_for
-from test_policies import TWO_ROOMS, make_test_env
+from test_evaluate import env, settings_for  # noqa: F401  (env: the two-room env fixture, one per module)
+from test_policies import TWO_ROOMS
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -75,13 +74,6 @@ def test_an_unreachable_cluster_fails_fast():
     with pytest.raises(ValueError, match="cannot reach the Ray cluster at --ray-address 127.0.0.1:1"):
         check_reachable("127.0.0.1:1", timeout_s=5)
     assert time.perf_counter() - t0 < 6
-
-
-@pytest.fixture(scope="module")
-def env():
-    env = make_test_env(scenes=[TWO_ROOMS])
-    yield env
-    env.close()
 
 
 @pytest.mark.render

@@ -11,8 +11,7 @@ from gleam_ms.core.output_folder import MANIFEST, FolderClaimError, claim_folder
 from gleam_ms.evaluate import evaluate, read_episodes
 from gleam_ms.evaluation.result_files import split_episode_rows
 from gleam_ms.evaluation.result_folder import load_folder
-from test_evaluate import settings_for
-from test_policies import TWO_ROOMS, make_test_env
+from test_evaluate import env, settings_for  # noqa: F401  (env: the two-room env fixture, one per module)
 
 TRAINING_LOG = "episode,reward,length,coverage\n0,12.5,50,0.61\n1,20.1,50,0.72\n"
 """A training run's episodes.csv (examples/train_ppo.py): not an evaluation's."""
@@ -37,13 +36,6 @@ def test_a_folder_of_another_tool_or_configuration_is_refused(tmp_path):
         claim_folder(tmp_path / "a", "record_video", config_digest({"size": 128}))
     claim_folder(tmp_path / "a", "record_video", config_digest({"size": 256}))  # its own: fine
     assert config_digest({"a": 1, "b": 2}) == config_digest({"b": 2, "a": 1})
-
-
-@pytest.fixture(scope="module")
-def env():
-    env = make_test_env(scenes=[TWO_ROOMS])
-    yield env
-    env.close()
 
 
 @pytest.mark.render

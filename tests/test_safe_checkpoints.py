@@ -3,7 +3,6 @@ act exactly as SB3's loader does), a user's zip only with a warning, resumes wit
 
 from __future__ import annotations
 
-import io
 import json
 import zipfile
 from pathlib import Path
