@@ -60,7 +60,10 @@ def replay_folder(traj_path: Path, replay_dir: Optional[Path]) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     for source in (traj_path, meta):
         link = folder / source.name
-        if link.is_symlink() or link.exists():
+        if link.exists() and not link.is_symlink():  # a file of the user's, not a link this tool made
+            raise FileExistsError(f"{link} is a file, not the link to the recording this tool makes there: move it "
+                                  "or pass another --replay-dir")
+        if link.is_symlink():
             link.unlink()
         link.symlink_to(source)
     return folder / traj_path.name

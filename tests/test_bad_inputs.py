@@ -231,3 +231,18 @@ def test_a_scene_too_big_for_memory_is_refused_before_its_ground_truth_is_built(
     house = SceneGeometry(name="house", boxes=np.zeros((0, 6), np.float32), box_kinds=[],
                           bounds=np.array([[0, 0, 0], [15, 15, 2.7]], np.float32), metadata={})
     check_ground_truth_fits(house, available=24e9)
+
+
+def test_replay_never_replaces_a_file_of_the_users_in_its_folder(tmp_path):
+    import h5py
+
+    from gleam_ms.replay import replay_folder
+
+    with h5py.File(tmp_path / "traj.h5", "w") as f:
+        f.create_group("traj_0")
+    (tmp_path / "traj.json").write_text("{}")
+    (tmp_path / "replay").mkdir()
+    (tmp_path / "replay" / "traj.h5").write_text("the user's own file")
+    with pytest.raises(FileExistsError, match="is a file, not the link"):
+        replay_folder(tmp_path / "traj.h5", None)
+    assert (tmp_path / "replay" / "traj.h5").read_text() == "the user's own file"

@@ -192,6 +192,8 @@ def test_start_poses_are_shared_across_policies(env, tmp_path):
     assert xs[0] == xs[1] == xs[2] and xs[0][0] != xs[0][1]
     table = compare_table([tmp_path / "random", tmp_path / "fbe"])
     assert "| Random |" in table and "| FBE |" in table and "stagnation off" in table
+    paired = table.split("Against the first folder, paired over the episodes both ran:")[1]
+    assert "3D gap (paired ± SE)" in paired and "| FBE | 2 |" in paired
 
 
 @pytest.mark.render

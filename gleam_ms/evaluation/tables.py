@@ -110,9 +110,27 @@ def compare_table(dirs: Sequence[str | os.PathLike], names: Optional[Sequence[st
         summaries.append((label, s))
     settings = {json.dumps({k: v for k, v in s.get("settings", {}).items() if k not in ("policy", "config")},
                            sort_keys=True) for _, s in summaries}
+    paired = _paired_against_first(dirs, summaries)
     header = ""
     if len(settings) == 1:
         header = "Settings: " + settings_line(summaries[0][1].get("settings", {})) + ".\n\n"
     else:
         header = "Note: the folders were evaluated with different settings.\n\n"
-    return header + format_table(summaries)
+    return header + format_table(summaries) + paired
+
+
+def _paired_against_first(dirs: Sequence[str | os.PathLike], summaries: list) -> str:
+    """Every folder against the first, paired over the episodes both ran: 3D and 2D coverage gaps ± SE
+    (:func:`gleam_ms.evaluation.paper_tables.paired_table`); empty for one folder or folders without episodes."""
+    from types import SimpleNamespace
+
+    from gleam_ms.evaluation.paper_tables import paired_table
+    from gleam_ms.evaluation.result_files import read_episodes
+
+    if len(dirs) < 2:
+        return ""
+    rows = [(label, SimpleNamespace(summary=s, episodes=read_episodes(Path(d) / "episodes.csv")))
+            for d, (label, s) in zip(dirs, summaries)]
+    if any(not folder.episodes for _, folder in rows):
+        return ""
+    return "\nAgainst the first folder, paired over the episodes both ran:\n\n" + paired_table(rows)
