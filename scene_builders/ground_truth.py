@@ -61,7 +61,7 @@ import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass
-from typing import Optional, Union
+from typing import Callable, Optional, Union
 
 import numpy as np
 from scipy import ndimage
@@ -504,6 +504,19 @@ def viewpoint_spacing(navigable: np.ndarray, cfg: GroundTruthConfig) -> float:
     navigable space would need more than ``max_viewpoints`` at that spacing."""
     area = float(navigable.sum()) * cfg.cell_size_m ** 2
     return max(cfg.viewpoint_spacing_m, math.sqrt(area / max(cfg.max_viewpoints, 1)))
+
+
+def budget_spacing(navigable: np.ndarray, cell_size_m: float, spacing_m: float, max_viewpoints: int,
+                   count: Optional[Callable[[float], int]] = None) -> float:
+    """The smallest spacing >= ``spacing_m``, in whole cells, whose lattice over ``navigable`` has at most
+    ``max_viewpoints`` viewpoints; ``count(spacing)`` sizes the lattice (default: :func:`sweep_viewpoints`')."""
+    count = count or (lambda spacing: len(sweep_viewpoints(navigable, cell_size_m, spacing)))
+    area_m2 = float(navigable.sum()) * cell_size_m ** 2
+    spacing = max(float(spacing_m), math.sqrt(area_m2 / max(int(max_viewpoints), 1)))
+    spacing = math.ceil(spacing / cell_size_m - 1e-9) * cell_size_m
+    while count(spacing) > max_viewpoints:
+        spacing += cell_size_m
+    return spacing
 
 
 def sweep_viewpoints(navigable: np.ndarray, cell_size_m: float, spacing_m: float = 1.0) -> np.ndarray:

@@ -314,16 +314,19 @@ class GleamExploreEnv(ExploreRenderingMixin, BaseEnv):
         if hits.any():
             raise ValueError(f"start_pose {xy[hits].tolist()} is inside or too close to an obstacle")
 
-    def _set_rig_pose(self, env_idx: Optional[torch.Tensor] = None) -> None:
+    def _set_rig_pose(self, env_idx: Optional[torch.Tensor] = None, xy: Optional[torch.Tensor] = None,
+                      yaw: Optional[torch.Tensor] = None) -> None:
         # ManiSkill writes pose rows to the reset envs in ascending order: rig_pose_rows sorts env_idx.
-        p, q = rig_pose_rows(self.agent_xy, self.agent_yaw, self.cfg.flight_height_m, env_idx)
+        p, q = rig_pose_rows(self.agent_xy if xy is None else xy, self.agent_yaw if yaw is None else yaw,
+                             self.cfg.flight_height_m, env_idx)
         pose = Pose.create_from_pq(p, q)
         self.rig.set_pose(pose)
         self.drone.set_pose(pose)
 
-    def _move_rig(self) -> None:
-        """Put every env's rig and drone at the agent pose; on GPU, push the poses to PhysX's buffers now."""
-        self._set_rig_pose()
+    def _move_rig(self, xy: Optional[torch.Tensor] = None, yaw: Optional[torch.Tensor] = None) -> None:
+        """Put every env's rig and drone at the agent pose (or at ``xy`` (B, 2) / ``yaw`` (B,), for a privileged
+        view sweep); on GPU, push the poses to PhysX's buffers now."""
+        self._set_rig_pose(xy=xy, yaw=yaw)
         if self.gpu_sim_enabled:
             self.scene.px.gpu_apply_rigid_dynamic_data()
             self.scene.px.gpu_fetch_rigid_dynamic_data()

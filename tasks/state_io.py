@@ -74,13 +74,7 @@ class TaskStateParts:
 
 def scene_digest(ground_truth: Any) -> torch.Tensor:
     """(16,) uint8 content digest of a scene's ground truth (its maps and 3D target): what a state belongs to."""
-    import hashlib
-
-    import numpy as np
-
-    h = hashlib.sha256()
-    for name in ("origin_xy", "occupancy", "navigable", "voxel_origin", "observable_voxels"):
-        h.update(np.ascontiguousarray(np.asarray(getattr(ground_truth, name))).tobytes())
+    h = ground_truth.content_hash(("origin_xy", "occupancy", "navigable", "voxel_origin", "observable_voxels"))
     return torch.frombuffer(bytearray(h.digest()[:16]), dtype=torch.uint8).clone()
 
 

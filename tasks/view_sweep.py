@@ -15,7 +15,6 @@ from typing import Any
 import torch
 
 from gleam_ms.ops.depth import depth_to_points
-from gleam_ms.tasks.batching import rig_pose_rows
 
 __all__ = ["target_voxels_seen_from"]
 
@@ -32,7 +31,7 @@ def target_voxels_seen_from(task: Any, xy: torch.Tensor, yaw: torch.Tensor) -> l
     yaw = torch.as_tensor(yaw, dtype=torch.float32, device=task.device).reshape(task.num_envs)
     saved_images, saved_rays = task._depth_cache, task._keyframe_rays
     try:
-        _place_rig(task, xy, yaw)
+        task._move_rig(xy, yaw)
         depth_m, intrinsic, cam2world = task._render_rays()
         points, valid = depth_to_points(depth_m, intrinsic, cam2world, far_m=cfg.camera_far_m,
                                         stride=cfg.coverage_3d_pixel_stride)
@@ -41,14 +40,3 @@ def target_voxels_seen_from(task: Any, xy: torch.Tensor, yaw: torch.Tensor) -> l
         task._depth_cache, task._keyframe_rays = saved_images, saved_rays
         task._move_rig()  # back at the agent's pose
 
-
-def _place_rig(task: Any, xy: torch.Tensor, yaw: torch.Tensor) -> None:
-    from mani_skill.utils.structs.pose import Pose
-
-    p, q = rig_pose_rows(xy, yaw, task.cfg.flight_height_m)
-    pose = Pose.create_from_pq(p, q)
-    task.rig.set_pose(pose)
-    task.drone.set_pose(pose)
-    if task.gpu_sim_enabled:
-        task.scene.px.gpu_apply_rigid_dynamic_data()
-        task.scene.px.gpu_fetch_rigid_dynamic_data()

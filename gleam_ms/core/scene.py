@@ -11,8 +11,9 @@ Conventions used across the package:
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -92,6 +93,14 @@ class SceneGroundTruth:
     def world_to_cell(self, xy: np.ndarray) -> np.ndarray:
         """Cell indices (..., 2) int64 containing world points ``xy`` (..., 2); not clipped."""
         return np.floor((np.asarray(xy, np.float64) - self.origin_xy) / self.cell_size_m).astype(np.int64)
+
+    def content_hash(self, fields: Sequence[str]) -> "hashlib._Hash":
+        """A SHA-256 of the bytes of the arrays ``fields``, in that order (what a saved state or a cached view set
+        belongs to); the caller may add more before reading the digest."""
+        h = hashlib.sha256()
+        for name in fields:
+            h.update(np.ascontiguousarray(np.asarray(getattr(self, name))).tobytes())
+        return h
 
 
 @dataclass

@@ -134,6 +134,25 @@ def append_rejected(path: Path, header: Sequence[str], lines: Sequence[str]) -> 
     return target
 
 
+def reject_curves(path: Path, header: Sequence[str], keep: set) -> None:
+    """Append the lines of ``curves.csv`` whose (scene, episode) is not in ``keep`` to ``curves.csv.rejected`` (the
+    file itself is rewritten by the caller)."""
+    if not path.exists():
+        return
+    stale = [line for line in path.read_text().splitlines()[1:] if line.strip() and _curve_key(line) not in keep]
+    if stale:
+        append_rejected(path, header, stale)
+
+
+def _curve_key(line: str) -> tuple[str, int]:
+    """(scene, episode) of a ``curves.csv`` line, or ("", -1) when it does not parse."""
+    values = next(csv.reader([line]), [])
+    try:
+        return values[1], int(values[2])
+    except (IndexError, ValueError):
+        return "", -1
+
+
 def read_curves(path: str | os.PathLike) -> dict[tuple[str, int], np.ndarray]:
     """``curves.csv`` as {(scene, episode): coverage after each keyframe}; incomplete rows dropped."""
     path = Path(path)

@@ -15,8 +15,8 @@ from gleam_ms.evaluation.episode_runner import BatchOutcome, EpisodeRunner, Eval
 from gleam_ms.evaluation.machine import code_version, machine_description
 from gleam_ms.evaluation.portable_paths import portable_command, portable_record
 from gleam_ms.evaluation.result_files import (EPISODE_FIELDS, AppendCsv, append_rejected, format_number,
-                                              read_curves, read_episodes, rewrite_clean, split_episode_rows,
-                                              write_json_atomic, write_text_atomic)
+                                              read_curves, read_episodes, reject_curves, rewrite_clean,
+                                              split_episode_rows, write_json_atomic, write_text_atomic)
 from gleam_ms.evaluation.settings import PROTOCOL_ADDED_LATER, EvalSettings, normalised_config
 from gleam_ms.evaluation.starts import StartPoses
 from gleam_ms.evaluation.summary import summarize
@@ -167,21 +167,11 @@ class EvaluationRun:
             reasons = sorted({reason for _, reason in rejected})
             print(f"[gleam_ms.evaluate] {len(rejected)} rows of {episodes_csv} cannot be used "
                   f"({'; '.join(reasons[:3])}): moved to {kept}; their episodes run again", file=sys.stderr)
-            self._set_aside_curves(curves_csv, curve_header, done)
+            reject_curves(curves_csv, curve_header, keep=done)
         rewrite_clean(episodes_csv, EPISODE_FIELDS, ([format_number(r[k]) for k in EPISODE_FIELDS] for r in rows))
         rewrite_clean(curves_csv, curve_header,
                       ([settings.policy, s, e] + [f"{v:.6g}" for v in c] for (s, e), c in curves.items()))
         return rows, curve_header
-
-    @staticmethod
-    def _set_aside_curves(curves_csv: Path, header: list[str], done: set) -> None:
-        """Move the curve lines of episodes not kept to ``curves.csv.rejected`` (the file is rewritten next)."""
-        if not curves_csv.exists():
-            return
-        lines = curves_csv.read_text().splitlines()[1:]
-        stale = [line for line in lines if line.strip() and _curve_key(line) not in done]
-        if stale:
-            append_rejected(curves_csv, header, stale)
 
     def write_config(self) -> str:
         """Write ``config.json`` (protocol, settings, machine, command); returns the machine's description."""
@@ -252,17 +242,6 @@ def _failures(sink: "ResultSink") -> str:
         key, error = next(iter(sink.failed_episodes.items()))
         parts.append(f"{len(sink.failed_episodes)} episodes raised (first, {key}: {error})")
     return "; ".join(parts) or "nothing was run"
-
-
-def _curve_key(line: str) -> tuple[str, int]:
-    """(scene, episode) of a ``curves.csv`` line, or ("", -1) when it does not parse."""
-    import csv
-
-    values = next(csv.reader([line]), [])
-    try:
-        return values[1], int(values[2])
-    except (IndexError, ValueError):
-        return "", -1
 
 
 class ResultSink:

@@ -25,6 +25,7 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from gleam_ms.evaluation.paper_tables import paired_difference
+from gleam_ms.evaluation.summary import stats
 from gleam_ms.policies import is_privileged
 
 __all__ = ["scale_table", "SCALE_TABLE_KINDS", "milestones", "gap_closed", "privileged_label", "ran_oracle"]
@@ -50,10 +51,8 @@ def _subset(folder: Any, keep: Optional[Callable[[dict], bool]]) -> Any:
 
 
 def _stat(values: Sequence[float]) -> tuple[float, float]:
-    arr = np.asarray([v for v in values if math.isfinite(v)], np.float64)
-    if not len(arr):
-        return float("nan"), float("nan")
-    return float(arr.mean()), float(arr.std(ddof=1) / math.sqrt(len(arr))) if len(arr) > 1 else float("nan")
+    stat = stats(values)
+    return stat["mean"], stat["se"]
 
 
 def _pm(mean: float, se: float, scale: float = 100.0, digits: int = 1, sign: bool = False) -> str:

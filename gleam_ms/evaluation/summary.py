@@ -12,7 +12,8 @@ SUMMARY_METRICS = ("coverage", "coverage_2d", "coverage_3d", "auc", "chamfer", "
 """Per-episode numbers averaged in ``summary.json``."""
 
 
-def _stats(values: Sequence[float]) -> dict:
+def stats(values: Sequence[float]) -> dict:
+    """``{"mean", "std", "se", "n"}`` of the finite ``values`` (NaN mean, std and se when there are none)."""
     arr = np.asarray([v for v in values], np.float64)
     finite = arr[np.isfinite(arr)]
     return {"mean": float(finite.mean()) if len(finite) else float("nan"),
@@ -29,7 +30,7 @@ def summarize(rows: Sequence[dict]) -> dict:
     of the mean and ``n`` says how many values counted.
     """
     def block(subset: Sequence[dict]) -> dict:
-        return {m: _stats([float(r.get(m, float("nan"))) for r in subset]) for m in SUMMARY_METRICS}
+        return {m: stats([float(r.get(m, float("nan"))) for r in subset]) for m in SUMMARY_METRICS}
 
     groups: dict[str, list[dict]] = {}
     for r in rows:

@@ -92,7 +92,11 @@ def settings_line(settings: dict) -> str:
 
 
 def compare_table(dirs: Sequence[str | os.PathLike], names: Optional[Sequence[str]] = None) -> str:
-    """The combined table of several result folders (each with a ``summary.json``)."""
+    """The combined table of several result folders (each with a ``summary.json``); a privileged row (the oracle)
+    is labelled so."""
+    from gleam_ms.evaluation.result_folder import ResultFolder
+    from gleam_ms.evaluation.scale_tables import privileged_label
+
     summaries = []
     for i, d in enumerate(dirs):
         path = Path(d) / "summary.json"
@@ -107,7 +111,7 @@ def compare_table(dirs: Sequence[str | os.PathLike], names: Optional[Sequence[st
             raise ValueError(f"{path} is not a gleam_ms.evaluate summary (no overall coverage): compare the --out "
                              "folders of evaluations")
         label = names[i] if names else s.get("policy_label") or s.get("settings", {}).get("policy") or Path(d).name
-        summaries.append((label, s))
+        summaries.append((privileged_label(label, ResultFolder(str(d), s, [])), s))
     settings = {json.dumps({k: v for k, v in s.get("settings", {}).items() if k not in ("policy", "config")},
                            sort_keys=True) for _, s in summaries}
     paired = _paired_against_first(dirs, summaries)
@@ -122,14 +126,13 @@ def compare_table(dirs: Sequence[str | os.PathLike], names: Optional[Sequence[st
 def _paired_against_first(dirs: Sequence[str | os.PathLike], summaries: list) -> str:
     """Every folder against the first, paired over the episodes both ran: 3D and 2D coverage gaps ± SE
     (:func:`gleam_ms.evaluation.paper_tables.paired_table`); empty for one folder or folders without episodes."""
-    from types import SimpleNamespace
-
     from gleam_ms.evaluation.paper_tables import paired_table
+    from gleam_ms.evaluation.result_folder import ResultFolder
     from gleam_ms.evaluation.result_files import read_episodes
 
     if len(dirs) < 2:
         return ""
-    rows = [(label, SimpleNamespace(summary=s, episodes=read_episodes(Path(d) / "episodes.csv")))
+    rows = [(label, ResultFolder(str(d), s, read_episodes(Path(d) / "episodes.csv")))
             for d, (label, s) in zip(dirs, summaries)]
     if any(not folder.episodes for _, folder in rows):
         return ""

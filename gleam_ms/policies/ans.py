@@ -115,21 +115,15 @@ def global_policy_kwargs(features_dim: int = 256, channels: int = 32) -> dict[st
 
 
 def _load_ppo(path: str):
-    """``PPO.load`` on the CPU with one clear error for a missing or unreadable file."""
+    """The PPO model of an ANS / OccAnt checkpoint on the CPU, with one clear error for a missing or unreadable
+    file (:func:`gleam_ms.policies.policy_card.load_ppo`)."""
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no global-policy checkpoint at {path!r}; train one with examples/train_ans.py "
                                 "(docs/baselines.md)")
-    from stable_baselines3 import PPO
+    from gleam_ms.policies.policy_card import load_ppo
 
-    from gleam_ms.policies.policy_card import card_path, load_with_card
-
-    if card_path(path).exists():  # the shipped weights: nothing in the file is unpickled
-        return load_with_card(path, device="cpu")
-    try:
-        return PPO.load(path, device="cpu")
-    except Exception as error:  # noqa: BLE001 - corrupt file, other format: one line saying so
-        raise ValueError(f"could not load {path!r} as an ANS/OccAnt PPO checkpoint (an SB3 zip written by "
-                         f"examples/train_ans.py): {type(error).__name__}: {error}") from error
+    # The shipped weights have a policy card: nothing in the file is unpickled.
+    return load_ppo(path, "an ANS/OccAnt PPO checkpoint (an SB3 zip written by examples/train_ans.py)")
 
 
 class ANSPolicy(ExplorationPolicy):

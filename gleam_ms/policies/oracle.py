@@ -39,7 +39,7 @@ import torch.nn.functional as F
 
 from gleam_ms.core.constants import FREE, OCCUPIED
 from gleam_ms.ops.masks import flat_nonzero
-from gleam_ms.ops.navigation import decode_goal_se2, first_collision
+from gleam_ms.ops.navigation import decode_goal_se2, first_collision, planner_cells_of
 from gleam_ms.ops.planning import geodesic_distance
 from gleam_ms.policies.base import ExplorationPolicy, planner_cells, task_paths, world_goal_to_action
 from gleam_ms.policies.fbe import FrontierPolicy
@@ -89,7 +89,7 @@ class OraclePolicy(ExplorationPolicy):
         self.fallback = FrontierPolicy(seed=seed)
         self.views: list[ViewSet] = []
         self._targets: list[torch.Tensor] = []
-        self._memo: dict[tuple, tuple[ViewSet, torch.Tensor]] = {}
+        self._memo: dict[tuple, ViewSet] = {}
         self.travel_target: list[int] = []
         """Per env, the viewpoint it is travelling to (-1 when none)."""
         self.last_gain: Optional[np.ndarray] = None
@@ -104,10 +104,8 @@ class OraclePolicy(ExplorationPolicy):
         targets = [flat_nonzero(surface[b]) for b in range(env.num_envs)]
         keys = [(env.scene_sources[i].name, int(t.numel())) for i, t in zip(env.scene_idxs, targets)]
         if any(k not in self._memo for k in keys):
-            sets = build_view_sets(env, targets, self.spacing_m, self.max_views, self.cache_dir)
-            for k, s, t in zip(keys, sets, targets):
-                self._memo[k] = (s, t)
-        self.views = [self._memo[k][0] for k in keys]
+            self._memo.update(zip(keys, build_view_sets(env, targets, self.spacing_m, self.max_views, self.cache_dir)))
+        self.views = [self._memo[k] for k in keys]
         self._targets = targets
         self.travel_target = [-1] * env.num_envs
 
@@ -127,14 +125,15 @@ class OraclePolicy(ExplorationPolicy):
             ranked.append(order)
             gains_of.append(gains)
 
-        goal_cells, chosen = self._first_safe(env, ranked, start)
+        plan = task_paths(env)
+        goal_cells, chosen = self._first_safe(env, ranked, start, plan)
         goal_xy = env.gt.origin_xy + (goal_cells.float() + 0.5) * cfg.map_cell_size_m
         turn = -env.believed_yaw  # the views were rendered at heading 0
         action = world_goal_to_action(env, goal_xy, turn)
         self.last_gain = np.array([gains_of[e][chosen[e]] if chosen[e] >= 0 else -1.0 for e in range(b)])
         needs_fallback = torch.as_tensor([c < 0 for c in chosen], device=device)
         if bool(needs_fallback.any()):
-            fbe = self._without_collision(env, self.fallback.act(obs, env))
+            fbe = self._without_collision(env, self.fallback.act(obs, env), plan)
             action = torch.where(needs_fallback[:, None], fbe, action)
         else:
             self.fallback.target_cell[:] = -1  # FBE's rejection bookkeeping concerns its own goals only
@@ -150,9 +149,7 @@ class OraclePolicy(ExplorationPolicy):
         others 0): the product of the view set with :meth:`unseen_targets`."""
         view_set = self.views[e]
         rows = np.arange(view_set.num_views) if views is None else np.asarray(views, np.int64)
-        gains = np.zeros(view_set.num_views, np.float64)
-        gains[rows] = view_set.visible[rows] @ self.unseen_targets(env, e)
-        return gains
+        return _gains(view_set, self.unseen_targets(env, e), rows)
 
     def _planner_distance(self, env: Any, state: torch.Tensor, start: torch.Tensor) -> torch.Tensor:
         """(B, H, W) geodesic cells from the agents to each cell as a goal, by the planner's two searches (a known-free
@@ -163,9 +160,8 @@ class OraclePolicy(ExplorationPolicy):
         for narrow in (False, True):
             cells = planner_cells(env, narrow)
             d = geodesic_distance(cells, start, connectivity=cfg.path_connectivity)
-            finite = torch.where(torch.isinf(d), torch.full_like(d, 1e9), d)
-            via = -F.max_pool2d(-finite[:, None], 3, stride=1, padding=1)[:, 0] + math.sqrt(2.0)
-            opened = torch.where((state == FREE) & ~cells & (via < 1e8), via, torch.full_like(d, math.inf))
+            via = _via_nearest_neighbour(d)
+            opened = torch.where((state == FREE) & ~cells, via, torch.full_like(d, math.inf))
             d = torch.minimum(d, opened)
             best = d if best is None else torch.minimum(best, d)
         return best
@@ -178,9 +174,7 @@ class OraclePolicy(ExplorationPolicy):
         cells = torch.as_tensor(views.cells, device=distance.device)
         d = distance[cells[:, 0], cells[:, 1]].cpu().numpy().astype(np.float64)
         # A viewpoint the map does not reach yet cannot be chosen: its gain is not needed.
-        gains = np.zeros(views.num_views, np.float64)
-        counted = np.flatnonzero(np.isfinite(d))
-        gains[counted] = views.visible[counted] @ unseen
+        gains = _gains(views, unseen, np.flatnonzero(np.isfinite(d)))
         blocked = (state[cells[:, 0], cells[:, 1]] == OCCUPIED).cpu().numpy()
         xy = env.believed_xy[e].cpu().numpy().astype(np.float64)
         yaw = float(env.believed_yaw[e])
@@ -241,46 +235,41 @@ class OraclePolicy(ExplorationPolicy):
     @staticmethod
     def _distance_from(env: Any, state: torch.Tensor, source: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """Geodesic cells from ``source`` (2,) to ``cells`` (N, 2) over the planner's narrow cells of one map."""
-        e_state = state[None]
         start = torch.as_tensor(np.asarray(source), dtype=torch.long, device=state.device)[None]
-        from gleam_ms.ops.navigation import planner_cells_of
-
-        traversable = planner_cells_of(e_state, start, env.cfg, narrow=True)
+        traversable = planner_cells_of(state[None], start, env.cfg, narrow=True)
         traversable[0, start[0, 0], start[0, 1]] = True
-        d = geodesic_distance(traversable, start, connectivity=env.cfg.path_connectivity)[0]
-        finite = torch.where(torch.isinf(d), torch.full_like(d, 1e9), d)
-        near = -F.max_pool2d(-finite[None, None], 3, stride=1, padding=1)[0, 0]
-        out = torch.minimum(d, near + math.sqrt(2.0))[torch.as_tensor(cells[:, 0]), torch.as_tensor(cells[:, 1])]
-        out = out.cpu().numpy().astype(np.float64)
-        return np.where(out >= 1e8, np.inf, out)
+        d = geodesic_distance(traversable, start, connectivity=env.cfg.path_connectivity)
+        out = torch.minimum(d, _via_nearest_neighbour(d))[0]
+        return out[torch.as_tensor(cells[:, 0]), torch.as_tensor(cells[:, 1])].cpu().numpy().astype(np.float64)
 
     @staticmethod
-    def _without_collision(env: Any, action: torch.Tensor) -> torch.Tensor:
+    def _without_collision(env: Any, action: torch.Tensor, plan) -> torch.Tensor:
         """``action`` (B, 3) ``goal_se2``, where the task's path to its goal would touch the real geometry replaced
-        by staying (privileged: FBE, which the oracle falls back on, cannot see what its path grazes)."""
+        by staying (privileged: FBE, which the oracle falls back on, cannot see what its path grazes). ``plan`` is
+        this step's :func:`~gleam_ms.policies.base.task_paths`."""
         cfg = env.cfg
         goal_xy, _ = decode_goal_se2(action, env.believed_xy, env.believed_yaw, cfg.translation_range_m,
                                      cfg.rotation_range_rad)
         h, w = env.gt.shape
         cells = torch.floor((goal_xy - env.gt.origin_xy) / cfg.map_cell_size_m).long()
         cells = torch.stack([cells[:, 0].clamp(0, h - 1), cells[:, 1].clamp(0, w - 1)], -1)
-        paths, lengths, accepted = task_paths(env)(cells)
+        paths, lengths, accepted = plan(cells)
         unsafe = accepted & (first_collision(paths, lengths, env.gt.collision) >= 0)
         stay = world_goal_to_action(env, env.believed_xy.clone())
         return torch.where(unsafe[:, None], stay, action)
 
-    def _first_safe(self, env: Any, ranked: list[list[int]], start: torch.Tensor) -> tuple[torch.Tensor, list[int]]:
-        """Per env the first ranked viewpoint that the task's planner accepts and whose path the real collision map
-        does not stop: its cell (the agent's own where none) and its index (-1 where none)."""
+    def _first_safe(self, env: Any, ranked: list[list[int]], start: torch.Tensor,
+                    plan) -> tuple[torch.Tensor, list[int]]:
+        """Per env the first ranked viewpoint that the task's planner (``plan``: this step's
+        :func:`~gleam_ms.policies.base.task_paths`) accepts and whose path the real collision map does not stop: its
+        cell (the agent's own where none) and its index (-1 where none)."""
         b = len(ranked)
         chosen = [-1] * b
         goal = start.clone()
-        plan = None
         for r in range(self.candidates_checked):
             todo = [e for e in range(b) if chosen[e] < 0 and r < len(ranked[e])]
             if not todo:
                 break
-            plan = plan or task_paths(env)
             trial = start.clone()
             for e in todo:
                 trial[e] = torch.as_tensor(self.views[e].cells[ranked[e][r]], device=start.device)
@@ -291,3 +280,19 @@ class OraclePolicy(ExplorationPolicy):
                     chosen[e] = ranked[e][r]
                     goal[e] = trial[e]
         return goal, chosen
+
+
+def _gains(views: ViewSet, unseen: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """(K,) float64 target voxels the viewpoints ``rows`` would add (the others 0): their rows of the view set
+    times the unseen voxels (M,)."""
+    gains = np.zeros(views.num_views, np.float64)
+    gains[rows] = views.visible[rows] @ unseen
+    return gains
+
+
+def _via_nearest_neighbour(distance: torch.Tensor) -> torch.Tensor:
+    """(B, H, W) the distance of each cell reached from its nearest 8-neighbour, one diagonal step more (inf where
+    no neighbour is reached): how the planner reaches a goal cell that its own rules close."""
+    finite = torch.where(torch.isinf(distance), torch.full_like(distance, 1e9), distance)
+    via = -F.max_pool2d(-finite[:, None], 3, stride=1, padding=1)[:, 0] + math.sqrt(2.0)
+    return torch.where(via >= 1e8, torch.full_like(via, math.inf), via)

@@ -17,9 +17,7 @@ Building one costs one render per viewpoint (about 0.2 viewpoints per m^2 of nav
 
 from __future__ import annotations
 
-import hashlib
 import logging
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +28,7 @@ import scipy.sparse
 import torch
 
 from gleam_ms.core.atomic import atomic_path
-from gleam_ms.scene_builders.ground_truth import sweep_viewpoints
+from gleam_ms.scene_builders.ground_truth import budget_spacing, sweep_viewpoints
 
 __all__ = ["ViewSet", "view_lattice", "view_set_digest", "build_view_sets"]
 
@@ -68,10 +66,13 @@ class ViewSet:
         with np.load(path) as z:
             if int(z["version"]) != FORMAT_VERSION:
                 raise ValueError(f"{path}: view set format {int(z['version'])}, expected {FORMAT_VERSION}")
-            indices, indptr = z["indices"], z["indptr"]
-            visible = scipy.sparse.csr_matrix((np.ones(len(indices), np.float32), indices, indptr),
-                                              shape=tuple(int(n) for n in z["shape"]))
+            visible = _visibility(z["indices"], z["indptr"], tuple(int(n) for n in z["shape"]))
             return cls(cells=z["cells"], xy=z["xy"], visible=visible)
+
+
+def _visibility(indices: np.ndarray, indptr: np.ndarray, shape: tuple[int, int]) -> scipy.sparse.csr_matrix:
+    """The 0/1 float32 (views x voxels) matrix whose row k holds the columns ``indices[indptr[k]:indptr[k + 1]]``."""
+    return scipy.sparse.csr_matrix((np.ones(len(indices), np.float32), indices, indptr), shape=shape)
 
 
 def view_lattice(navigable: np.ndarray, cell_size_m: float, spacing_m: float = 0.5,
@@ -81,14 +82,10 @@ def view_lattice(navigable: np.ndarray, cell_size_m: float, spacing_m: float = 0
     The spacing grows in whole cells until the lattice has at most ``max_views`` viewpoints (big floors)."""
     from scipy import ndimage
 
-    area_m2 = float(navigable.sum()) * cell_size_m ** 2
-    spacing = max(float(spacing_m), math.sqrt(area_m2 / max(int(max_views), 1)))
-    spacing = math.ceil(spacing / cell_size_m - 1e-9) * cell_size_m
-    while True:
-        cells = _lattice(navigable, ndimage.binary_erosion(navigable, np.ones((3, 3), bool)), cell_size_m, spacing)
-        if len(cells) <= max_views:
-            return cells, spacing
-        spacing += cell_size_m
+    clear = ndimage.binary_erosion(navigable, np.ones((3, 3), bool))
+    spacing = budget_spacing(navigable, cell_size_m, spacing_m, max_views,
+                             count=lambda s: len(_lattice(navigable, clear, cell_size_m, s)))
+    return _lattice(navigable, clear, cell_size_m, spacing), spacing
 
 
 def _lattice(navigable: np.ndarray, clear: np.ndarray, cell_size_m: float, spacing_m: float) -> np.ndarray:
@@ -103,9 +100,8 @@ def _lattice(navigable: np.ndarray, clear: np.ndarray, cell_size_m: float, spaci
 
 def view_set_digest(ground_truth: Any, cfg: Any, spacing_m: float, max_views: int) -> str:
     """Content digest of what a scene's view set depends on: the ground truth, the rig and the lattice."""
-    h = hashlib.sha256()
-    for name in ("origin_xy", "navigable", "voxel_origin", "voxel_size_m", "surface_voxels", "observable_voxels"):
-        h.update(np.ascontiguousarray(np.asarray(getattr(ground_truth, name))).tobytes())
+    h = ground_truth.content_hash(("origin_xy", "navigable", "voxel_origin", "voxel_size_m", "surface_voxels",
+                                   "observable_voxels"))
     rig = (cfg.camera_width, cfg.camera_height, cfg.camera_hfov_deg, cfg.camera_near_m, cfg.camera_far_m,
            cfg.flight_height_m, cfg.coverage_3d_pixel_stride, cfg.coverage_3d_voxels, spacing_m, max_views,
            FORMAT_VERSION)
@@ -114,7 +110,7 @@ def view_set_digest(ground_truth: Any, cfg: Any, spacing_m: float, max_views: in
 
 
 def build_view_sets(task: Any, target_flat: list[torch.Tensor], spacing_m: float = 0.5, max_views: int = 1500,
-                    cache_dir: Union[str, Path, None] = None, progress: bool = False) -> list[ViewSet]:
+                    cache_dir: Union[str, Path, None] = None) -> list[ViewSet]:
     """One :class:`ViewSet` per env of a reset ``task`` (GleamExploreEnv), from the disk cache where it holds one.
 
     Args:
@@ -123,7 +119,6 @@ def build_view_sets(task: Any, target_flat: list[torch.Tensor], spacing_m: float
         spacing_m, max_views: the lattice (module doc).
         cache_dir: the folder above ``views/`` (default: ``$GLEAM_MS_VIEW_CACHE``, else the ground-truth cache's root,
             ``$GLEAM_MS_CACHE`` or ``~/.cache/gleam_ms``).
-        progress: log each env's sweep.
     """
     from gleam_ms.scene_builders.catalog import default_cache_dir
 
@@ -145,7 +140,7 @@ def build_view_sets(task: Any, target_flat: list[torch.Tensor], spacing_m: float
                 sets[b] = None  # a broken or stale file is rebuilt
     todo = [b for b in range(task.num_envs) if sets[b] is None]
     if todo:
-        built = _sweep(task, gts, lattices, target_flat, todo, progress)
+        built = _sweep(task, gts, lattices, target_flat, todo)
         for b in todo:
             sets[b] = built[b]
             try:
@@ -155,16 +150,15 @@ def build_view_sets(task: Any, target_flat: list[torch.Tensor], spacing_m: float
     return sets  # type: ignore[return-value]
 
 
-def _sweep(task: Any, gts: list, lattices: list[np.ndarray], target_flat: list[torch.Tensor], todo: list[int],
-           progress: bool) -> dict[int, ViewSet]:
+def _sweep(task: Any, gts: list, lattices: list[np.ndarray], target_flat: list[torch.Tensor],
+           todo: list[int]) -> dict[int, ViewSet]:
     """Render the lattices of the envs ``todo`` (one viewpoint per env per render; others repeat their last)."""
     b_all = task.num_envs
     rounds = max(len(lattices[b]) for b in todo)
     rows: dict[int, list[np.ndarray]] = {b: [] for b in todo}
     centres = {b: np.asarray(gts[b].origin_xy, np.float32) + (lattices[b].astype(np.float32) + 0.5) * gts[b].cell_size_m
                for b in todo}
-    if progress:
-        log.info("oracle view sets: rendering %s viewpoints", {b: len(lattices[b]) for b in todo})
+    log.info("oracle view sets: rendering %s viewpoints", {b: len(lattices[b]) for b in todo})
     for r in range(rounds):
         xy = task.agent_xy.detach().cpu().numpy().astype(np.float32).copy()
         for b in todo:
@@ -180,7 +174,6 @@ def _sweep(task: Any, gts: list, lattices: list[np.ndarray], target_flat: list[t
         indptr = np.zeros(len(rows[b]) + 1, np.int64)
         indptr[1:] = np.cumsum([len(r) for r in rows[b]])
         indices = np.concatenate(rows[b]) if rows[b] else np.zeros(0, np.int32)
-        visible = scipy.sparse.csr_matrix((np.ones(len(indices), np.float32), indices, indptr),
-                                          shape=(len(rows[b]), len(target_flat[b])))
+        visible = _visibility(indices, indptr, (len(rows[b]), len(target_flat[b])))
         out[b] = ViewSet(cells=lattices[b], xy=centres[b].astype(np.float32), visible=visible)
     return out

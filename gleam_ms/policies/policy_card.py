@@ -35,7 +35,7 @@ import torch
 from gleam_ms.core.atomic import atomic_path
 from gleam_ms.core.file_digest import file_sha256
 
-__all__ = ["CARD_FORMAT", "card_path", "write_card", "load_with_card", "CardPolicy", "main"]
+__all__ = ["CARD_FORMAT", "card_path", "write_card", "load_with_card", "load_ppo", "CardPolicy", "main"]
 
 CARD_FORMAT = 1
 ALLOWED_PACKAGES = ("gleam_ms", "stable_baselines3", "torch")
@@ -194,6 +194,28 @@ def load_with_card(zip_path: Union[str, Path], device: str = "cpu") -> CardPolic
             raise ValueError(f"{path}: record {name!r} is not one of the package's (gleam_*)")
         setattr(loaded, name, value)
     return loaded
+
+
+UNTRUSTED_WARNING = ("warning: {path} has no policy card, so stable-baselines3 loads it with cloudpickle, which runs "
+                     "any code stored in the file; load only checkpoints you trust. --trust-checkpoint says you do "
+                     "(and silences this); python -m gleam_ms.policies.policy_card {path} writes a card for it "
+                     "(docs/security.md)")
+
+
+def load_ppo(path: Union[str, Path], what: str, device: str = "cpu", trust_checkpoint: bool = False) -> Any:
+    """A PPO checkpoint's model: from its card when it has one (:func:`load_with_card`), else by SB3's ``PPO.load``,
+    which can run code stored in the file (a warning on stderr says so unless ``trust_checkpoint``). ``what`` names
+    the expected checkpoint in the one-line error for a file ``PPO.load`` cannot read."""
+    if card_path(path).exists():
+        return load_with_card(path, device=device)
+    from stable_baselines3 import PPO
+
+    if not trust_checkpoint:
+        print(UNTRUSTED_WARNING.format(path=path), file=sys.stderr)
+    try:
+        return PPO.load(path, device=device)
+    except Exception as error:  # noqa: BLE001 - corrupt file, other algorithm, missing custom classes: one line
+        raise ValueError(f"could not load {str(path)!r} as {what}: {type(error).__name__}: {error}") from error
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:

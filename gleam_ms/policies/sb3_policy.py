@@ -9,7 +9,6 @@ evaluation and training always agree.
 from __future__ import annotations
 
 import os
-import sys
 from typing import Any, Optional
 
 import gymnasium as gym
@@ -102,12 +101,6 @@ class SB3Policy(ExplorationPolicy):
         return torch.distributions.Categorical(logits=logits).sample().cpu().numpy()
 
 
-UNTRUSTED_WARNING = ("warning: {path} has no policy card, so stable-baselines3 loads it with cloudpickle, which runs "
-                     "any code stored in the file; load only checkpoints you trust. --trust-checkpoint says you do "
-                     "(and silences this); python -m gleam_ms.policies.policy_card {path} writes a card for it "
-                     "(docs/security.md)")
-
-
 def load_sb3_policy(path: str, env: Any, deterministic: bool = True, seed: Optional[int] = None,
                     device: Optional[str] = None, goal_mask: bool = False,
                     trust_checkpoint: bool = False) -> SB3Policy:
@@ -119,21 +112,11 @@ def load_sb3_policy(path: str, env: Any, deterministic: bool = True, seed: Optio
     """
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no checkpoint at {path!r} (expected an SB3 .zip saved by model.save)")
-    from gleam_ms.policies.policy_card import card_path, load_with_card
+    from gleam_ms.policies.policy_card import load_ppo
 
     if device is None:
         device = str(env.device) if str(env.device).startswith("cuda") else "cpu"
-    if card_path(path).exists():
-        model = load_with_card(path, device=device)
-    else:
-        from stable_baselines3 import PPO
-
-        if not trust_checkpoint:
-            print(UNTRUSTED_WARNING.format(path=path), file=sys.stderr)
-        try:
-            model = PPO.load(path, device=device)
-        except Exception as error:  # corrupt file, other algorithm, missing custom classes
-            raise ValueError(f"could not load {path!r} as a stable-baselines3 PPO model: {error}") from error
+    model = load_ppo(path, "a stable-baselines3 PPO model", device=device, trust_checkpoint=trust_checkpoint)
     if goal_mask and not isinstance(model.action_space, gym.spaces.Discrete):
         raise ValueError(f"goal masking needs a goal_cell checkpoint; {path!r} acts in {model.action_space}")
     policy = SB3Policy(model, deterministic=deterministic, name=f"ppo:{os.path.basename(path)}", seed=seed,

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Optional, Sequence
@@ -39,7 +38,8 @@ from gleam_ms.core.atomic import atomic_path
 from gleam_ms.cli_common import add_overrides, overrides
 from gleam_ms.cli_errors import add_debug_flag, run_cli
 from gleam_ms.scene_builders.catalog import resolve_scenes
-from gleam_ms.scene_builders.ground_truth import compute_maps_2d, observable_layout, sweep_viewpoints
+from gleam_ms.scene_builders.ground_truth import (budget_spacing, compute_maps_2d, observable_layout,
+                                                sweep_viewpoints)
 
 __all__ = ["sweep_viewpoints", "oracle_coverage", "oracle_episode", "check_scene", "main"]
 
@@ -53,11 +53,7 @@ MAX_VIEWPOINTS = 1500
 
 def sweep_spacing(navigable, cell_size_m: float, spacing_m: float, max_viewpoints: int = MAX_VIEWPOINTS) -> float:
     """The smallest spacing >= ``spacing_m`` (in whole cells) whose sweep has at most ``max_viewpoints`` viewpoints."""
-    spacing = max(float(spacing_m), math.sqrt(float(navigable.sum()) * cell_size_m ** 2 / max(max_viewpoints, 1)))
-    spacing = math.ceil(spacing / cell_size_m - 1e-9) * cell_size_m
-    while len(sweep_viewpoints(navigable, cell_size_m, spacing)) > max_viewpoints:
-        spacing += cell_size_m
-    return spacing
+    return budget_spacing(navigable, cell_size_m, spacing_m, max_viewpoints)
 
 
 def oracle_coverage(env, spacing_m: float = 1.0, max_viewpoints: int = MAX_VIEWPOINTS, progress: bool = False) -> dict:
