@@ -72,7 +72,8 @@ def plot_coverage_curves(folders: Sequence[str | Path], out: str | Path, labels:
         raise ValueError("give at least one result folder")
     if band not in ("std", "se"):
         raise ValueError(f"band must be 'std' or 'se', got {band!r}")
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), dpi=150)
+    many = len(folders) > 6  # a legend that long goes beside the axes, not over the curves
+    fig, ax = plt.subplots(figsize=(9.6 if many else 6.4, 4.2), dpi=150)
     for i, folder in enumerate(folders):
         label, curves = load_curves(folder, subset)
         privileged = label.endswith("(privileged)")
@@ -91,7 +92,10 @@ def plot_coverage_curves(folders: Sequence[str | Path], out: str | Path, labels:
     ax.set_ylim(0, 100)
     ax.set_xlim(0, None)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
+    if many:
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
+    else:
+        ax.legend(loc="lower right")
     if title:
         ax.set_title(title)
     fig.tight_layout()
