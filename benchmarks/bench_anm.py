@@ -38,9 +38,9 @@ def run(env, settings: ANMSettings, keyframes: int, seed: int) -> tuple[Timer, T
     for _ in range(keyframes):
         with total:
             with update:
-                policy.update_fields(base)
+                policy.update_fields(base.policy_view())
             with select:
-                action = policy.select_goal(base)
+                action = policy.select_goal(base.policy_view())
         obs, _, terminated, truncated, info = env.step(action)
         if bool(terminated[0]) or bool(truncated[0]):
             break

@@ -31,6 +31,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from gleam_ms.tasks import depth_rig
+
 import gleam_ms
 
 
@@ -80,7 +82,7 @@ def bench(args, shader: str) -> tuple[dict, dict]:
                 store["panels"].append(max((t3[c] - t2[c]) - (t4[c] - t3[c]), 0.0))
             if args.flythrough and i % 5 == 0:
                 t5 = clock()
-                frames = base.render_flythrough(args.flythrough)
+                frames = base.renderer.render_flythrough(args.flythrough)
                 if frames:
                     t6 = clock()
                     out["flythrough"].append((t6[0] - t5[0]) / len(frames))
@@ -110,7 +112,7 @@ def bench_depth_packs(args) -> list[tuple]:
             t0 = clock()
             _, _, term, trunc, _ = env.step(a)
             t1 = clock()
-            data = env.unwrapped._capture_depth()
+            data = depth_rig.capture_depth(env.unwrapped, env.unwrapped.CAMERA_NAMES)
             t2 = clock()
             depth[name] = torch.stack([d["depth"] for d in data.values()])
             if i >= 2:

@@ -27,7 +27,7 @@ against scene size, on the real env (CPU backend, 4 x 256^2 depth): the seven pr
 bands of offices off corridors, loaded through the normal scene spec path). Per scene, median process-CPU ms
 over ``--steps`` random goal_se2 steps of
 
-* render only: the four depth captures (``_capture_depth``);
+* render only: the four depth captures (``gleam_ms.tasks.depth_rig.capture_depth``);
 * map update: ``OccupancyGrid.integrate_depth`` of those images and the map codes (``state()``);
 * 2D coverage: tolerant layout matching and the coverage ratio;
 * 3D coverage: strided back-projection and ``SurfaceCoverage3D.update`` / ``coverage()``, replayed from the
@@ -53,6 +53,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
+from gleam_ms.tasks import depth_rig
 
 from gleam_ms.core.constants import FREE, OCCUPIED, UNKNOWN
 from gleam_ms.ops.navigation import plan_moves, traversable_cells
@@ -325,7 +327,7 @@ def time_stages(spec, label: str, steps: int, seed: int) -> dict:
         before = (coverage.hit.clone(), coverage._seen_surface.clone())
         _, _, term, trunc, _ = timed("full step", lambda: env.step(action))
         after = (coverage.hit.clone(), coverage._seen_surface.clone())
-        data = timed("render only", base._capture_depth)
+        data = timed("render only", lambda: depth_rig.capture_depth(base, base.CAMERA_NAMES))
         depth_m = torch.stack([data[n]["depth"][..., 0] for n in base.CAMERA_NAMES], 1).float() / 1000.0
         params = [base._sensors[n].get_params() for n in base.CAMERA_NAMES]
         intrinsic = torch.stack([p["intrinsic_cv"] for p in params], 1)
@@ -333,9 +335,9 @@ def time_stages(spec, label: str, steps: int, seed: int) -> dict:
         every = torch.ones(base.num_envs, dtype=torch.bool)
 
         def map_update():  # re-fuses the same keyframe: the same work as the step's own update
-            base.map.integrate_depth(depth_m, intrinsic, cam2world, base.agent_xy, cfg.flight_height_m,
+            base.explorer.mapper.grid.integrate_depth(depth_m, intrinsic, cam2world, base.agent_xy, cfg.flight_height_m,
                                      band_m=cfg.map_height_band_m, env_mask=every, far_m=cfg.camera_far_m)
-            return base.map.state()
+            return base.explorer.mapper.grid.state()
 
         state = timed("map update", map_update)
         timed("2D coverage", lambda: layout_coverage(
@@ -361,7 +363,7 @@ def time_stages(spec, label: str, steps: int, seed: int) -> dict:
         goal_xy, _ = decode_goal_se2(next_action, base.agent_xy, base.agent_yaw, cfg.translation_range_m,
                                      cfg.rotation_range_rad)
         timed("planning", lambda: plan_moves(  # the task's own rule (its second search and unseen-space rule too)
-            base.map_state(), base.agent_cells(), base._cell_of(goal_xy, clip=False), **planner_options(cfg)))
+            base.map_state(), base.agent_cells(), base.explorer.frame.cell_of(goal_xy, clip=False), **planner_options(cfg)))
         if bool((term | trunc).any()):
             env.reset()
     h, w = base.gt.shape

@@ -22,6 +22,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from gleam_ms.tasks import depth_rig
+
 import gleam_ms  # noqa: F401  (registers the task)
 from gleam_ms.ops.egocentric import egocentric_map
 from gleam_ms.ops.navigation import plan_moves, planner_options
@@ -56,7 +58,7 @@ def main() -> None:
         with step:
             _, _, terminated, truncated, _ = env.step(action)
         with render:
-            base._capture_depth()
+            depth_rig.capture_depth(base, base.CAMERA_NAMES)
         state = base.map_state()
         with ego:
             egocentric_map(state, base.gt.origin_xy, base.cfg.map_cell_size_m, base.agent_xy, base.agent_yaw,
@@ -66,7 +68,7 @@ def main() -> None:
             plan_moves(state, cells, cells + 20, **planner_options(base.cfg))
         with mapping:  # re-fuses the same keyframe: costs the same as the real one
             base.episode.dirty[:] = True
-            base._integrate_keyframe()
+            base.explorer.integrate(*base._render_rays())
         mapping.wall[-1] -= render.wall[-1]  # integrate renders once itself
         mapping.cpu[-1] -= render.cpu[-1]
         if bool(terminated.any() or truncated.any()):

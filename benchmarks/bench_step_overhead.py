@@ -5,7 +5,7 @@
 Four parts (one torch thread; step times are medians in CPU ms, op times means in microseconds):
 
 1. **Step against image size.** The task's step on ``--scene`` with square depth cameras of each of ``--sizes``
-   pixels a side: the whole step and the step's own render (``_capture_depth``), each as process CPU time (all
+   pixels a side: the whole step and the step's own render (``_render_rays``), each as process CPU time (all
    threads; lavapipe rasterises on worker threads) and as the main thread's time. The main thread's time outside
    the render that does not shrink with the image is the step's fixed cost: Python, ManiSkill and the torch calls
    on maps, rays and paths.
@@ -72,7 +72,7 @@ def step_against_image_size(scene: str, size: int, steps: int, seed: int) -> dic
     base = env.unwrapped
     times = {f"{part} {clock}": [] for part in ("step", "render") for clock in ("process", "thread")}
     measuring = False
-    capture = base._capture_depth
+    capture = base._render_rays
 
     def timed(part: str, fn: Callable[[], object]):
         p, t = time.process_time(), time.thread_time()
@@ -82,7 +82,7 @@ def step_against_image_size(scene: str, size: int, steps: int, seed: int) -> dic
             times[f"{part} thread"].append(time.thread_time() - t)
         return out
 
-    base._capture_depth = lambda: timed("render", capture)  # the step's own render, timed where the step calls it
+    base._render_rays = lambda: timed("render", capture)  # the step's own render, timed where the step calls it
 
     def each(step):
         nonlocal measuring

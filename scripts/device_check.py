@@ -216,7 +216,7 @@ def two_envs(state: dict) -> str:
     if not d.is_cuda or d.dtype != torch.int16 or tuple(d.shape) != (2, CAMERA_SIZE, CAMERA_SIZE, 1):
         raise StageFailure(f"depth must be int16 (2, {CAMERA_SIZE}, {CAMERA_SIZE}, 1) on CUDA, got "
                            f"{d.dtype} {tuple(d.shape)} on {d.device}")
-    if not base.map.log_odds.is_cuda:
+    if not base.explorer.mapper.grid.log_odds.is_cuda:
         raise StageFailure("the maps must live on the GPU")
     poses_text = check_camera_poses(base)
     coverage = base.coverage.cpu().numpy()
@@ -252,9 +252,9 @@ def step_reset_render_reconfigure(state: dict) -> str:
     env.step(np.array([0.3, 0.0, 0.2], np.float32))  # one unbatched action for both envs
     if not torch.equal(base.keyframes, before + 1):
         raise StageFailure(f"keyframes after a step: {base.keyframes.tolist()} (expected {(before + 1).tolist()})")
-    kept = base.map.log_odds[0].clone()
+    kept = base.explorer.mapper.grid.log_odds[0].clone()
     env.reset(options=dict(env_idx=torch.tensor([1], device=base.device)))
-    if not torch.equal(kept, base.map.log_odds[0]) or int(base.keyframes[1]) != 0:
+    if not torch.equal(kept, base.explorer.mapper.grid.log_odds[0]) or int(base.keyframes[1]) != 0:
         raise StageFailure("a partial reset of env 1 must leave env 0's map alone and restart env 1")
     check_camera_poses(base)
     env.close()
@@ -306,10 +306,10 @@ def many_envs(num_envs: int, steps: int, scenes: str, remaining_s: float) -> str
     picked = torch.tensor(list(dict.fromkeys(min(i, num_envs - 1) for i in (9, 2, 5))), device=base.device)
     others = torch.ones(num_envs, dtype=torch.bool, device=base.device)
     others[picked] = False
-    kept = base.map.log_odds[others].clone()
+    kept = base.explorer.mapper.grid.log_odds[others].clone()
     env.reset(options=dict(env_idx=picked))
     check_camera_poses(base)
-    if not torch.equal(kept, base.map.log_odds[others]) or bool((base.keyframes[picked] != 0).any()):
+    if not torch.equal(kept, base.explorer.mapper.grid.log_odds[others]) or bool((base.keyframes[picked] != 0).any()):
         raise StageFailure(f"a partial reset of envs {picked.tolist()} must restart them and leave the others alone")
     env.close()
     bench = [sys.executable, str(REPO / "benchmarks" / "bench_ops.py"), "--device", "cuda", "--batches", "1,16,256",

@@ -113,9 +113,9 @@ def frame_digest(scene: str, steps: int = 3, seed: int = SEED) -> str:
         for _ in range(steps):
             obs, *_ = env.step(policy.act(obs, base))
             add(env.render())
-            for frame in base.render_flythrough(2):
+            for frame in base.renderer.render_flythrough(2):
                 add(frame)
-        add(base.render_birdseye(show_drone=False))
+        add(base.renderer.render_birdseye(show_drone=False))
         return digest.hexdigest()
     finally:
         env.close()

@@ -1,4 +1,4 @@
-"""Human-facing rendering of GLEAM-Explore-v0 (bird's-eye view and map panels) as a task mixin.
+"""Human-facing rendering of GLEAM-Explore-v0 (bird's-eye view and map panels), composed into the task.
 
 ``env.render()`` (``render_mode="rgb_array"``) returns one composed frame per env, ``(B, H, W, 3)`` uint8
 torch (layout: :func:`gleam_ms.ops.drawing.compose_frame`):
@@ -12,19 +12,14 @@ torch (layout: :func:`gleam_ms.ops.drawing.compose_frame`):
 * the **egocentric map** of the observation (forward up) and the **four depth images**;
 * a header with the scene, keyframe count, coverage and path length.
 
-``render_envs`` narrows the frames to a subset of envs (videos of 64 envs). ``RecordEpisode`` and
+``env.renderer.render_envs`` narrows the frames to a subset of envs (videos of 64 envs). ``RecordEpisode`` and
 ``env.render()`` pick this up automatically. The render camera's size and shader
 come from ManiSkill's overrides, e.g. ``gym.make(..., human_render_camera_configs=dict(width=384,
 height=384, shader_pack="minimal"))``.
 
-The mixin keeps its own per-env trajectory (the flown paths) when a render mode is set; it updates
-it from ``reset`` and from BaseEnv's ``_after_control_step`` hook, which the task's ``_step_action``
-calls after the pose update, so the task needs no extra call. Nothing it does changes observations,
-rewards or the simulator state seen by the depth cameras.
-
-What it reads of its host is declared on :class:`ExploreRenderingMixin` (the task's public state and
-its scene); what it keeps of its own is set up by :meth:`ExploreRenderingMixin._render_init`, which the
-host calls before ``BaseEnv.__init__``.
+The task owns one :class:`TaskRenderer` (``env.renderer``). It keeps its own per-env trajectory (the flown
+paths) when a render mode is set, updated from the task's ``reset`` and ``_after_control_step`` hooks. Nothing it
+does changes observations, rewards or the simulator state seen by the depth cameras.
 """
 
 from __future__ import annotations
@@ -34,69 +29,39 @@ from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 import torch
+from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.structs.pose import Pose
 
-from gleam_ms.ops import drawing as vis
+from gleam_ms.presentation import drawing as vis
 from gleam_ms.tasks.batching import rig_pose_rows
 
 if TYPE_CHECKING:
-    from gleam_ms.core.config import ExploreConfig
-    from gleam_ms.core.scene import Scene
-    from gleam_ms.scene_builders.scene_tensors import EnvGroundTruth
-    from gleam_ms.tasks.episode_state import EpisodeState
+    from gleam_ms.tasks.explore import GleamExploreEnv
 
 RENDER_CAMERA = "render_camera"
 _EYE_CLEARANCE_M = 2.0
 
 
-class ExploreRenderingMixin:
-    """Adds the bird's-eye render camera, the composed ``render_rgb_array`` and fly-through frames.
+class TaskRenderer:
+    """The bird's-eye render camera, the composed ``render_rgb_array`` frames and fly-through frames of a task.
 
-    The host is a ManiSkill ``BaseEnv`` (``num_envs``, ``device``, ``scene``, ``render_mode``,
-    ``gpu_sim_enabled``, ``elapsed_steps``, ``_hidden_objects``) that also provides the attributes declared
-    below; the task (:class:`gleam_ms.tasks.explore.GleamExploreEnv`) is the only host.
+    ``env`` is the :class:`~gleam_ms.tasks.explore.GleamExploreEnv` it draws; it reads the task's public state
+    (poses, maps, counters, the latest depth images) and its scene, and writes nothing the task's cameras,
+    observations or rewards see. The task calls :meth:`camera_config`, :meth:`fit_camera`, :meth:`on_reset`,
+    :meth:`on_step` and :meth:`frame` from ManiSkill's hooks.
     """
 
-    # ---- what the host provides
-    cfg: "ExploreConfig"
-    """The task's configuration (map cell size, flight height, ego-map size, frontier variant, camera far)."""
-    CAMERA_NAMES: tuple[str, ...]
-    """The depth cameras, in panel order."""
-    episode: "Optional[EpisodeState]"
-    """The episode buffers (pose, goal, last path, coverage, counters); None until the scenes are built."""
-    gt: "EnvGroundTruth"
-    """The maps' frame (``origin_xy``, ``shape``); set with ``episode``."""
-    scene_idxs: list[int]
-    """Which scene of the pool each env holds (set by ``_load_scene``, before the sensors are set up)."""
-    drone: object
-    """The Crazyflie actor (a visual only)."""
-    _depth_cache: Optional[dict]
-    """The latest keyframe's depth images per camera (None before the first)."""
+    def __init__(self, env: "GleamExploreEnv") -> None:
+        self.env = env
+        self._init_state()
 
-    def _scene(self, idx: int) -> "Scene":
-        """Scene ``idx`` of the pool (the host's)."""
-        raise NotImplementedError
-
-    def map_state(self) -> torch.Tensor:
-        """(B, H, W) uint8 map codes as the policies see them (the host's)."""
-        raise NotImplementedError
-
-    def observed_map_state(self) -> torch.Tensor:
-        """(B, H, W) uint8 map codes as the cameras built them (the host's)."""
-        raise NotImplementedError
-
-    def ego_map(self) -> torch.Tensor:
-        """(B, S, S) uint8 egocentric map of the current keyframe, as observed (the host's)."""
-        raise NotImplementedError
-
-    # ---- what the mixin keeps
-    _force_render_tracking: bool = False
+    force_tracking: bool = False
     """Keep the trajectory even without a render mode (video recorders that render on demand)."""
 
-    def _render_init(self) -> None:
-        """The mixin's own state, before ``BaseEnv.__init__`` (which builds the scenes and the cameras)."""
+    def _init_state(self) -> None:
+        """The renderer's own state, made before ``BaseEnv.__init__`` (which builds the scenes and the cameras)."""
         self._render_traces: list[list[np.ndarray]] = []
         """Per env: the chunks of the drawn trajectory, one per step (the start point first)."""
         self._render_last_flight: list[Optional[np.ndarray]] = []
@@ -128,7 +93,7 @@ class ExploreRenderingMixin:
     # ------------------------------------------------------------------ camera
     def _render_scene_geometries(self) -> list:
         """The SceneGeometry of every env (env order)."""
-        return [self._scene(i).geometry for i in self.scene_idxs]
+        return [self.env._scene(i).geometry for i in self.env.scene_idxs]
 
     def _birdseye_layout(self) -> tuple[torch.Tensor, torch.Tensor, float, torch.Tensor]:
         """Per env: footprint min/max xy (B, 2) each, the eye height, and the clip-plane heights (B,)."""
@@ -140,8 +105,8 @@ class ExploreRenderingMixin:
                 torch.as_tensor(bounds[:, 1, :2], dtype=torch.float32), eye,
                 torch.as_tensor(clip, dtype=torch.float32))
 
-    @property
-    def _default_human_render_camera_configs(self):
+    def camera_config(self) -> CameraConfig:
+        """The bird's-eye camera (the task's ``_default_human_render_camera_configs``)."""
         lo, hi, eye, _ = self._birdseye_layout()
         centre = (lo + hi) / 2
         if centre.shape[0] > 1 and not torch.allclose(centre, centre[:1].expand_as(centre)):
@@ -158,9 +123,9 @@ class ExploreRenderingMixin:
         return CameraConfig(RENDER_CAMERA, pose, s, s, fov=2 * math.atan(0.55 * extent / eye), near=0.1,
                             far=eye + 1.0, shader_pack=self.render_shader_pack)
 
-    def _setup_sensors(self, options: dict):
-        super()._setup_sensors(options)
-        camera = self._human_render_cameras.get(RENDER_CAMERA)
+    def fit_camera(self) -> None:
+        """Switch the bird's-eye camera to an orthographic view of the scenes (after ManiSkill set up sensors)."""
+        camera = self.env._human_render_cameras.get(RENDER_CAMERA)
         if camera is None:
             return
         lo, hi, eye, clip = self._birdseye_layout()
@@ -173,7 +138,7 @@ class ExploreRenderingMixin:
         for k, cam in enumerate(cams):
             near = max(eye - float(clip[min(k, len(clip) - 1)]), 1e-3)
             cam.set_orthographic_parameters(near, eye + 1.0, float(view.half_height_m[min(k, len(view.half_height_m) - 1)]))
-        self._birdseye_view = vis.TopDownView(view.centre_xy.to(self.device), view.half_height_m.to(self.device),
+        self._birdseye_view = vis.TopDownView(view.centre_xy.to(self.env.device), view.half_height_m.to(self.env.device),
                                               width, height)
         self._birdseye_eye_height_m = eye
 
@@ -181,24 +146,24 @@ class ExploreRenderingMixin:
     def birdseye_view(self) -> vis.TopDownView:
         """World <-> pixel mapping of the bird's-eye render (and of the global-map panel)."""
         view = self._birdseye_view
-        if view.centre_xy.shape[0] == 1 and self.num_envs > 1:
-            view = vis.TopDownView(view.centre_xy.expand(self.num_envs, 2), view.half_height_m.expand(self.num_envs),
+        if view.centre_xy.shape[0] == 1 and self.env.num_envs > 1:
+            view = vis.TopDownView(view.centre_xy.expand(self.env.num_envs, 2), view.half_height_m.expand(self.env.num_envs),
                                    view.width, view.height)
         return view
 
     # ------------------------------------------------------------------ trajectory kept for rendering
     @property
     def _render_tracking(self) -> bool:
-        return self.render_mode is not None or self._force_render_tracking
+        return self.env.render_mode is not None or self.force_tracking
 
     def _render_trace_reset(self, env_idx: Optional[torch.Tensor] = None) -> None:
         """Start the drawn trajectory of ``env_idx`` (all when None) at the current poses."""
-        b = self.num_envs
+        b = self.env.num_envs
         if len(self._render_traces) != b:
             self._render_traces = [[] for _ in range(b)]
             self._render_last_flight = [None] * b
         idx = range(b) if env_idx is None else [int(i) for i in torch.as_tensor(env_idx).reshape(-1).tolist()]
-        xy = self.agent_xy.detach().cpu().numpy()
+        xy = self.env.agent_xy.detach().cpu().numpy()
         for k in idx:
             self._render_traces[k] = [xy[k:k + 1].astype(np.float32)]
             self._render_last_flight[k] = None
@@ -206,15 +171,15 @@ class ExploreRenderingMixin:
 
     def _render_trace_step(self) -> None:
         """Append each env's flight of this step (path cells from the previous to the new pose)."""
-        if len(self._render_traces) != self.num_envs:
+        if len(self._render_traces) != self.env.num_envs:
             self._render_trace_reset()
-        cell = self.cfg.map_cell_size_m
-        prev = self.pose_history[:, 0, :2].detach().cpu().numpy()
-        new = self.agent_xy.detach().cpu().numpy()
-        origin = self.gt.origin_xy.detach().cpu().numpy()
-        lengths = self.last_path_lengths.detach().cpu().numpy()
-        paths = self.last_path.detach().cpu().numpy() if self.last_path.shape[1] else None
-        for k in range(self.num_envs):
+        cell = self.env.cfg.map_cell_size_m
+        prev = self.env.pose_history[:, 0, :2].detach().cpu().numpy()
+        new = self.env.agent_xy.detach().cpu().numpy()
+        origin = self.env.gt.origin_xy.detach().cpu().numpy()
+        lengths = self.env.last_path_lengths.detach().cpu().numpy()
+        paths = self.env.last_path.detach().cpu().numpy() if self.env.last_path.shape[1] else None
+        for k in range(self.env.num_envs):
             if np.abs(new[k] - prev[k]).max() < 1e-6 and (paths is None or lengths[k] <= 1):
                 # stayed (goal rejected): one chunk per step all the same, so fly-throughs replace the right one
                 self._render_traces[k].append(new[k:k + 1].astype(np.float32))
@@ -233,22 +198,20 @@ class ExploreRenderingMixin:
             self._render_traces[k].append(flight[1:])
             self._render_last_flight[k] = flight
 
-    def reset(self, seed=None, options=None):
-        out = super().reset(seed=seed, options=options)
-        if self._render_tracking and self.episode is not None:
-            env_idx = (options or {}).get("env_idx")
-            full = env_idx is None or len(env_idx) == self.num_envs
+    def on_reset(self, env_idx=None) -> None:
+        """The task reset envs ``env_idx`` (all when None): start their drawn trajectories."""
+        if self._render_tracking and self.env.episode is not None:
+            full = env_idx is None or len(env_idx) == self.env.num_envs
             self._render_trace_reset(None if full else env_idx)
-        return out
 
-    def _after_control_step(self):
-        super()._after_control_step()
-        if self._render_tracking and self.episode is not None:
+    def on_step(self) -> None:
+        """The task moved every env: add the flights to the drawn trajectories."""
+        if self._render_tracking and self.env.episode is not None:
             self._render_trace_step()
 
     def _render_trajectories(self, upto: Optional[list] = None) -> list:
         """Per env (N, 2) world points of the trajectory so far (``upto[k]`` replaces the last flight)."""
-        if len(self._render_traces) != self.num_envs:
+        if len(self._render_traces) != self.env.num_envs:
             self._render_trace_reset()
         out = []
         for k, chunks in enumerate(self._render_traces):
@@ -272,8 +235,8 @@ class ExploreRenderingMixin:
         start_pts, n = vis.pad_polylines(starts, device=bev.device)
         away = (start_pts[:, 0] - agent_xy.to(bev.device).float()).norm(dim=-1) > 0.3  # don't cover the drone
         vis.draw_markers(bev, view.world_to_pixel(start_pts[:, 0]), vis.COLORS["start"], thick + 1, mask=(n > 0) & away)
-        goal_uv = view.world_to_pixel(self.goal_xy.to(bev.device).float())
-        moving = (self.goal_xy - agent_xy.to(self.goal_xy.device)).norm(dim=-1) > 1e-3
+        goal_uv = view.world_to_pixel(self.env.goal_xy.to(bev.device).float())
+        moving = (self.env.goal_xy - agent_xy.to(self.env.goal_xy.device)).norm(dim=-1) > 1e-3
         vis.draw_markers(bev, goal_uv, vis.COLORS["goal"], max(6.0, s / 60), kind="ring", mask=moving.to(bev.device))
         return bev
 
@@ -283,73 +246,73 @@ class ExploreRenderingMixin:
         from gleam_ms.core.constants import FRONTIER
 
         view = self.birdseye_view
-        device = self.agent_xy.device
-        cfg = self.cfg
+        device = self.env.agent_xy.device
+        cfg = self.env.cfg
         s = view.height
-        state = self.map_state()
+        state = self.env.map_state()
         codes = torch.where(frontier_mask(state, cfg.frontier_variant), torch.full_like(state, FRONTIER), state)
-        panel_codes = vis.map_in_view(codes, self.gt.origin_xy, cfg.map_cell_size_m, view, index=self._render_map_index(view))
+        panel_codes = vis.map_in_view(codes, self.env.gt.origin_xy, cfg.map_cell_size_m, view, index=self._render_map_index(view))
         map_rgb = vis.map_codes_to_rgb(panel_codes)
         thick = max(2.0, s / 220)
         # last planned path (cell centres), the trajectory, the agent and its goal
         path_lines = []
-        if self.last_path.shape[1]:
-            paths = self.last_path.detach().cpu().numpy()
-            lengths = self.last_path_lengths.detach().cpu().numpy()
-            origin = self.gt.origin_xy.detach().cpu().numpy()
-            for k in range(self.num_envs):
+        if self.env.last_path.shape[1]:
+            paths = self.env.last_path.detach().cpu().numpy()
+            lengths = self.env.last_path_lengths.detach().cpu().numpy()
+            origin = self.env.gt.origin_xy.detach().cpu().numpy()
+            for k in range(self.env.num_envs):
                 path_lines.append(origin[k] + (paths[k, :lengths[k]] + 0.5) * cfg.map_cell_size_m
                                   if lengths[k] > 1 else None)
         else:
-            path_lines = [None] * self.num_envs
+            path_lines = [None] * self.env.num_envs
         self._render_world_polylines(map_rgb, view, path_lines, vis.COLORS["path"], thick + 1)
         self._render_world_polylines(map_rgb, view, self._render_trajectories(), vis.COLORS["trajectory"], thick)
-        agent_uv = view.world_to_pixel(self.agent_xy.float())
-        vis.draw_markers(map_rgb, agent_uv, vis.COLORS["agent"], max(4.0, s / 80), heading=self.agent_yaw)
-        moving = (self.goal_xy - self.agent_xy).norm(dim=-1) > 1e-3
-        vis.draw_markers(map_rgb, view.world_to_pixel(self.goal_xy.float()), vis.COLORS["goal"], max(6.0, s / 60),
+        agent_uv = view.world_to_pixel(self.env.agent_xy.float())
+        vis.draw_markers(map_rgb, agent_uv, vis.COLORS["agent"], max(4.0, s / 80), heading=self.env.agent_yaw)
+        moving = (self.env.goal_xy - self.env.agent_xy).norm(dim=-1) > 1e-3
+        vis.draw_markers(map_rgb, view.world_to_pixel(self.env.goal_xy.float()), vis.COLORS["goal"], max(6.0, s / 60),
                          kind="ring", mask=moving)
         vis.label_panel(map_rgb, "global map", font_size=max(10, s // 32))
 
-        ego_rgb = vis.fit_image(vis.map_codes_to_rgb(vis.ego_map_image(self.ego_map())), s // 2, s // 2)
-        half = torch.full((self.num_envs, 2), s / 4.0, device=device)
+        ego_rgb = vis.fit_image(vis.map_codes_to_rgb(vis.ego_map_image(self.env.ego_map())), s // 2, s // 2)
+        half = torch.full((self.env.num_envs, 2), s / 4.0, device=device)
         vis.draw_markers(ego_rgb, half, vis.COLORS["agent"], max(3.0, s / 100),
-                         heading=torch.full((self.num_envs,), math.pi / 2, device=device))
+                         heading=torch.full((self.env.num_envs,), math.pi / 2, device=device))
         vis.label_panel(ego_rgb, "ego map", font_size=max(9, s // 40))
 
         depth = []
-        cache = self._depth_cache or {}
-        for name in self.CAMERA_NAMES:
+        cache = self.env._depth_cache or {}
+        for name in self.env.CAMERA_NAMES:
             if name in cache:
                 d = cache[name]["depth"]
                 stride = max(1, d.shape[1] // max(1, s // 4))
                 depth.append(vis.depth_to_rgb(d, max_depth_m=min(self.render_depth_max_m, cfg.camera_far_m),
                                               stride=stride))
             else:
-                depth.append(torch.zeros((self.num_envs, s // 4, s // 4, 3), dtype=torch.uint8, device=device))
+                depth.append(torch.zeros((self.env.num_envs, s // 4, s // 4, 3), dtype=torch.uint8, device=device))
         return dict(map=map_rgb, ego=ego_rgb, depth=depth, header=self._render_header(s // 16 + (s // 16) % 2,
                                                                                       s * 2 + s // 2))
 
     def _render_map_index(self, view: vis.TopDownView) -> torch.Tensor:
         """Cached pixel -> global-map cell index of the map panel (changes only with the scene or the view)."""
-        origin = self.gt.origin_xy
-        key = (tuple(self.gt.shape), origin.detach().cpu().numpy().tobytes(), view.centre_xy.detach().cpu().numpy().tobytes(),
+        origin = self.env.gt.origin_xy
+        key = (tuple(self.env.gt.shape), origin.detach().cpu().numpy().tobytes(), view.centre_xy.detach().cpu().numpy().tobytes(),
                view.half_height_m.detach().cpu().numpy().tobytes(), view.width, view.height)
         cached = self._render_map_index_cache
         if cached is None or cached[0] != key:
-            cached = (key, vis.map_view_index(self.gt.shape, origin, self.cfg.map_cell_size_m, view))
+            cached = (key, vis.map_view_index(self.env.gt.shape, origin, self.env.cfg.map_cell_size_m, view))
             self._render_map_index_cache = cached
         return cached[1]
 
     def _render_header(self, height: int, width: int) -> torch.Tensor:
-        names = [g.name for g in self._render_scene_geometries()] or ["scene"] * self.num_envs
-        cov = self.coverage.detach().cpu().numpy()
-        kf = self.keyframes.detach().cpu().numpy()
-        length = self.trajectory_length.detach().cpu().numpy()
-        collided = self.collision.detach().cpu().numpy()
-        rejected = (self.rejected_goal != 0).detach().cpu().numpy()
+        names = [g.name for g in self._render_scene_geometries()] or ["scene"] * self.env.num_envs
+        cov = self.env.coverage.detach().cpu().numpy()
+        kf = self.env.keyframes.detach().cpu().numpy()
+        length = self.env.trajectory_length.detach().cpu().numpy()
+        collided = self.env.collision.detach().cpu().numpy()
+        rejected = (self.env.rejected_goal != 0).detach().cpu().numpy()
         texts = []
-        for k in range(self.num_envs):
+        for k in range(self.env.num_envs):
             runs = [(names[k], vis.COLORS["text_dim"]), (f"keyframe {int(kf[k])}", vis.COLORS["text"]),
                     (f"coverage {100 * float(cov[k]):5.1f}%", (120, 220, 120)),
                     (f"path {float(length[k]):5.1f} m", vis.COLORS["text"])]
@@ -358,12 +321,12 @@ class ExploreRenderingMixin:
             elif rejected[k]:
                 runs.append(("goal rejected", (255, 180, 60)))
             texts.append(runs)
-        return vis.text_image(texts, height, width, device=self.agent_xy.device)
+        return vis.text_image(texts, height, width, device=self.env.agent_xy.device)
 
     def _render_side_for_keyframe(self) -> dict:
         """Side panels of the current step, cached; the previous step's are kept for :meth:`render_flythrough`."""
         cache = self._render_side_cache
-        step = int(self.elapsed_steps.max())
+        step = int(self.env.elapsed_steps.max())
         panels = self._render_side_panels()
         current = cache.get("current")
         if current is not None and current[0] != step:
@@ -383,11 +346,11 @@ class ExploreRenderingMixin:
 
     def _render_birdseye_image(self) -> torch.Tensor:
         """The raw bird's-eye render (B, S, S, 3) uint8 (drone shown), empty background recoloured."""
-        bev = super().render_rgb_array(RENDER_CAMERA)
+        bev = BaseEnv.render_rgb_array(self.env, RENDER_CAMERA)
         bev = bev.clone() if isinstance(bev, torch.Tensor) else torch.as_tensor(np.asarray(bev))
         if bev.dim() == 3:
             bev = bev[None]
-        bev = bev.to(self.agent_xy.device)
+        bev = bev.to(self.env.agent_xy.device)
         return self._render_recolor_background(bev)
 
     def _render_recolor_background(self, bev: torch.Tensor) -> torch.Tensor:
@@ -402,18 +365,20 @@ class ExploreRenderingMixin:
         """
         if show_drone:
             return self._render_birdseye_image()
-        for obj in self._hidden_objects:
+        for obj in self.env._hidden_objects:
             obj.hide_visual()
-        self.scene.update_render(update_sensors=False, update_human_render_cameras=True)
+        self.env.scene.update_render(update_sensors=False, update_human_render_cameras=True)
         bev = self._render_recolor_background(
-            self.scene.get_human_render_camera_images(RENDER_CAMERA)[RENDER_CAMERA].clone())
-        return bev.to(self.device)
+            self.env.scene.get_human_render_camera_images(RENDER_CAMERA)[RENDER_CAMERA].clone())
+        return bev.to(self.env.device)
 
-    def render_rgb_array(self, camera_name: str = None):
-        if camera_name not in (None, RENDER_CAMERA) or self.episode is None or self._birdseye_view is None:
-            return super().render_rgb_array(camera_name)
+    def frame(self, camera_name: Optional[str] = None) -> Optional[torch.Tensor]:
+        """The composed frame (B', H, W, 3) uint8 of ``render_envs`` for ``render()``; None where ManiSkill's own
+        camera image is asked for (another camera, or before the scenes exist)."""
+        if camera_name not in (None, RENDER_CAMERA) or self.env.episode is None or self._birdseye_view is None:
+            return None
         bev = self._render_birdseye_image()
-        bev = self._render_overlay_birdseye(bev, self._render_trajectories(), self.agent_xy)
+        bev = self._render_overlay_birdseye(bev, self._render_trajectories(), self.env.agent_xy)
         return self._render_compose(bev, self._render_side_for_keyframe())
 
     # ------------------------------------------------------------------ fly-through
@@ -430,9 +395,9 @@ class ExploreRenderingMixin:
         cache = self._render_side_cache
         entry = cache.get("previous") or cache.get("current")
         side = entry[1] if entry is not None else self._render_side_panels()
-        b = self.num_envs
-        prev_yaw = self.pose_history[:, 0, 2].detach().cpu().numpy()
-        new_yaw = self.agent_yaw.detach().cpu().numpy()
+        b = self.env.num_envs
+        prev_yaw = self.env.pose_history[:, 0, 2].detach().cpu().numpy()
+        new_yaw = self.env.agent_yaw.detach().cpu().numpy()
         frames = []
         try:
             for f in range(1, num_frames + 1):
@@ -443,7 +408,7 @@ class ExploreRenderingMixin:
                 for k in range(b):
                     flight = self._render_last_flight[k]
                     if flight is None or len(flight) < 2:
-                        xy[k] = self.agent_xy[k].detach().cpu().numpy()
+                        xy[k] = self.env.agent_xy[k].detach().cpu().numpy()
                         yaw[k] = new_yaw[k]
                         partial.append(None)
                         continue
@@ -456,17 +421,17 @@ class ExploreRenderingMixin:
                     dyaw = (new_yaw[k] - prev_yaw[k] + math.pi) % (2 * math.pi) - math.pi
                     yaw[k] = prev_yaw[k] + frac * dyaw
                     partial.append(np.concatenate([flight[1:i + 1], xy[k:k + 1]]))
-                xy_t = torch.as_tensor(xy, device=self.device)
-                self._render_set_drone_pose(xy_t, torch.as_tensor(yaw, device=self.device))
+                xy_t = torch.as_tensor(xy, device=self.env.device)
+                self._render_set_drone_pose(xy_t, torch.as_tensor(yaw, device=self.env.device))
                 bev = self._render_birdseye_image()
                 bev = self._render_overlay_birdseye(bev, self._render_trajectories(upto=partial), xy_t)
                 frames.append(self._render_compose(bev, side))
         finally:
-            self._render_set_drone_pose(self.agent_xy, self.agent_yaw)
+            self._render_set_drone_pose(self.env.agent_xy, self.env.agent_yaw)
         return frames
 
     def _render_set_drone_pose(self, xy: torch.Tensor, yaw: torch.Tensor) -> None:
-        self.drone.set_pose(Pose.create_from_pq(*rig_pose_rows(xy, yaw, self.cfg.flight_height_m)))
-        if self.gpu_sim_enabled and not self.drone.hidden:
-            self.scene.px.gpu_apply_rigid_dynamic_data()
-            self.scene.px.gpu_fetch_rigid_dynamic_data()
+        self.env.drone.set_pose(Pose.create_from_pq(*rig_pose_rows(xy, yaw, self.env.cfg.flight_height_m)))
+        if self.env.gpu_sim_enabled and not self.env.drone.hidden:
+            self.env.scene.px.gpu_apply_rigid_dynamic_data()
+            self.env.scene.px.gpu_fetch_rigid_dynamic_data()

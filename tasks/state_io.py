@@ -4,7 +4,7 @@ ManiSkill's state dict holds the poses of the scene's actors; ``GLEAM-Explore-v0
 outside the simulator. :class:`TaskStateParts` names those parts, and :func:`capture` / :func:`restore` turn
 them into the ``state["task"]`` entry and back:
 
-- ``episode/<field>``: every field of :class:`~gleam_ms.tasks.episode_state.EpisodeState` (pose, pose
+- ``episode/<field>``: every field of :class:`~gleam_ms.explorer.state.EpisodeState` (pose, pose
   history, covered cells, coverage, counters, the latest plan, the pending-keyframe flags);
 - ``map/log_odds``, ``map/origin_xy``: the global occupancy grid (:class:`~gleam_ms.ops.mapping.OccupancyGrid`);
 - ``surface/hit_bits``: the 3D coverage's observed voxels, eight to a byte (the grid is ~2 MB of bools per
@@ -36,7 +36,7 @@ import torch
 from gleam_ms.ops.depth import PoseNoise
 from gleam_ms.ops.mapping import OccupancyGrid
 from gleam_ms.ops.metrics import SurfaceCoverage3D
-from gleam_ms.tasks.episode_state import EpisodeState
+from gleam_ms.explorer.state import EpisodeState
 
 __all__ = ["TASK_KEY", "TaskStateParts", "capture", "path_capacity", "prepare", "restore", "scene_digest"]
 

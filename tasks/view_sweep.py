@@ -10,16 +10,19 @@ step sees.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import torch
 
 from gleam_ms.ops.depth import depth_to_points
 
+if TYPE_CHECKING:
+    from gleam_ms.tasks.explore import GleamExploreEnv
+
 __all__ = ["target_voxels_seen_from"]
 
 
-def target_voxels_seen_from(task: Any, xy: torch.Tensor, yaw: torch.Tensor) -> list[torch.Tensor]:
+def target_voxels_seen_from(task: "GleamExploreEnv", xy: torch.Tensor, yaw: torch.Tensor) -> list[torch.Tensor]:
     """Per env, the sorted flat indices of the 3D target voxels (into the env's block of the task's voxel grid)
     that the true depth images at world pose ``xy`` (B, 2) / ``yaw`` (B,) hit.
 
@@ -29,7 +32,7 @@ def target_voxels_seen_from(task: Any, xy: torch.Tensor, yaw: torch.Tensor) -> l
     cfg = task.cfg
     xy = torch.as_tensor(xy, dtype=torch.float32, device=task.device).reshape(task.num_envs, 2)
     yaw = torch.as_tensor(yaw, dtype=torch.float32, device=task.device).reshape(task.num_envs)
-    saved_images, saved_rays = task._depth_cache, task._keyframe_rays
+    saved_images, saved_rays = task._depth_cache, task.explorer.keyframe_rays
     try:
         task._move_rig(xy, yaw)
         depth_m, intrinsic, cam2world = task._render_rays()
@@ -37,6 +40,6 @@ def target_voxels_seen_from(task: Any, xy: torch.Tensor, yaw: torch.Tensor) -> l
                                         stride=cfg.coverage_3d_pixel_stride)
         return task.surface_coverage.target_voxels_hit(points, valid)
     finally:
-        task._depth_cache, task._keyframe_rays = saved_images, saved_rays
+        task._depth_cache, task.explorer.keyframe_rays = saved_images, saved_rays
         task._move_rig()  # back at the agent's pose
 

@@ -22,8 +22,8 @@ from gleam_ms.core.constants import FREE, OCCUPIED, UNKNOWN
 from gleam_ms.ops.navigation import decode_goal_se2
 from gleam_ms.policies.global_goal import global_goal_action, observed_map
 from gleam_ms.policies.global_map import (correct_area_m2, global_grid, global_map_observation, goal_cell_in_block,
-                                          ground_truth_occupancy, known_area_m2)
-from gleam_ms.rl.global_goal_env import GlobalGoalEnv, make_global_goal_env
+                                          known_area_m2)
+from gleam_ms.rl.global_goal_env import GlobalGoalEnv, ground_truth_occupancy, make_global_goal_env
 
 REPO = Path(__file__).resolve().parents[1]
 SCENE = "procthor-4-room-0"
@@ -129,7 +129,7 @@ def test_goals_are_valid_for_the_task(env):
     for step in range(8):
         state = base.map_state()[0].cpu().numpy()
         cell = int(rng.integers(0, 64 * 64))
-        action = global_goal_action(base, torch.tensor([cell]), grid)
+        action = global_goal_action(base.policy_view(), torch.tensor([cell]), grid)
         xy, _ = decode_goal_se2(action, base.agent_xy, base.agent_yaw, base.cfg.translation_range_m,
                                 base.cfg.rotation_range_rad)
         goal = torch.floor((xy - base.gt.origin_xy) / base.cfg.map_cell_size_m).long()[0].numpy()
@@ -148,12 +148,12 @@ def test_visited_trace_and_position_channel_follow_the_agent(env):
     base = env.unwrapped
     env.reset(seed=4)
     trace = VisitedTrace()
-    trace.reset(base)
+    trace.reset(base.policy_view())
     grid = global_grid(base.gt.shape, 64)
     cells = [tuple(base.agent_cells()[0].tolist())]
     for cell in (100, 2000, 3000):
-        env.step(global_goal_action(base, torch.tensor([cell]), grid))
-        trace.update(base)
+        env.step(global_goal_action(base.policy_view(), torch.tensor([cell]), grid))
+        trace.update(base.policy_view())
         cells.append(tuple(base.agent_cells()[0].tolist()))
         path = base.last_path[0, : int(base.last_path_lengths[0])].numpy()
         assert all(trace.cells[0, i, j] for i, j in path)
@@ -167,7 +167,7 @@ def test_visited_trace_and_position_channel_follow_the_agent(env):
 
 def test_ground_truth_occupancy_lies_in_the_collision_map_and_holds_the_layout(env):
     base = env.unwrapped
-    occupancy = ground_truth_occupancy(base)
+    occupancy = ground_truth_occupancy(base.privileged_inputs())
     assert occupancy.shape == base.map_state().shape and occupancy.dtype == torch.bool
     assert not (occupancy & ~base.gt.collision).any()  # collision = occupancy grown by the drone radius
     assert not (base.gt.layout & ~occupancy).any()     # the layout is obstacle outline

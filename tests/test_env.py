@@ -147,8 +147,8 @@ def test_path_through_wall_is_a_collision(env):
     env.reset(seed=3)
     base = env.unwrapped
     goal, _ = _wall_direction(base)
-    base.map.log_odds[:] = base.map.clamp[0]  # the agent wrongly believes everything is free
-    base._refresh_map_codes()  # the env caches the map codes between keyframes
+    base.explorer.mapper.grid.log_odds[:] = base.explorer.mapper.grid.clamp[0]  # the agent wrongly believes everything is free
+    base.explorer.forget_derived()  # the env caches the map codes between keyframes
     start = base.agent_xy.clone()
     _, reward, terminated, _, info = env.step(se2_action_towards(base, goal))
     assert bool(info["collision"]) and bool(info["fail"]) and bool(terminated)
@@ -286,13 +286,13 @@ def test_pose_noise_that_drifts_off_the_map_does_not_stop_the_episode():
     try:
         env.reset(seed=0)
         base = env.unwrapped
-        extent = torch.tensor(base.map.shape, dtype=torch.float32) * base.cfg.map_cell_size_m
+        extent = torch.tensor(base.explorer.mapper.grid.shape, dtype=torch.float32) * base.cfg.map_cell_size_m
         left_the_map = False
         for _ in range(3):
             _, _, terminated, truncated, info = env.step(torch.zeros(1, 3))
-            assert torch.isfinite(info["coverage"]).all() and torch.isfinite(base.map.log_odds).all()
+            assert torch.isfinite(info["coverage"]).all() and torch.isfinite(base.explorer.mapper.grid.log_odds).all()
             believed, _ = base.pose_noise.apply_to_pose(base.agent_xy, base.agent_yaw)
-            offset = believed - base.map.origin_xy
+            offset = believed - base.explorer.mapper.grid.origin_xy
             left_the_map |= bool(((offset < 0) | (offset > extent)).any())
         assert left_the_map  # the case this test is about did happen
     finally:

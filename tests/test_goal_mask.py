@@ -20,7 +20,7 @@ def test_every_allowed_goal_is_accepted_by_the_planner_and_the_masked_policy_kee
     try:
         obs, _ = env.reset(seed=0, options={"start_pose": START_A})
         base = env.unwrapped
-        mask = reachable_goal_mask(base)[0]
+        mask = reachable_goal_mask(base.policy_view())[0]
         allowed = torch.nonzero(mask)[:, 0]
         assert 0 < len(allowed) < mask.numel()
         rng = np.random.default_rng(0)
@@ -29,13 +29,13 @@ def test_every_allowed_goal_is_accepted_by_the_planner_and_the_masked_policy_kee
                                       base.cfg.ego_map_size, base.cfg.ego_cell_size_m)
         cfg = base.cfg
         for xy in goal_xy:  # the task's own planner, one goal at a time
-            plan = plan_moves(base.map_state(), base.agent_cells(), base._cell_of(xy[None], clip=False),
+            plan = plan_moves(base.map_state(), base.agent_cells(), base.explorer.frame.cell_of(xy[None], clip=False),
                               **planner_options(cfg))
             assert bool(plan.accepted[0]), int(plan.reason[0])
         policy = load_policy("gleam", base, seed=0, deterministic=False, goal_mask=True)
         policy.reset(base)
         for _ in range(3):
-            allowed_now = reachable_goal_mask(base)[0]
+            allowed_now = reachable_goal_mask(base.policy_view())[0]
             action = policy.act(obs, base)
             assert bool(allowed_now[int(action[0])])
             obs, _, _, _, info = env.step(action)

@@ -40,9 +40,9 @@ def test_steps_and_partial_reset(env):
     for _ in range(3):
         action = torch.as_tensor(rng.uniform(-0.3, 0.3, (4, 3)), dtype=torch.float32, device=base.device)
         env.step(action)
-    kept = base.map.log_odds[2:].clone()
+    kept = base.explorer.mapper.grid.log_odds[2:].clone()
     env.reset(options=dict(env_idx=torch.tensor([0, 1], device=base.device)))
-    assert torch.equal(kept, base.map.log_odds[2:])
+    assert torch.equal(kept, base.explorer.mapper.grid.log_odds[2:])
     assert torch.all(base.keyframes[:2] == 0) and torch.all(base.keyframes[2:] == 3)
 
 

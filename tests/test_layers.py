@@ -18,8 +18,8 @@ SIMULATOR_FREE = ("gleam_ms.core.config", "gleam_ms.core.presets", "gleam_ms.cor
                   "gleam_ms.core.atomic", "gleam_ms.core.file_digest", "gleam_ms.ops.depth", "gleam_ms.ops.mapping",
                   "gleam_ms.ops.mapping_depth", "gleam_ms.ops.padded_grid", "gleam_ms.ops.frontier",
                   "gleam_ms.ops.egocentric", "gleam_ms.ops.planning", "gleam_ms.ops.navigation", "gleam_ms.ops.metrics",
-                  "gleam_ms.ops.drawing", "gleam_ms.scene_builders.catalog", "gleam_ms.scene_builders.ground_truth",
-                  "gleam_ms.scene_builders.scene_tensors", "gleam_ms.cli_common")
+                  "gleam_ms.presentation.drawing", "gleam_ms.explorer", "gleam_ms.scene_builders.catalog",
+                  "gleam_ms.scene_builders.ground_truth", "gleam_ms.scene_builders.scene_tensors", "gleam_ms.cli_common")
 
 
 def _run_blocked(code: str) -> subprocess.CompletedProcess:

@@ -38,7 +38,7 @@ def test_zero_noise_gives_the_noiseless_episode_under_every_model(model):
                     depth_noise_model="range-relative")
     try:
         expected, got = _step_through(clean, actions), _step_through(zero, actions)
-        assert zero.unwrapped.truth_map is None  # nothing to keep apart without noise
+        assert zero.unwrapped.explorer.mapper.truth_grid is None  # nothing to keep apart without noise
         for e, g in zip(expected, got):
             assert e[:4] == g[:4]
             assert torch.equal(e[4], g[4]) and torch.equal(e[5], g[5])
@@ -64,7 +64,7 @@ def test_observation_model_scores_the_true_cameras_and_corrupts_only_the_policy_
         for env in (clean, observation, drift):
             _observe(env, VIEWPOINTS)
         c, o, d = clean.unwrapped, observation.unwrapped, drift.unwrapped
-        assert o.scores_true_sensor and not d.scores_true_sensor
+        assert o.explorer.scores_true_sensor and not d.explorer.scores_true_sensor
         # the scored quantities are the noiseless ones, exactly
         assert torch.equal(o.covered, c.covered) and torch.equal(o.surface_coverage.hit, c.surface_coverage.hit)
         assert torch.equal(o.coverage, c.coverage) and torch.equal(o.coverage_3d, c.coverage_3d)
@@ -81,7 +81,7 @@ def test_observation_model_scores_the_true_cameras_and_corrupts_only_the_policy_
             fresh.reset(seed=0, options={"start_pose": START_A})
             fresh.unwrapped.set_state_dict(state)
             f = fresh.unwrapped
-            assert torch.equal(f.map_state(), o.map_state()) and torch.equal(f.truth_map.log_odds, o.truth_map.log_odds)
+            assert torch.equal(f.map_state(), o.map_state()) and torch.equal(f.explorer.mapper.truth_grid.log_odds, o.explorer.mapper.truth_grid.log_odds)
             assert torch.equal(f.surface_reconstruction.hit, o.surface_reconstruction.hit)
         finally:
             fresh.close()
@@ -123,7 +123,7 @@ def test_observation_model_plans_from_the_believed_pose_and_flies_from_the_true_
         torch.manual_seed(0)
         env.reset(seed=0, options={"start_pose": START_A})
         base = env.unwrapped
-        assert base.plans_in_belief
+        assert base.explorer.belief.plans_in_belief
         base.pose_noise.std_xy_m = 0.0
         base.pose_noise.offset_xy[:] = torch.tensor([0.3, -0.2])  # cumulative with zero increments: it stays
         start = base.agent_xy[0].clone()

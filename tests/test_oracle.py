@@ -44,10 +44,10 @@ def test_gain_of_every_viewpoint_equals_a_brute_force_count(env, tmp_path):
     policy = OraclePolicy(cache_dir=str(tmp_path), seed=0)
     policy.reset(base)
     assert policy.views[0].num_views > 100  # the two rooms on a 0.5 m lattice
-    np.testing.assert_array_equal(policy.view_gains(base, 0), _brute_force_gains(env, policy))
+    np.testing.assert_array_equal(policy.view_gains(base.policy_view(privileged=True), 0), _brute_force_gains(env, policy))
     for _ in range(2):  # and again in the middle of an episode, from what has been seen since
         obs, *_ = env.step(policy.act(obs, base))
-    np.testing.assert_array_equal(policy.view_gains(base, 0), _brute_force_gains(env, policy))
+    np.testing.assert_array_equal(policy.view_gains(base.policy_view(privileged=True), 0), _brute_force_gains(env, policy))
 
 
 def test_a_step_adds_the_predicted_gain_and_a_cached_view_set_is_the_same(env, tmp_path):

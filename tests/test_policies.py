@@ -17,6 +17,7 @@ import torch
 
 from gleam_ms.core.config import ExploreConfig
 from gleam_ms.core.constants import FREE, OCCUPIED, UNKNOWN
+from gleam_ms.explorer import EnvMapFrame, ExplorerView, Planner, ViewHost
 from gleam_ms.ops.navigation import decode_goal_cell, decode_goal_se2
 from gleam_ms.policies import FrontierPolicy, RandomPolicy, VacuumPolicy, load_policy, world_goal_to_action
 from gleam_ms.policies.vacuum import straight_run_lengths
@@ -28,8 +29,9 @@ from gleam_ms.scene_builders.catalog import SceneSource
 # ---------------------------------------------------------------------------------------------------------------
 
 
-class FakeEnv:
-    """The attributes of GleamExploreEnv that heuristic policies use, over a hand-made map."""
+class FakeEnv(ViewHost):
+    """A policy host over a hand-made map, without a simulator: its views read a stand-in explorer whose maps,
+    pose and last outcome are this object's attributes (what heuristic policies use)."""
 
     def __init__(self, state: np.ndarray, agent_xy, agent_yaw=0.0, control_mode="goal_se2", **cfg):
         self.cfg = ExploreConfig(**cfg)
@@ -37,11 +39,14 @@ class FakeEnv:
         self.device = torch.device("cpu")
         self.num_envs = 1
         self.control_mode = control_mode
-        self.gt = SimpleNamespace(origin_xy=torch.zeros(1, 2), shape=tuple(self.state.shape[1:]))
+        self.frame = EnvMapFrame(torch.zeros(1, 2), tuple(self.state.shape[1:]), self.cfg.map_cell_size_m)
         self.agent_xy = torch.tensor([agent_xy], dtype=torch.float32)
         self.agent_yaw = torch.tensor([agent_yaw], dtype=torch.float32)
         self.rejected_goal = torch.zeros(1, dtype=torch.long)
         self.collision = torch.zeros(1, dtype=torch.bool)
+
+    def policy_view(self, privileged: bool = False) -> ExplorerView:
+        return ExplorerView(_StandInExplorer(self), lambda: None, lambda: None)
 
     def map_state(self):
         return self.state
@@ -49,23 +54,46 @@ class FakeEnv:
     def agent_cells(self):
         return torch.floor(self.agent_xy / self.cfg.map_cell_size_m).long()
 
-    # No pose noise here: the pose the policies plan from is the true one.
-    @property
-    def believed_xy(self):
-        return self.agent_xy
-
-    @property
-    def believed_yaw(self):
-        return self.agent_yaw
-
-    def believed_cells(self):
-        return self.agent_cells()
+    def planner(self) -> Planner:
+        return self.policy_view().planner()
 
     def apply(self, action):
         """Move to the decoded goal (no planning): enough to follow a policy's intent."""
         xy, yaw = decode_goal_se2(torch.as_tensor(action).reshape(1, 3), self.agent_xy, self.agent_yaw,
                                   self.cfg.translation_range_m, self.cfg.rotation_range_rad)
         self.agent_xy, self.agent_yaw = xy, yaw
+
+
+class _StandInExplorer:
+    """What an ExplorerView reads of an Explorer, from a FakeEnv (no pose noise: the believed pose is the true
+    one)."""
+
+    keyframe_rays = None
+
+    def __init__(self, host: FakeEnv) -> None:
+        self.host = host
+        self.cfg, self.num_envs, self.device = host.cfg, host.num_envs, host.device
+        self.control_mode, self.frame = host.control_mode, host.frame
+        self.state = SimpleNamespace(rejected_goal=host.rejected_goal, collision=host.collision,
+                                     last_path=torch.full((1, 0, 2), -1), last_path_lengths=torch.zeros(1, dtype=torch.long),
+                                     keyframes=torch.zeros(1, dtype=torch.long))
+
+    def map_state(self):
+        return self.host.state
+
+    @property
+    def believed_xy(self):
+        return self.host.agent_xy
+
+    @property
+    def believed_yaw(self):
+        return self.host.agent_yaw
+
+    def believed_cells(self):
+        return self.host.agent_cells()
+
+    def planner(self) -> Planner:
+        return Planner(self.cfg, self.map_state(), self.believed_cells())
 
 
 def room_map(h=60, w=60, wall=2):
@@ -78,15 +106,15 @@ def room_map(h=60, w=60, wall=2):
 def test_world_goal_to_action_inverts_the_env_decoding():
     env = FakeEnv(room_map(), agent_xy=(3.0, 2.0), agent_yaw=0.7)
     goal = torch.tensor([[4.2, 3.1]])
-    action = world_goal_to_action(env, goal, torch.tensor([0.5]))
+    action = world_goal_to_action(env.policy_view(), goal, torch.tensor([0.5]))
     xy, yaw = decode_goal_se2(action, env.agent_xy, env.agent_yaw, env.cfg.translation_range_m,
                               env.cfg.rotation_range_rad)
     assert torch.allclose(xy, goal, atol=1e-5) and math.isclose(float(yaw), 1.2, abs_tol=1e-5)
-    far = world_goal_to_action(env, torch.tensor([[30.0, 2.0]]))
+    far = world_goal_to_action(env.policy_view(), torch.tensor([[30.0, 2.0]]))
     assert float(far.abs().max()) <= 1.0  # clipped to the action space
 
     env.control_mode = "goal_cell"
-    cell = world_goal_to_action(env, goal)
+    cell = world_goal_to_action(env.policy_view(), goal)
     xy, _ = decode_goal_cell(cell, env.agent_xy, env.agent_yaw, env.cfg.ego_map_size, env.cfg.ego_cell_size_m)
     assert torch.allclose(xy, goal, atol=0.08)  # rounded to the nearest ego cell (0.1 m)
 
@@ -143,23 +171,21 @@ def test_vacuum_goes_straight_when_safe_and_turns_by_9_degree_multiples_when_blo
 
 
 def test_first_safe_goal_replays_the_task_planner():
-    from gleam_ms.policies.base import first_safe_goal, own_traversable
-
     state = room_map(60, 30)
     state[30:33, 2:8] = UNKNOWN  # an unseen pocket off one wall, x in [3.0, 3.3) m
     env = FakeEnv(state, agent_xy=(1.05, 0.55))
-    loose, safe = own_traversable(env), own_traversable(env, 0.1, unknown_is_obstacle=True)
+    planner = env.planner()
+    loose, safe = planner.own_traversable(), planner.own_traversable(0.1, unknown_is_obstacle=True)
     assert loose[0, 31, 9] and not safe[0, 31, 9]  # next to the pocket: plannable, but not safe
     candidates = torch.tensor([[[50, 5], [20, 5]]])  # far (past the pocket, along the wall), then nearer
-    cell, found, index = first_safe_goal(env, candidates, torch.ones(1, 2, dtype=torch.bool), safe)
+    cell, found, index = planner.first_safe_goal(candidates, torch.ones(1, 2, dtype=torch.bool), safe)
     # the task's shortest path to (50, 5) hugs the wall and the pocket: rejected; (20, 5) is fine
     assert bool(found[0]) and int(index[0]) == 1 and cell[0].tolist() == [20, 5]
 
 
 @pytest.mark.parametrize("narrow_passage_fallback", [True, False])
-def test_task_paths_mirror_the_task_planner(narrow_passage_fallback):
+def test_candidate_paths_mirror_the_task_planner(narrow_passage_fallback):
     from gleam_ms.ops.navigation import plan_moves, planner_options
-    from gleam_ms.policies.base import task_paths
 
     rng = np.random.default_rng(0)
     state = room_map(50, 40)
@@ -171,7 +197,7 @@ def test_task_paths_mirror_the_task_planner(narrow_passage_fallback):
     state[27:30, 28:31] = FREE
     state[28, 28] = UNKNOWN  # goal [28, 29] borders it: the first search spares the goal, not the way there
     env = FakeEnv(state, agent_xy=(2.55, 2.05), narrow_passage_fallback=narrow_passage_fallback)
-    plan = task_paths(env)
+    plan = env.planner().candidate_paths()
     accepted_any = 0
     behind_door = 0
     for goal in ([40, 30], [10, 35], [45, 5], [30, 22], [5, 5], [48, 38], [20, 10], [6, 21], [35, 12], [44, 20],

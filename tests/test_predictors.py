@@ -74,8 +74,8 @@ def test_local_map_input_and_target_crop_match_the_maps(env):
     base = env.unwrapped
     state = base.map_state()[0].cpu().numpy()
     top_left = base.agent_cells()[0].cpu().numpy() - 32
-    assert np.array_equal(crop_window(base, 64)[0].cpu().numpy(), top_left)
-    x = local_map_input(base, 64)
+    assert np.array_equal(crop_window(base.policy_view(), 64)[0].cpu().numpy(), top_left)
+    x = local_map_input(base.policy_view(), 64)
     assert x.shape == (1, 2, 64, 64) and x.dtype == torch.float32
     codes = numpy_crop(state, top_left, 64, fill=UNKNOWN)
     assert np.array_equal(x[0, 0].numpy(), (codes == OCCUPIED).astype(np.float32))
@@ -122,7 +122,7 @@ def test_anticipated_map_keeps_known_cells_and_fills_the_crop(env):
     base = env.unwrapped
     model = load_predictors(CHECKPOINTS / "occant_anticipation_cpu.pt")[0]
     state = base.map_state()[0].numpy()
-    out = anticipate_global_map(base, model, size=64)[0].numpy()
+    out = anticipate_global_map(base.policy_view(), model, size=64)[0].numpy()
     assert out.shape == state.shape and out.dtype == np.uint8 and set(np.unique(out)) <= {UNKNOWN, FREE, OCCUPIED}
     known = state != UNKNOWN
     assert np.array_equal(out[known], state[known])
@@ -144,7 +144,7 @@ def held_out_samples(keyframes=(0, 2, 4)) -> tuple[np.ndarray, np.ndarray, np.nd
             for keyframe in range(max(keyframes) + 1):
                 if keyframe in keyframes:
                     target, valid = target_crop(base, 64)
-                    samples.append((local_map_input(base, 64)[0].numpy(), target[0].numpy(), valid[0].numpy()))
+                    samples.append((local_map_input(base.policy_view(), 64)[0].numpy(), target[0].numpy(), valid[0].numpy()))
                 obs, *_ = env.step(policy.act(obs, base))
     finally:
         env.close()

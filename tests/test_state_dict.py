@@ -17,7 +17,7 @@ from gleam_ms.ops.depth import PoseNoise
 from gleam_ms.ops.mapping import OccupancyGrid
 from gleam_ms.ops.metrics import SurfaceCoverage3D
 from gleam_ms.tasks import state_io
-from gleam_ms.tasks.episode_state import EpisodeState
+from gleam_ms.explorer.state import EpisodeState
 
 SMALL = dict(scenes="procthor-4-room:train", camera_width=32, camera_height=32, render_backend="cpu")
 

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 import torch
 
 from gleam_ms.ops.metrics import auc as metrics_auc
+
+if TYPE_CHECKING:
+    from gleam_ms.tasks.explore import GleamExploreEnv
 
 
 def area_under_curve(curve: Sequence[float], budget: int, count_start_keyframe: bool = False,
@@ -65,7 +68,7 @@ def _chamfer(reference: torch.Tensor, observed: torch.Tensor, kd_tree_above_pair
     return float(distances.mean())
 
 
-def episode_chamfer(env: Any, b: int) -> tuple[float, float]:
+def episode_chamfer(env: "GleamExploreEnv", b: int) -> tuple[float, float]:
     """(2D, 3D) Chamfer distances of env ``b``'s current maps (metres).
 
     2D: GT layout cell centres -> centres of the cells the agent's map holds as occupied.
@@ -84,7 +87,7 @@ def episode_chamfer(env: Any, b: int) -> tuple[float, float]:
     return cd_2d, cd_3d
 
 
-def final_metrics(env: Any, info: dict, i: int, curve: list[float], collisions: int, rejected: int,
+def final_metrics(env: "GleamExploreEnv", info: dict, i: int, curve: list[float], collisions: int, rejected: int,
                    ended: bool, trajectory_lengths: Sequence[float] = ()) -> dict:
     """Env ``i``'s ``episodes.csv`` metrics at its end; ``trajectory_lengths`` (cumulative metres after each
     keyframe) tells a budget ending that parked with reachable frontiers left ("stalled",

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional, Sequence
+from typing import TYPE_CHECKING, Any, Optional, Sequence
 
 import numpy as np
 import torch
 
 from gleam_ms.evaluation.episode_metrics import final_metrics
 
+if TYPE_CHECKING:
+    from gleam_ms.tasks.explore import GleamExploreEnv
 
-def run_episode_batch(env: Any, policy: Any, poses: np.ndarray, seeds: Sequence[int], budget: int) -> list[dict]:
+
+def run_episode_batch(env: "GleamExploreEnv", policy: Any, poses: np.ndarray, seeds: Sequence[int], budget: int) -> list[dict]:
     """Run one episode in each sub-env from ``poses`` (B, 3) until all end; per-env metrics at their end.
 
     ``budget`` counts keyframes as the env's protocol does (with ``count_start_keyframe`` one step fewer).

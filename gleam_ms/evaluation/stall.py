@@ -16,13 +16,16 @@ The ground truth is read here for scoring only; no policy sees it.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 from scipy import ndimage
 
 from gleam_ms.core.constants import UNKNOWN
 from gleam_ms.ops.frontier import frontier_clusters, frontier_mask
+
+if TYPE_CHECKING:
+    from gleam_ms.tasks.explore import GleamExploreEnv
 
 STALL_WINDOW_KEYFRAMES = 20
 """Keyframes at the end of the budget over which the flight is measured."""
@@ -34,7 +37,7 @@ MIN_FRONTIER_CELLS = 3
 _N4 = np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], bool)
 
 
-def reachable_frontier_cells(env: Any, b: int) -> int:
+def reachable_frontier_cells(env: "GleamExploreEnv", b: int) -> int:
     """Number of frontier cells of env ``b``'s map that border unseen navigable space of the agent's component."""
     gt = env.scene_ground_truths()[b]
     h, w = gt.shape

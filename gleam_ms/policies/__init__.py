@@ -15,12 +15,13 @@ from pathlib import Path
 from typing import Any, Optional
 
 from gleam_ms import checkpoints
+from gleam_ms.explorer.view import PolicyHost, as_view
 from gleam_ms.policies.base import ExplorationPolicy, world_goal_to_action
 from gleam_ms.policies.fbe import FrontierPolicy
 from gleam_ms.policies.random_policy import RandomPolicy
 from gleam_ms.policies.vacuum import VacuumPolicy
 
-__all__ = ["BASELINES", "PRIVILEGED", "is_privileged", "LEARNED_BASELINES", "LearnedBaseline", "ExplorationPolicy", "split_policy_name", "policy_names", "sb3_path", "TRAINED_GLEAM", "FrontierPolicy", "RandomPolicy", "VacuumPolicy", "load_policy",
+__all__ = ["BASELINES", "PRIVILEGED", "PRIVILEGED_MODULES", "is_privileged", "LEARNED_BASELINES", "LearnedBaseline", "ExplorationPolicy", "split_policy_name", "policy_names", "sb3_path", "TRAINED_GLEAM", "FrontierPolicy", "RandomPolicy", "VacuumPolicy", "load_policy",
            "world_goal_to_action"]
 
 BASELINES = {"random": RandomPolicy, "vacuum": VacuumPolicy, "fbe": FrontierPolicy}
@@ -31,13 +32,17 @@ labelled privileged in every table and never ranked as methods. ``oracle`` is gr
 ``oracle_lookahead`` looks two goals deep: the ablation that chose the default (docs/results.md), a tie, so the
 cheaper one."""
 
+PRIVILEGED_MODULES = ("gleam_ms.policies.oracle", "gleam_ms.policies.oracle_views")
+"""The only policy code that may ask a view for ground truth (``tests/test_policy_privilege.py`` checks every other
+module of ``policies/`` and ``predictors/``)."""
+
 
 
 @dataclass(frozen=True)
 class LearnedBaseline:
     """Where one of the paper's learned baselines lives.
 
-    The class named ``cls`` in ``module`` must offer ``from_checkpoint(path, env, seed=, deterministic=)``;
+    The class named ``cls`` in ``module`` must offer ``from_checkpoint(path, view, seed=, deterministic=)``;
     its module is imported only when asked for, so its dependencies load only for its users.
     """
 
@@ -48,13 +53,14 @@ class LearnedBaseline:
     weights: str
     """Name of its shipped weights in :mod:`gleam_ms.checkpoints`."""
 
-    def load(self, path: Optional[str], env: Any, seed: Optional[int], deterministic: bool) -> ExplorationPolicy:
+    def load(self, path: Optional[str], env: PolicyHost, seed: Optional[int], deterministic: bool) -> ExplorationPolicy:
         weights = Path(os.path.expanduser(path)) if path else Path(checkpoints.path(self.weights))
         if not weights.exists():
             raise FileNotFoundError(f"weights {str(weights)!r} not found; pass NAME:PATH with a trained file "
                                     f"(docs/baselines.md says how to train one)")
         policy_cls = getattr(importlib.import_module(self.module), self.cls)
-        return policy_cls.from_checkpoint(str(weights), env, seed=seed, deterministic=deterministic)
+        return policy_cls.from_checkpoint(str(weights), as_view(env, privileged=False), seed=seed,
+                                         deterministic=deterministic)
 
 
 LEARNED_BASELINES = {
@@ -95,15 +101,15 @@ def split_policy_name(name_or_path: str) -> tuple[str, Optional[str]]:
     return str(name_or_path), None
 
 
-def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, deterministic: bool = True,
+def load_policy(name_or_path: str, env: PolicyHost, seed: Optional[int] = None, deterministic: bool = True,
                 goal_mask: bool = False, trust_checkpoint: bool = False, **kwargs: Any) -> ExplorationPolicy:
     """A policy by baseline name, or an SB3 checkpoint by path.
 
     Args:
         name_or_path: ``"random"``, ``"vacuum"``, ``"fbe"``; ``"ans"``, ``"occant"``, ``"upen"``, ``"anm"``
             (shipped weights) or ``"NAME:PATH"``; ``"gleam"`` (shipped); or a ``.zip`` saved by SB3's ``model.save``.
-        env: the (unwrapped) GleamExploreEnv the policy will drive; checkpoints are checked against its
-            observation and action spaces.
+        env: the GleamExploreEnv (or a wrapper of it, or a policy view) the policy will drive; checkpoints are
+            checked against its observation and action spaces.
         seed: seed of the policy's random draws.
         deterministic: trained models act greedily (the reference evaluation's ``deterministic=True``).
         goal_mask: an SB3 ``goal_cell`` model chooses only among reachable, safe goals
@@ -112,7 +118,6 @@ def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, determi
             the file) without the warning that says so (docs/security.md).
         kwargs: baseline constructor options (e.g. ``std`` for random).
     """
-    env = getattr(env, "unwrapped", env)
     key = str(name_or_path).lower()
     learned, weights = split_policy_name(name_or_path)
     if goal_mask and (key in BASELINES or key in PRIVILEGED or learned in LEARNED_BASELINES):
@@ -122,7 +127,7 @@ def load_policy(name_or_path: str, env: Any, seed: Optional[int] = None, determi
     if key in PRIVILEGED:
         from gleam_ms.policies.oracle import OraclePolicy, require_ground_truth
 
-        require_ground_truth(env)
+        require_ground_truth(as_view(env, privileged=True))
         return OraclePolicy(seed=seed, **{**PRIVILEGED[key], **kwargs})
     if learned in LEARNED_BASELINES:
         return LEARNED_BASELINES[learned].load(weights, env, seed, deterministic)

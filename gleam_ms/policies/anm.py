@@ -5,7 +5,7 @@ Per env and per episode:
 
 1. **Neural map.** An :class:`~gleam_ms.implicit.field.ImplicitOccupancyField` (dense multi-resolution 2D
    feature grids + MLP) over the scene's map bounds at flight height, trained online: each keyframe's depth
-   rays (``env.keyframe_rays()``, the rays the task's mapper fuses) give labelled points (free before a hit,
+   rays (``view.keyframe_rays()``, the rays the task's mapper fuses) give labelled points (free before a hit,
    occupied just behind it), stored in a replay buffer; ``steps_per_keyframe`` Adam steps per keyframe.
 2. **Neural variability.** The field's weights are perturbed ``perturbations`` times with Gaussian noise;
    mean and variance of the predicted occupancy are taken on a coarse grid of the map (``score_cell_m``).
@@ -17,7 +17,7 @@ Per env and per episode:
    believes is a wall). The utility is that gain times ``exp(-distance_decay_per_m * geodesic distance)``.
 5. **Goal.** The best candidate; the agent flies along the safe geodesic path to the farthest cell within
    the action range, checked against the task's planner as FBE does
-   (:func:`~gleam_ms.policies.base.first_safe_goal`). A rejected or reached target is blacklisted (a disc
+   (:meth:`~gleam_ms.explorer.planner.Planner.first_safe_goal`). A rejected or reached target is blacklisted (a disc
    of ``blacklist_radius_m``); when no candidate's gain reaches ``min_gain`` the agent stays.
 
 Settings come from a JSON file (``checkpoints/anm_cpu.json``: ANM trains online and ships no weights);
@@ -38,9 +38,9 @@ import torch
 from gleam_ms.implicit import (FieldSpec, ImplicitOccupancyField, OnlineFieldTrainer, RaySampleSpec, TrainerSpec,
                                keyframe_samples, perturbed_occupancy)
 from gleam_ms.ops.planning import shortest_path
-from gleam_ms.policies.base import SAFE_EXTRA_CLEARANCE_M
-from gleam_ms.policies.base import (ExplorationPolicy, as_env_index, first_safe_goal, frontier_targets,
-                                    inflation_cells, safe_reachable_cells, world_goal_to_action)
+from gleam_ms.explorer.planner import SAFE_EXTRA_CLEARANCE_M
+from gleam_ms.explorer.view import ExplorerView
+from gleam_ms.policies.base import ExplorationPolicy, as_env_index, frontier_targets, world_goal_to_action
 
 __all__ = ["GoalSpec", "ANMSettings", "ANMPolicy", "view_gain"]
 
@@ -190,18 +190,17 @@ class ANMPolicy(ExplorationPolicy):
         """Per env, the latest (mean, variance) grids of ``score_cell_m`` (for inspection and figures)."""
 
     @classmethod
-    def from_checkpoint(cls, path: str, env: Any, seed: Optional[int] = None,
+    def from_checkpoint(cls, path: str, view: ExplorerView, seed: Optional[int] = None,
                         deterministic: bool = True) -> "ANMPolicy":
         """The policy with the settings of a JSON file (ANM has no weights; ``deterministic`` changes nothing:
         for a given seed its choices are always the same)."""
         return cls(ANMSettings.from_json(path), seed=seed)
 
     # ------------------------------------------------------------------ episodes
-    def reset(self, env: Any, env_idx=None, seed: Optional[int] = None) -> None:
-        super().reset(env, env_idx, seed)
+    def _reset(self, view: ExplorerView, env_idx=None, seed: Optional[int] = None) -> None:
         if seed is not None:
             self.generator = torch.Generator().manual_seed(int(seed))
-        b, (h, w), device = env.num_envs, env.gt.shape, env.device
+        b, (h, w), device = view.num_envs, view.frame.shape, view.device
         full = self.blacklist is None or env_idx is None or self.blacklist.shape != (b, h, w)
         if full:
             self.blacklist = torch.zeros(b, h, w, dtype=torch.bool, device=device)
@@ -212,47 +211,47 @@ class ANMPolicy(ExplorationPolicy):
         self.blacklist[idx] = False
         self.target_cell[idx] = -1
         for i in idx.tolist():
-            self.trainers[i] = self._new_trainer(env, i)
+            self.trainers[i] = self._new_trainer(view, i)
             self.uncertainty[i] = None
 
-    def _new_trainer(self, env: Any, i: int) -> OnlineFieldTrainer:
+    def _new_trainer(self, view: ExplorerView, i: int) -> OnlineFieldTrainer:
         """A fresh field over env ``i``'s map bounds and its optimiser."""
-        h, w = env.gt.shape
-        extent = [h * env.cfg.map_cell_size_m, w * env.cfg.map_cell_size_m]
-        field = ImplicitOccupancyField(env.gt.origin_xy[i].cpu().tolist(), extent, self.settings.field,
+        h, w = view.frame.shape
+        extent = [h * view.cfg.map_cell_size_m, w * view.cfg.map_cell_size_m]
+        field = ImplicitOccupancyField(view.frame.origin_xy[i].cpu().tolist(), extent, self.settings.field,
                                        generator=self.generator)
         return OnlineFieldTrainer(field, self.settings.trainer, generator=self.generator)
 
     # ------------------------------------------------------------------ acting
-    def act(self, obs: Any, env: Any) -> torch.Tensor:
-        b, (h, w) = env.num_envs, env.gt.shape
+    def _act(self, obs: Any, view: ExplorerView) -> torch.Tensor:
+        b, (h, w) = view.num_envs, view.frame.shape
         if self.blacklist is None or self.blacklist.shape != (b, h, w) or None in self.trainers:
-            self.reset(env)
-        self.update_fields(env)
-        return self.select_goal(env)
+            self._reset(view, None, None)
+        self.update_fields(view)
+        return self.select_goal(view)
 
-    def select_goal(self, env: Any) -> torch.Tensor:
+    def select_goal(self, view: ExplorerView) -> torch.Tensor:
         """The action to the best viewpoint on the fields as they are (goal selection of one keyframe)."""
-        self._blacklist_done_targets(env)
-        frontiers = frontier_targets(env, inflation_cells(env, self.settings.goal.extra_clearance_m) + 1)
-        safe, distance = safe_reachable_cells(env, self.settings.goal.extra_clearance_m, targets=frontiers)
-        start = env.believed_cells()
-        target, has_goal = self.choose_targets(env, distance)
-        candidates, valid = self._path_waypoints(env, safe, distance, start, target)
-        waypoint, found, _ = first_safe_goal(env, candidates, valid & has_goal[:, None], safe)
+        self._blacklist_done_targets(view)
+        frontiers = frontier_targets(view, view.planner().inflation_cells(self.settings.goal.extra_clearance_m) + 1)
+        safe, distance = view.planner().safe_reachable(self.settings.goal.extra_clearance_m, targets=frontiers)
+        start = view.believed_cells()
+        target, has_goal = self.choose_targets(view, distance)
+        candidates, valid = self._path_waypoints(view, safe, distance, start, target)
+        waypoint, found, _ = view.planner().first_safe_goal(candidates, valid & has_goal[:, None], safe)
         unusable = has_goal & ~found
         if bool(unusable.any()):
-            self._blacklist_around(target, unusable, env.cfg.map_cell_size_m)
+            self._blacklist_around(target, unusable, view.cfg.map_cell_size_m)
         moving = has_goal & found
         self.target_cell = torch.where(moving[:, None], target, torch.full_like(target, -1))
-        goal_xy = env.gt.origin_xy + (waypoint.float() + 0.5) * env.cfg.map_cell_size_m
-        goal_xy = torch.where(moving[:, None], goal_xy, env.believed_xy)  # nothing worth seeing: stay
-        return world_goal_to_action(env, goal_xy)
+        goal_xy = view.frame.origin_xy + (waypoint.float() + 0.5) * view.cfg.map_cell_size_m
+        goal_xy = torch.where(moving[:, None], goal_xy, view.believed_xy)  # nothing worth seeing: stay
+        return world_goal_to_action(view, goal_xy)
 
-    def update_fields(self, env: Any) -> None:
+    def update_fields(self, view: ExplorerView) -> None:
         """Train every env's field on the latest keyframe's rays (the field update of one keyframe)."""
-        cfg = env.cfg
-        depth, intrinsic, cam2world = env.keyframe_rays()
+        cfg = view.cfg
+        depth, intrinsic, cam2world = view.keyframe_rays()
         for i, trainer in enumerate(self.trainers):
             xy, labels = keyframe_samples(depth[i], intrinsic[i], cam2world[i], cfg.flight_height_m,
                                           cfg.map_height_band_m, cfg.camera_far_m, self.settings.rays,
@@ -260,7 +259,7 @@ class ANMPolicy(ExplorationPolicy):
             trainer.add_keyframe(xy, labels)
 
 
-    def uncertainty_grid(self, env: Any, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def uncertainty_grid(self, view: ExplorerView, i: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Env ``i``'s field under weight perturbation: (X, Y) mean and variance on ``score_cell_m`` cells."""
         g = self.settings.goal
         fld = self.trainers[i].field
@@ -273,17 +272,17 @@ class ANMPolicy(ExplorationPolicy):
         self.uncertainty[i] = (mean.reshape(nx, ny), variance.reshape(nx, ny))
         return self.uncertainty[i]
 
-    def choose_targets(self, env: Any, distance: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def choose_targets(self, view: ExplorerView, distance: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The candidate of highest utility per env (goal selection of one keyframe).
 
         Args:
-            env: the unwrapped env.
+            view: the policy's view.
             distance: (B, H, W) geodesic distance in cells from the agents over the safe cells.
 
         Returns:
             (B, 2) long target cells (the agent's cell where none) and (B,) bool whether there is one.
         """
-        g, cfg = self.settings.goal, env.cfg
+        g, cfg = self.settings.goal, view.cfg
         cell = cfg.map_cell_size_m
         b, h, w = distance.shape
         lattice = torch.zeros(h, w, dtype=torch.bool, device=distance.device)
@@ -291,14 +290,14 @@ class ANMPolicy(ExplorationPolicy):
         dist_m = distance * cell
         ok = lattice & torch.isfinite(dist_m) & (dist_m <= cfg.max_path_length_m - cell) & \
             (dist_m >= g.min_goal_distance_m) & ~self.blacklist
-        target, has = env.believed_cells().clone(), torch.zeros(b, dtype=torch.bool, device=distance.device)
+        target, has = view.believed_cells().clone(), torch.zeros(b, dtype=torch.bool, device=distance.device)
         self.last_gain = torch.zeros(b, device=distance.device)
         for i in range(b):
-            mean, variance = self.uncertainty_grid(env, i)
+            mean, variance = self.uncertainty_grid(view, i)
             cells = ok[i].nonzero()
             if len(cells) == 0:
                 continue
-            xy = env.gt.origin_xy[i].cpu() + (cells.cpu().float() + 0.5) * cell
+            xy = view.frame.origin_xy[i].cpu() + (cells.cpu().float() + 0.5) * cell
             gain = view_gain(mean, variance, self.trainers[i].field.origin_xy, g.score_cell_m, xy, g.view_rays,
                              g.view_range_m, g.view_step_m)
             utility = gain * torch.exp(-g.distance_decay_per_m * dist_m[i, cells[:, 0], cells[:, 1]].cpu())
@@ -311,13 +310,13 @@ class ANMPolicy(ExplorationPolicy):
         return target, has
 
     # ------------------------------------------------------------------ helpers
-    def _blacklist_done_targets(self, env: Any) -> None:
+    def _blacklist_done_targets(self, view: ExplorerView) -> None:
         """Blacklist last step's target where the task rejected the goal or the agent has reached it."""
         had = self.target_cell[:, 0] >= 0
-        near = (env.believed_cells() - self.target_cell).float().norm(dim=1) * env.cfg.map_cell_size_m
-        done = had & ((env.rejected_goal != 0) | (near <= self.settings.goal.min_goal_distance_m))
+        near = (view.believed_cells() - self.target_cell).float().norm(dim=1) * view.cfg.map_cell_size_m
+        done = had & ((view.rejected_goal != 0) | (near <= self.settings.goal.min_goal_distance_m))
         if bool(done.any()):
-            self._blacklist_around(self.target_cell, done, env.cfg.map_cell_size_m)
+            self._blacklist_around(self.target_cell, done, view.cfg.map_cell_size_m)
 
     def _blacklist_around(self, cells: torch.Tensor, which: torch.Tensor, cell_m: float) -> None:
         b, h, w = self.blacklist.shape
@@ -326,19 +325,19 @@ class ANMPolicy(ExplorationPolicy):
         jj = torch.arange(w, device=cells.device)[None, None, :] - cells[:, 1, None, None]
         self.blacklist |= (ii ** 2 + jj ** 2 <= r * r) & which[:, None, None]
 
-    def _path_waypoints(self, env: Any, safe: torch.Tensor, distance: torch.Tensor, start: torch.Tensor,
+    def _path_waypoints(self, view: ExplorerView, safe: torch.Tensor, distance: torch.Tensor, start: torch.Tensor,
                         target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Waypoints on the safe path to ``target``: the farthest cell within the action range and the path
         limit first, then nearer ones down to the first step; (B, K, 2) cells and (B, K) bool valid."""
-        cfg, b = env.cfg, safe.shape[0]
+        cfg, b = view.cfg, safe.shape[0]
         paths, lengths, _ = shortest_path(safe, start, target, connectivity=cfg.path_connectivity, distance=distance)
         steps = paths.shape[1]
         if steps < 2:
             return start[:, None], torch.zeros(b, 1, dtype=torch.bool, device=safe.device)
         env_ix = torch.arange(b, device=safe.device)
         valid = (torch.arange(steps, device=safe.device)[None] < lengths[:, None]) & (paths[..., 0] >= 0)
-        delta = env.gt.origin_xy[:, None] + (paths.float() + 0.5) * cfg.map_cell_size_m - env.believed_xy[:, None]
-        c, s = torch.cos(env.believed_yaw)[:, None], torch.sin(env.believed_yaw)[:, None]
+        delta = view.frame.origin_xy[:, None] + (paths.float() + 0.5) * cfg.map_cell_size_m - view.believed_xy[:, None]
+        c, s = torch.cos(view.believed_yaw)[:, None], torch.sin(view.believed_yaw)[:, None]
         forward, left = c * delta[..., 0] + s * delta[..., 1], -s * delta[..., 0] + c * delta[..., 1]
         h, w = safe.shape[1:]
         along = distance[env_ix[:, None], paths[..., 0].clamp(0, h - 1), paths[..., 1].clamp(0, w - 1)]

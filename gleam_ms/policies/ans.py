@@ -35,6 +35,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from gleam_ms import checkpoints
 from gleam_ms.core.file_digest import file_sha256
+from gleam_ms.explorer.view import ExplorerView
 from gleam_ms.policies.base import EnvIndex, ExplorationPolicy, as_env_index
 from gleam_ms.policies.feature_slice import FeatureSlice
 from gleam_ms.policies.global_goal import AnticipatedMap, MapSource, global_goal_action, observed_map
@@ -153,7 +154,7 @@ class ANSPolicy(ExplorationPolicy):
             self.name = name
 
     @classmethod
-    def from_checkpoint(cls, path: str, env: Any, seed: Optional[int] = None, deterministic: bool = True) -> "ANSPolicy":
+    def from_checkpoint(cls, path: str, view: ExplorerView, seed: Optional[int] = None, deterministic: bool = True) -> "ANSPolicy":
         """Load ``path`` (PPO zip from examples/train_ans.py) for the unwrapped ``env``."""
         model = _load_ppo(path)
         recorded = getattr(model, "gleam_global_map", {"source": "observed"}).get("source")
@@ -162,20 +163,19 @@ class ANSPolicy(ExplorationPolicy):
                              "load it with --policy occant:PATH")
         return cls(model, deterministic=deterministic, seed=seed, name=f"ans:{os.path.basename(path)}")
 
-    def reset(self, env: Any, env_idx: EnvIndex = None, seed: Optional[int] = None) -> None:
-        super().reset(env, env_idx, seed)
+    def _reset(self, view: ExplorerView, env_idx: EnvIndex = None, seed: Optional[int] = None) -> None:
         if seed is not None:
             self.model.set_random_seed(seed)
-        idx = None if env_idx is None else as_env_index(env_idx, env.num_envs, env.device)
-        self.trace.reset(env, idx)
+        idx = None if env_idx is None else as_env_index(env_idx, view.num_envs, view.device)
+        self.trace.reset(view, idx)
 
-    def act(self, obs: Any, env: Any) -> torch.Tensor:
-        visited = self.trace.update(env)
-        state = self.map_source(env)
-        x = global_map_observation(state, env.believed_cells(), visited, self.size)
+    def _act(self, obs: Any, view: ExplorerView) -> torch.Tensor:
+        visited = self.trace.update(view)
+        state = self.map_source(view)
+        x = global_map_observation(state, view.believed_cells(), visited, self.size)
         cells, _ = self.model.predict(x.cpu().numpy(), deterministic=self.deterministic)
         grid = global_grid(tuple(state.shape[-2:]), self.size)
-        return global_goal_action(env, torch.as_tensor(np.asarray(cells), device=state.device).reshape(-1), grid)
+        return global_goal_action(view, torch.as_tensor(np.asarray(cells), device=state.device).reshape(-1), grid)
 
 
 class OccAntPolicy(ANSPolicy):
@@ -185,7 +185,7 @@ class OccAntPolicy(ANSPolicy):
     source = "anticipated"
 
     @classmethod
-    def from_checkpoint(cls, path: str, env: Any, seed: Optional[int] = None,
+    def from_checkpoint(cls, path: str, view: ExplorerView, seed: Optional[int] = None,
                         deterministic: bool = True) -> "OccAntPolicy":
         """Load ``path`` and the anticipation weights it records (``checkpoints/FILE`` is the shipped file:
         :func:`gleam_ms.checkpoints.resolve_recorded`)."""

@@ -22,7 +22,7 @@ Everything is computed on the agent's *own* global map, batched over envs:
    range (``|forward|, |left| <= translation_range_m`` in the agent frame) and the 20 m path limit. The task
    re-plans that goal with its own rules, so the candidates (that cell, then nearer cells of the same path
    down to its first step) are replayed through the task's planner
-   (:func:`gleam_ms.policies.base.task_paths`) and the first whose task path stays on safe cells is flown to.
+   (:meth:`gleam_ms.explorer.planner.Planner.candidate_paths`) and the first whose task path stays on safe cells is flown to.
    The policy keeps its target frontier while it stays a candidate no more than 25 % + 1 m farther than
    the nearest one (commitment, so that it does not swing between two frontiers).
 5. **Blacklist.** When the task rejects a goal, or no candidate is safe, a disc of ``blacklist_radius_m``
@@ -49,9 +49,9 @@ import torch.nn.functional as F
 
 from gleam_ms.ops.frontier import frontier_clusters, frontier_mask
 from gleam_ms.ops.planning import geodesic_distance, shortest_path
-from gleam_ms.policies.base import SAFE_EXTRA_CLEARANCE_M
-from gleam_ms.policies.base import (ExplorationPolicy, approach_cells, as_env_index, first_safe_goal,
-                                    inflation_cells, planner_cells, safe_reachable_cells, world_goal_to_action)
+from gleam_ms.explorer.planner import SAFE_EXTRA_CLEARANCE_M
+from gleam_ms.explorer.view import ExplorerView
+from gleam_ms.policies.base import ExplorationPolicy, approach_cells, as_env_index, world_goal_to_action
 
 __all__ = ["FrontierPolicy"]
 
@@ -93,9 +93,8 @@ class FrontierPolicy(ExplorationPolicy):
         """(B, 2) long cell the last action flew to, -1 when none (for inspection and tests)."""
 
     # ------------------------------------------------------------------ episodes
-    def reset(self, env: Any, env_idx=None, seed: Optional[int] = None) -> None:
-        super().reset(env, env_idx, seed)
-        b, (h, w), device = env.num_envs, env.gt.shape, env.device
+    def _reset(self, view: ExplorerView, env_idx=None, seed: Optional[int] = None) -> None:
+        b, (h, w), device = view.num_envs, view.frame.shape, view.device
         if self.blacklist is None or env_idx is None or self.blacklist.shape != (b, h, w):
             self.blacklist = torch.zeros(b, h, w, dtype=torch.bool, device=device)
             self.close_blacklist = torch.zeros(b, h, w, dtype=torch.bool, device=device)
@@ -111,32 +110,32 @@ class FrontierPolicy(ExplorationPolicy):
         self.waypoint_cell[idx] = -1
 
     # ------------------------------------------------------------------ acting
-    def act(self, obs: Any, env: Any) -> torch.Tensor:
-        cfg, device = env.cfg, env.device
-        state = env.map_state()
+    def _act(self, obs: Any, view: ExplorerView) -> torch.Tensor:
+        cfg, device = view.cfg, view.device
+        state = view.map_state()
         b, h, w = state.shape
         if self.blacklist is None or self.blacklist.shape != (b, h, w):
-            self.reset(env)
+            self._reset(view, None, None)
         cell_m = cfg.map_cell_size_m
 
         # A goal the task refused (unreachable / too long / obstacle): never aim at that frontier again, by either
         # approach.
-        rejected = (env.rejected_goal != 0) & (self.target_cell[:, 0] >= 0)
+        rejected = (view.rejected_goal != 0) & (self.target_cell[:, 0] >= 0)
         if rejected.any():
             self._blacklist_around(self.target_cell, rejected, cell_m, self.blacklist, self._approach_radius)
             self._blacklist_around(self.target_cell, rejected, cell_m, self.close_blacklist, self._approach_radius)
 
-        start = env.believed_cells()
+        start = view.believed_cells()
         frontier = frontier_mask(state, self.frontier_variant)
         clusters = frontier_clusters(frontier, connectivity=8, min_size=self.min_cluster_cells)
         in_cluster = clusters.labels > 0
         # Frontier cells border unknown space, so they are never safe themselves: a frontier is approached
         # to a safe cell within `radius` cells; its cost is the geodesic distance of that cell.
-        radius = inflation_cells(env, self.extra_clearance_m) + 1
+        radius = view.planner().inflation_cells(self.extra_clearance_m) + 1
         self._approach_radius = radius
         approach = approach_cells(in_cluster & ~self.blacklist, radius)
-        safe, distance = safe_reachable_cells(env, self.extra_clearance_m, targets=approach)  # distance: cells
-        cost = self._frontier_cost(env, in_cluster, start, distance, radius, self.blacklist,
+        safe, distance = view.planner().safe_reachable(self.extra_clearance_m, targets=approach)  # distance: cells
+        cost = self._frontier_cost(view, in_cluster, start, distance, radius, self.blacklist,
                                    self.min_goal_distance_m / cell_m)
         close = torch.zeros(b, dtype=torch.bool, device=device)
         given_up = in_cluster & ~torch.isfinite(cost.view(b, h, w)) & ~self.close_blacklist
@@ -148,9 +147,9 @@ class FrontierPolicy(ExplorationPolicy):
                 todo = nothing_safe & ~close
                 if not bool(todo.any()):
                     break
-                loose = planner_cells(env, narrow=narrow)
+                loose = view.planner().traversable(narrow=narrow)
                 loose_distance = geodesic_distance(loose, start, connectivity=cfg.path_connectivity)
-                close_cost = self._frontier_cost(env, given_up & todo[:, None, None], start, loose_distance, 1,
+                close_cost = self._frontier_cost(view, given_up & todo[:, None, None], start, loose_distance, 1,
                                                  self.close_blacklist, 1.0)
                 found = todo & torch.isfinite(close_cost.min(1).values)
                 cost = torch.where(found[:, None], close_cost, cost)
@@ -175,8 +174,8 @@ class FrontierPolicy(ExplorationPolicy):
         goal_cell = torch.where(close[:, None], self._nearest_reachable_around(target, distance, 1),
                                 self._nearest_reachable_around(target, distance, radius))
         goal_cell = torch.where(has_goal[:, None], goal_cell, start)
-        candidates, valid = self._path_candidates(env, safe, distance, start, goal_cell)
-        waypoint, found, _ = first_safe_goal(env, candidates, valid & has_goal[:, None], safe)
+        candidates, valid = self._path_candidates(view, safe, distance, start, goal_cell)
+        waypoint, found, _ = view.planner().first_safe_goal(candidates, valid & has_goal[:, None], safe)
         unusable = has_goal & ~found  # no safe way even one cell towards it
         if bool(unusable.any()):
             self._blacklist_around(target, unusable & ~close, cell_m, self.blacklist, radius)
@@ -186,11 +185,11 @@ class FrontierPolicy(ExplorationPolicy):
         self.target_cell = torch.where(moving[:, None], target, torch.full_like(target, -1))
         self.waypoint_cell = torch.where(moving[:, None], waypoint, start)
 
-        goal_xy = env.gt.origin_xy + (waypoint.float() + 0.5) * cell_m
-        goal_xy = torch.where(moving[:, None], goal_xy, env.believed_xy)  # nothing to do: stay exactly
-        return world_goal_to_action(env, goal_xy)
+        goal_xy = view.frame.origin_xy + (waypoint.float() + 0.5) * cell_m
+        goal_xy = torch.where(moving[:, None], goal_xy, view.believed_xy)  # nothing to do: stay exactly
+        return world_goal_to_action(view, goal_xy)
 
-    def _frontier_cost(self, env: Any, frontier: torch.Tensor, start: torch.Tensor, distance: torch.Tensor,
+    def _frontier_cost(self, view: ExplorerView, frontier: torch.Tensor, start: torch.Tensor, distance: torch.Tensor,
                        radius: int, blacklist: torch.Tensor, too_close_cells: float) -> torch.Tensor:
         """(B, H * W) cost of aiming at each cell of ``frontier``: the geodesic ``distance`` of the nearest cell
         within ``radius`` of it (inf for blacklisted or unreachable ones). Frontiers that survived a keyframe
@@ -241,7 +240,7 @@ class FrontierPolicy(ExplorationPolicy):
         d = d + 1e-3 * offsets.abs().sum(-1).float()[None]
         return cells[torch.arange(b, device=d.device), d.argmin(1)]
 
-    def _path_candidates(self, env: Any, safe: torch.Tensor, distance: torch.Tensor, start: torch.Tensor,
+    def _path_candidates(self, view: ExplorerView, safe: torch.Tensor, distance: torch.Tensor, start: torch.Tensor,
                          goal_cell: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Waypoint candidates along the safe geodesic path to ``goal_cell``, farthest first (B, K, 2), valid.
 
@@ -249,7 +248,7 @@ class FrontierPolicy(ExplorationPolicy):
         translation_range_m``) and the path limit; the others are nearer cells of the same path, down to
         its first step (a one-cell move the task cannot plan differently).
         """
-        cfg = env.cfg
+        cfg = view.cfg
         b, h, w = safe.shape
         paths, lengths, _ = shortest_path(safe, start, goal_cell, connectivity=cfg.path_connectivity,
                                           distance=distance)
@@ -258,9 +257,9 @@ class FrontierPolicy(ExplorationPolicy):
         if steps < 2:
             return start[:, None], torch.zeros(b, 1, dtype=torch.bool, device=paths.device)
         valid = (torch.arange(steps, device=paths.device)[None] < lengths[:, None]) & (paths[..., 0] >= 0)
-        centre = env.gt.origin_xy[:, None] + (paths.float() + 0.5) * cfg.map_cell_size_m  # (B, L, 2)
-        delta = centre - env.believed_xy[:, None]
-        c, s = torch.cos(env.believed_yaw)[:, None], torch.sin(env.believed_yaw)[:, None]
+        centre = view.frame.origin_xy[:, None] + (paths.float() + 0.5) * cfg.map_cell_size_m  # (B, L, 2)
+        delta = centre - view.believed_xy[:, None]
+        c, s = torch.cos(view.believed_yaw)[:, None], torch.sin(view.believed_yaw)[:, None]
         forward = c * delta[..., 0] + s * delta[..., 1]
         left = -s * delta[..., 0] + c * delta[..., 1]
         along = distance[env_ix[:, None], paths[..., 0].clamp(0, h - 1), paths[..., 1].clamp(0, w - 1)]

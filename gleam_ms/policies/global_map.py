@@ -21,16 +21,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
 import torch
 from torch.nn import functional as F
 
 from gleam_ms.core.constants import FREE, OCCUPIED, UNKNOWN
+from gleam_ms.explorer.view import ExplorerView
 
 __all__ = ["CHANNELS", "GlobalGrid", "global_grid", "global_map_observation", "goal_cell_in_block",
-           "VisitedTrace", "known_area_m2", "correct_area_m2", "ground_truth_occupancy"]
+           "VisitedTrace", "known_area_m2", "correct_area_m2"]
 
 CHANNELS = ("obstacles", "explored", "position", "visited")
 """The observation's channels, in order."""
@@ -130,37 +131,37 @@ class VisitedTrace:
     """Per-env cells flown through this episode (ANS's visited-positions channel).
 
     :meth:`update` marks the agent's cell and, when the last step moved without a collision, the path the
-    task planned for it (``env.last_path``); marking twice for one step changes nothing, so the training
+    task planned for it (``view.last_path``); marking twice for one step changes nothing, so the training
     wrapper and the policy may both call it.
     """
 
     def __init__(self) -> None:
         self.cells: Optional[torch.Tensor] = None
 
-    def reset(self, env: Any, env_idx: Optional[torch.Tensor] = None) -> None:
+    def reset(self, view: ExplorerView, env_idx: Optional[torch.Tensor] = None) -> None:
         """Clear the trace of ``env_idx`` (all when None, or when the map's shape changed) and mark the start."""
-        state = env.map_state()
+        state = view.map_state()
         if env_idx is None or self.cells is None or self.cells.shape != state.shape:
             self.cells = torch.zeros(state.shape, dtype=torch.bool, device=state.device)
         else:
             self.cells[torch.as_tensor(env_idx, device=state.device).long()] = False
-        self._mark_agent(env)
+        self._mark_agent(view)
 
-    def update(self, env: Any) -> torch.Tensor:
+    def update(self, view: ExplorerView) -> torch.Tensor:
         """Add the last step's flight; returns the (B, H, W) bool trace."""
-        if self.cells is None or self.cells.shape != env.map_state().shape:
-            self.reset(env)
-        paths, lengths = env.last_path, env.last_path_lengths
+        if self.cells is None or self.cells.shape != view.map_state().shape:
+            self.reset(view)
+        paths, lengths = view.last_path, view.last_path_lengths
         if paths.shape[1]:
             flown = (torch.arange(paths.shape[1], device=paths.device)[None] < lengths[:, None]) & \
-                (paths[..., 0] >= 0) & ~env.collision[:, None]
+                (paths[..., 0] >= 0) & ~view.collision[:, None]
             env_ix = torch.arange(paths.shape[0], device=paths.device)[:, None].expand_as(flown)
             self.cells[env_ix[flown], paths[..., 0][flown], paths[..., 1][flown]] = True
-        self._mark_agent(env)
+        self._mark_agent(view)
         return self.cells
 
-    def _mark_agent(self, env: Any) -> None:
-        cells = env.believed_cells()
+    def _mark_agent(self, view: ExplorerView) -> None:
+        cells = view.believed_cells()
         self.cells[torch.arange(cells.shape[0], device=cells.device), cells[:, 0], cells[:, 1]] = True
 
 
@@ -177,19 +178,3 @@ def correct_area_m2(state: torch.Tensor, occupancy: torch.Tensor, cell_size_m: f
     """
     correct = ((state == FREE) & ~occupancy) | ((state == OCCUPIED) & occupancy)
     return correct.flatten(1).sum(1).float() * cell_size_m ** 2
-
-
-def ground_truth_occupancy(env: Any) -> torch.Tensor:
-    """(B, H, W) bool ground-truth occupancy at flight height in the env's map frame.
-
-    Each scene's :attr:`~gleam_ms.core.scene.SceneGroundTruth.occupancy` padded to the batch's frame as the task
-    pads it (outside a smaller scene's footprint counts as occupied, see
-    :func:`gleam_ms.scene_builders.scene_tensors.stack_ground_truth`).
-    """
-    h, w = env.gt.shape
-    grids = []
-    for gt in env.scene_ground_truths():
-        padded = np.ones((h, w), bool)
-        padded[: gt.occupancy.shape[0], : gt.occupancy.shape[1]] = gt.occupancy
-        grids.append(padded)
-    return torch.as_tensor(np.stack(grids), device=env.gt.layout.device)

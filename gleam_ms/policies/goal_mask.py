@@ -4,7 +4,7 @@ A policy acting in ``goal_cell`` scores every cell of its 12.8 m egocentric map.
 task's planner refuses (unknown or occupied cells, cells beyond the 20 m path limit), which under the paper's
 protocol ends the episode, or ones it accepts along a path that grazes an obstacle the map has not resolved.
 :func:`reachable_goal_mask` keeps the cells a frontier explorer would call safe to aim at
-(:func:`gleam_ms.policies.base.safe_reachable_cells`: known free, the planner's clearance plus ``extra_clearance_m``
+(:meth:`gleam_ms.explorer.planner.Planner.safe_reachable`: known free, the planner's clearance plus ``extra_clearance_m``
 from obstacles and unknown cells, reachable within the path limit; the planner's own cells where that leaves
 nothing), so a masked policy chooses only among goals it can reach. It reads the agent's own map only.
 """
@@ -16,33 +16,34 @@ from typing import Any
 import torch
 
 from gleam_ms.ops.navigation import decode_goal_cell
-from gleam_ms.policies.base import SAFE_EXTRA_CLEARANCE_M, safe_reachable_cells
+from gleam_ms.explorer.planner import SAFE_EXTRA_CLEARANCE_M
+from gleam_ms.explorer.view import ExplorerView
 
 __all__ = ["ego_goal_cells", "reachable_goal_mask"]
 
 
-def ego_goal_cells(env: Any) -> torch.Tensor:
+def ego_goal_cells(view: ExplorerView) -> torch.Tensor:
     """(B, S * S, 2) long global-map cells of the goal each egocentric cell stands for (the task's decoding)."""
-    cfg = env.cfg
-    b, n = env.num_envs, cfg.ego_map_size ** 2
-    actions = torch.arange(n, device=env.device).repeat(b)
-    xy = env.believed_xy.repeat_interleave(n, 0)
-    yaw = env.believed_yaw.repeat_interleave(n, 0)
+    cfg = view.cfg
+    b, n = view.num_envs, cfg.ego_map_size ** 2
+    actions = torch.arange(n, device=view.device).repeat(b)
+    xy = view.believed_xy.repeat_interleave(n, 0)
+    yaw = view.believed_yaw.repeat_interleave(n, 0)
     goal_xy, _ = decode_goal_cell(actions, xy, yaw, cfg.ego_map_size, cfg.ego_cell_size_m)
-    cells = torch.floor((goal_xy - env.gt.origin_xy.repeat_interleave(n, 0)) / cfg.map_cell_size_m).long()
+    cells = torch.floor((goal_xy - view.frame.origin_xy.repeat_interleave(n, 0)) / cfg.map_cell_size_m).long()
     return cells.reshape(b, n, 2)
 
 
-def reachable_goal_mask(env: Any, extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M) -> torch.Tensor:
+def reachable_goal_mask(view: ExplorerView, extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M) -> torch.Tensor:
     """(B, S * S) bool: the egocentric cells whose goal lies in the safe set, reachable within the path limit and
     not the agent's own cell. An env with no such cell gets all True (its policy's choice is left alone)."""
-    cfg = env.cfg
-    _, distance = safe_reachable_cells(env, extra_clearance_m, fall_back_to_planner=True)
+    cfg = view.cfg
+    _, distance = view.planner().safe_reachable(extra_clearance_m, fall_back_to_planner=True)
     reachable = torch.isfinite(distance) & (distance > 0) & (distance <= cfg.max_path_length_m / cfg.map_cell_size_m)
-    cells = ego_goal_cells(env)
+    cells = ego_goal_cells(view)
     h, w = reachable.shape[1:]
     inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
     rows, cols = cells[..., 0].clamp(0, h - 1), cells[..., 1].clamp(0, w - 1)
-    env_idx = torch.arange(env.num_envs, device=env.device)[:, None]
+    env_idx = torch.arange(view.num_envs, device=view.device)[:, None]
     mask = inside & reachable[env_idx, rows, cols]
     return mask | ~mask.any(1, keepdim=True)

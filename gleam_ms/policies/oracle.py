@@ -12,7 +12,7 @@ What it knows, and what it does not:
   the voxels the episode has not seen yet. Rendering there adds exactly that many (a test counts them).
 * **It flies like every policy.** A goal is a ``goal_se2`` action (the move and a turn to heading 0) that the task
   plans on the agent's own map, with the same planner, path limit, collision check and navigation fence. It only
-  picks goals that the task's planner accepts now, replaying each with :func:`gleam_ms.policies.base.task_paths`,
+  picks goals that the task's planner accepts now, replaying each with :meth:`gleam_ms.explorer.planner.Planner.candidate_paths`,
   and drops any whose path the real collision map would stop (privileged, so it never collides).
 
 **Choice: observable voxels newly seen per keyframe** (the budget counts keyframes, not metres). A viewpoint the
@@ -41,29 +41,29 @@ from gleam_ms.core.constants import FREE, OCCUPIED
 from gleam_ms.ops.masks import flat_nonzero
 from gleam_ms.ops.navigation import decode_goal_se2, first_collision, planner_cells_of
 from gleam_ms.ops.planning import geodesic_distance
-from gleam_ms.policies.base import ExplorationPolicy, planner_cells, task_paths, world_goal_to_action
+from gleam_ms.explorer.view import ExplorerView
+from gleam_ms.policies.base import ExplorationPolicy, world_goal_to_action
 from gleam_ms.policies.fbe import FrontierPolicy
 from gleam_ms.policies.oracle_views import ViewSet, build_view_sets
 
 __all__ = ["OraclePolicy", "require_ground_truth"]
 
 
-def require_ground_truth(env: Any) -> None:
-    """Refuse, in one line, a host that cannot give the oracle its privileged inputs: a GLEAM-Explore-v0 task
-    with a non-empty observable 3D target in every env."""
-    from gleam_ms.tasks.explore import GleamExploreEnv
-
-    if not isinstance(env, GleamExploreEnv):
-        raise ValueError(f"--policy oracle is privileged: it reads the scene's ground truth, which only a "
-                         f"GLEAM-Explore-v0 task gives (got {type(env).__name__}); use an honest policy elsewhere")
-    totals = env.surface_coverage.surface.flatten(1).sum(1)
-    empty = [env.scene_sources[i].name for i, n in zip(env.scene_idxs, totals.tolist()) if n == 0]
+def require_ground_truth(view: ExplorerView) -> None:
+    """Refuse, in one line, a view that cannot give the oracle its privileged inputs: one with the ground-truth
+    handle and a non-empty observable 3D target in every view."""
+    if not view.grants_privileged:
+        raise ValueError("--policy oracle is privileged: it reads the scene's ground truth, which this view does "
+                         "not give; use an honest policy here")
+    inputs = view.privileged_inputs()
+    totals = inputs.surface.surface.flatten(1).sum(1)
+    empty = [name for name, n in zip(inputs.scene_names, totals.tolist()) if n == 0]
     if empty:
         raise ValueError(f"--policy oracle needs the scene's observable 3D surface, and {', '.join(empty)} has none "
                          f"(0 target voxels); check the scene with python -m gleam_ms.tools.scene_check")
-    if env.control_mode != "goal_se2":
+    if view.control_mode != "goal_se2":
         raise ValueError(f"--policy oracle acts in goal_se2 (it turns to the heading its views were rendered at), "
-                         f"not {env.control_mode}; drop --control-mode")
+                         f"not {view.control_mode}; drop --control-mode")
 
 
 class OraclePolicy(ExplorationPolicy):
@@ -96,69 +96,70 @@ class OraclePolicy(ExplorationPolicy):
         """(B,) the predicted gain (voxels) of the last chosen goals; -1 where FBE chose (for tests and logs)."""
 
     # ------------------------------------------------------------------ episodes
-    def reset(self, env: Any, env_idx=None, seed: Optional[int] = None) -> None:
-        super().reset(env, env_idx, seed)
-        require_ground_truth(env)
-        self.fallback.reset(env, env_idx, seed)
-        surface = env.surface_coverage.surface.reshape(env.num_envs, -1)
-        targets = [flat_nonzero(surface[b]) for b in range(env.num_envs)]
-        keys = [(env.scene_sources[i].name, int(t.numel())) for i, t in zip(env.scene_idxs, targets)]
+    def _reset(self, view: ExplorerView, env_idx=None, seed: Optional[int] = None) -> None:
+        require_ground_truth(view)
+        inputs = view.privileged_inputs()
+        self.fallback.reset(view, env_idx, seed)
+        surface = inputs.surface.surface.reshape(view.num_envs, -1)
+        targets = [flat_nonzero(surface[b]) for b in range(view.num_envs)]
+        keys = [(name, int(t.numel())) for name, t in zip(inputs.scene_names, targets)]
         if any(k not in self._memo for k in keys):
-            self._memo.update(zip(keys, build_view_sets(env, targets, self.spacing_m, self.max_views, self.cache_dir)))
+            self._memo.update(zip(keys, build_view_sets(view, targets, self.spacing_m, self.max_views,
+                                                        self.cache_dir)))
         self.views = [self._memo[k] for k in keys]
         self._targets = targets
-        self.travel_target = [-1] * env.num_envs
+        self.travel_target = [-1] * view.num_envs
 
     # ------------------------------------------------------------------ acting
-    def act(self, obs: Any, env: Any) -> torch.Tensor:
-        if len(self.views) != env.num_envs:
-            self.reset(env)
-        cfg, device = env.cfg, env.device
-        state = env.map_state()
+    def _act(self, obs: Any, view: ExplorerView) -> torch.Tensor:
+        if len(self.views) != view.num_envs:
+            self._reset(view, None, None)
+        cfg, device = view.cfg, view.device
+        state = view.map_state()
         b, h, w = state.shape
-        start = env.believed_cells()
-        reach_now = self._planner_distance(env, state, start)
+        start = view.believed_cells()
+        reach_now = self._planner_distance(view, state, start)
         ranked: list[list[int]] = []
         gains_of: list[np.ndarray] = []
         for e in range(b):
-            order, gains = self._rank(env, e, self.unseen_targets(env, e), reach_now[e], state[e])
+            order, gains = self._rank(view, e, self.unseen_targets(view, e), reach_now[e], state[e])
             ranked.append(order)
             gains_of.append(gains)
 
-        plan = task_paths(env)
-        goal_cells, chosen = self._first_safe(env, ranked, start, plan)
-        goal_xy = env.gt.origin_xy + (goal_cells.float() + 0.5) * cfg.map_cell_size_m
-        turn = -env.believed_yaw  # the views were rendered at heading 0
-        action = world_goal_to_action(env, goal_xy, turn)
+        plan = view.planner().candidate_paths()
+        goal_cells, chosen = self._first_safe(view, ranked, start, plan)
+        goal_xy = view.frame.origin_xy + (goal_cells.float() + 0.5) * cfg.map_cell_size_m
+        turn = -view.believed_yaw  # the views were rendered at heading 0
+        action = world_goal_to_action(view, goal_xy, turn)
         self.last_gain = np.array([gains_of[e][chosen[e]] if chosen[e] >= 0 else -1.0 for e in range(b)])
         needs_fallback = torch.as_tensor([c < 0 for c in chosen], device=device)
         if bool(needs_fallback.any()):
-            fbe = self._without_collision(env, self.fallback.act(obs, env), plan)
+            fbe = self._without_collision(view, self.fallback.act(obs, view), plan)
             action = torch.where(needs_fallback[:, None], fbe, action)
         else:
             self.fallback.target_cell[:] = -1  # FBE's rejection bookkeeping concerns its own goals only
         return action
 
-    def unseen_targets(self, env: Any, e: int) -> np.ndarray:
+    def unseen_targets(self, view: ExplorerView, e: int) -> np.ndarray:
         """(M,) float32 1 where env ``e``'s target voxel (lexicographic order) has not been seen yet, else 0."""
-        hits = env.surface_coverage.hit[e].reshape(-1)
+        hits = view.privileged_inputs().surface.hit[e].reshape(-1)
         return (~hits.index_select(0, self._targets[e])).cpu().numpy().astype(np.float32)
 
-    def view_gains(self, env: Any, e: int, views: Optional[np.ndarray] = None) -> np.ndarray:
+    def view_gains(self, view: ExplorerView, e: int, views: Optional[np.ndarray] = None) -> np.ndarray:
         """(K,) float64 target voxels each viewpoint of env ``e`` would add now (only ``views``, when given; the
         others 0): the product of the view set with :meth:`unseen_targets`."""
         view_set = self.views[e]
         rows = np.arange(view_set.num_views) if views is None else np.asarray(views, np.int64)
-        return _gains(view_set, self.unseen_targets(env, e), rows)
+        return _gains(view_set, self.unseen_targets(view, e), rows)
 
-    def _planner_distance(self, env: Any, state: torch.Tensor, start: torch.Tensor) -> torch.Tensor:
+    def _planner_distance(self, view: ExplorerView, state: torch.Tensor, start: torch.Tensor) -> torch.Tensor:
         """(B, H, W) geodesic cells from the agents to each cell as a goal, by the planner's two searches (a known-free
         goal that the unseen-space rule closes is reached from its nearest open neighbour, as the planner opens it).
         """
-        cfg = env.cfg
+        cfg = view.cfg
         best = None
         for narrow in (False, True):
-            cells = planner_cells(env, narrow)
+            cells = view.planner().traversable(narrow)
             d = geodesic_distance(cells, start, connectivity=cfg.path_connectivity)
             via = _via_nearest_neighbour(d)
             opened = torch.where((state == FREE) & ~cells, via, torch.full_like(d, math.inf))
@@ -166,18 +167,18 @@ class OraclePolicy(ExplorationPolicy):
             best = d if best is None else torch.minimum(best, d)
         return best
 
-    def _rank(self, env: Any, e: int, unseen: np.ndarray, distance: torch.Tensor,
+    def _rank(self, view: ExplorerView, e: int, unseen: np.ndarray, distance: torch.Tensor,
               state: torch.Tensor) -> tuple[list[int], np.ndarray]:
         """Env ``e``'s candidate viewpoints, best first, and every viewpoint's gain (module doc)."""
-        cfg = env.cfg
+        cfg = view.cfg
         views = self.views[e]
         cells = torch.as_tensor(views.cells, device=distance.device)
         d = distance[cells[:, 0], cells[:, 1]].cpu().numpy().astype(np.float64)
         # A viewpoint the map does not reach yet cannot be chosen: its gain is not needed.
         gains = _gains(views, unseen, np.flatnonzero(np.isfinite(d)))
         blocked = (state[cells[:, 0], cells[:, 1]] == OCCUPIED).cpu().numpy()
-        xy = env.believed_xy[e].cpu().numpy().astype(np.float64)
-        yaw = float(env.believed_yaw[e])
+        xy = view.believed_xy[e].cpu().numpy().astype(np.float64)
+        yaw = float(view.believed_yaw[e])
         delta = views.xy.astype(np.float64) - xy
         forward = math.cos(yaw) * delta[:, 0] + math.sin(yaw) * delta[:, 1]
         left = -math.sin(yaw) * delta[:, 0] + math.cos(yaw) * delta[:, 1]
@@ -203,7 +204,7 @@ class OraclePolicy(ExplorationPolicy):
             target = int(far_rate.argmax())
         self.travel_target[e] = target
         if target >= 0:  # travel: the near viewpoints closest to the target on the agent's own map
-            toward = self._distance_from(env, state, views.cells[target], views.cells[near_ix])
+            toward = self._distance_from(view, state, views.cells[target], views.cells[near_ix])
             order = near_ix[np.lexsort((-gains[near_ix], toward))]
             return [int(k) for k in order if np.isfinite(toward[np.searchsorted(near_ix, k)])], gains
         if best_near <= 0:
@@ -233,35 +234,35 @@ class OraclePolicy(ExplorationPolicy):
         return value + np.array([bonus.get(int(k), 0.0) for k in near_ix])
 
     @staticmethod
-    def _distance_from(env: Any, state: torch.Tensor, source: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    def _distance_from(view: ExplorerView, state: torch.Tensor, source: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """Geodesic cells from ``source`` (2,) to ``cells`` (N, 2) over the planner's narrow cells of one map."""
         start = torch.as_tensor(np.asarray(source), dtype=torch.long, device=state.device)[None]
-        traversable = planner_cells_of(state[None], start, env.cfg, narrow=True)
+        traversable = planner_cells_of(state[None], start, view.cfg, narrow=True)
         traversable[0, start[0, 0], start[0, 1]] = True
-        d = geodesic_distance(traversable, start, connectivity=env.cfg.path_connectivity)
+        d = geodesic_distance(traversable, start, connectivity=view.cfg.path_connectivity)
         out = torch.minimum(d, _via_nearest_neighbour(d))[0]
         return out[torch.as_tensor(cells[:, 0]), torch.as_tensor(cells[:, 1])].cpu().numpy().astype(np.float64)
 
     @staticmethod
-    def _without_collision(env: Any, action: torch.Tensor, plan) -> torch.Tensor:
+    def _without_collision(view: ExplorerView, action: torch.Tensor, plan) -> torch.Tensor:
         """``action`` (B, 3) ``goal_se2``, where the task's path to its goal would touch the real geometry replaced
         by staying (privileged: FBE, which the oracle falls back on, cannot see what its path grazes). ``plan`` is
-        this step's :func:`~gleam_ms.policies.base.task_paths`."""
-        cfg = env.cfg
-        goal_xy, _ = decode_goal_se2(action, env.believed_xy, env.believed_yaw, cfg.translation_range_m,
+        this step's :meth:`~gleam_ms.explorer.planner.Planner.candidate_paths`."""
+        cfg = view.cfg
+        goal_xy, _ = decode_goal_se2(action, view.believed_xy, view.believed_yaw, cfg.translation_range_m,
                                      cfg.rotation_range_rad)
-        h, w = env.gt.shape
-        cells = torch.floor((goal_xy - env.gt.origin_xy) / cfg.map_cell_size_m).long()
+        h, w = view.frame.shape
+        cells = torch.floor((goal_xy - view.frame.origin_xy) / cfg.map_cell_size_m).long()
         cells = torch.stack([cells[:, 0].clamp(0, h - 1), cells[:, 1].clamp(0, w - 1)], -1)
         paths, lengths, accepted = plan(cells)
-        unsafe = accepted & (first_collision(paths, lengths, env.gt.collision) >= 0)
-        stay = world_goal_to_action(env, env.believed_xy.clone())
+        unsafe = accepted & (first_collision(paths, lengths, view.privileged_inputs().ground_truth.collision) >= 0)
+        stay = world_goal_to_action(view, view.believed_xy.clone())
         return torch.where(unsafe[:, None], stay, action)
 
-    def _first_safe(self, env: Any, ranked: list[list[int]], start: torch.Tensor,
+    def _first_safe(self, view: ExplorerView, ranked: list[list[int]], start: torch.Tensor,
                     plan) -> tuple[torch.Tensor, list[int]]:
         """Per env the first ranked viewpoint that the task's planner (``plan``: this step's
-        :func:`~gleam_ms.policies.base.task_paths`) accepts and whose path the real collision map does not stop: its
+        :meth:`~gleam_ms.explorer.planner.Planner.candidate_paths`) accepts and whose path the real collision map does not stop: its
         cell (the agent's own where none) and its index (-1 where none)."""
         b = len(ranked)
         chosen = [-1] * b
@@ -274,7 +275,7 @@ class OraclePolicy(ExplorationPolicy):
             for e in todo:
                 trial[e] = torch.as_tensor(self.views[e].cells[ranked[e][r]], device=start.device)
             paths, lengths, accepted = plan(trial)
-            clear = first_collision(paths, lengths, env.gt.collision) < 0  # privileged: the real geometry
+            clear = first_collision(paths, lengths, view.privileged_inputs().ground_truth.collision) < 0  # privileged: the real geometry
             for e in todo:
                 if bool(accepted[e]) and bool(clear[e]):
                     chosen[e] = ranked[e][r]

@@ -28,6 +28,7 @@ import scipy.sparse
 import torch
 
 from gleam_ms.core.atomic import atomic_path
+from gleam_ms.explorer.view import ExplorerView
 from gleam_ms.scene_builders.ground_truth import budget_spacing, sweep_viewpoints
 
 __all__ = ["ViewSet", "view_lattice", "view_set_digest", "build_view_sets"]
@@ -109,12 +110,12 @@ def view_set_digest(ground_truth: Any, cfg: Any, spacing_m: float, max_views: in
     return h.hexdigest()[:20]
 
 
-def build_view_sets(task: Any, target_flat: list[torch.Tensor], spacing_m: float = 0.5, max_views: int = 1500,
-                    cache_dir: Union[str, Path, None] = None) -> list[ViewSet]:
-    """One :class:`ViewSet` per env of a reset ``task`` (GleamExploreEnv), from the disk cache where it holds one.
+def build_view_sets(view: ExplorerView, target_flat: list[torch.Tensor], spacing_m: float = 0.5,
+                    max_views: int = 1500, cache_dir: Union[str, Path, None] = None) -> list[ViewSet]:
+    """One :class:`ViewSet` per env of a reset task, from the disk cache where it holds one.
 
     Args:
-        task: the unwrapped task; its scenes' ground truths and its renderer are used (privileged).
+        view: a privileged view of the task; its scenes' ground truths and renders are used.
         target_flat: per env, the sorted flat indices of its target voxels in the task's voxel grid (the columns).
         spacing_m, max_views: the lattice (module doc).
         cache_dir: the folder above ``views/`` (default: ``$GLEAM_MS_VIEW_CACHE``, else the ground-truth cache's root,
@@ -123,12 +124,13 @@ def build_view_sets(task: Any, target_flat: list[torch.Tensor], spacing_m: float
     from gleam_ms.scene_builders.catalog import default_cache_dir
 
     root = Path(cache_dir or os.environ.get("GLEAM_MS_VIEW_CACHE") or default_cache_dir())
-    gts = task.scene_ground_truths()
-    sets: list[Optional[ViewSet]] = [None] * task.num_envs
+    inputs = view.privileged_inputs()
+    gts = list(inputs.scene_ground_truths)
+    sets: list[Optional[ViewSet]] = [None] * view.num_envs
     paths, lattices = [], []
     for b, gt in enumerate(gts):
-        name = task.scene_sources[task.scene_idxs[b]].name
-        path = root / "views" / f"{name}-{view_set_digest(gt, task.cfg, spacing_m, max_views)}.npz"
+        name = inputs.scene_names[b]
+        path = root / "views" / f"{name}-{view_set_digest(gt, view.cfg, spacing_m, max_views)}.npz"
         paths.append(path)
         lattices.append(view_lattice(np.asarray(gt.navigable, bool), gt.cell_size_m, spacing_m, max_views)[0])
         if path.exists():
@@ -138,9 +140,9 @@ def build_view_sets(task: Any, target_flat: list[torch.Tensor], spacing_m: float
                     sets[b] = loaded
             except (OSError, ValueError, KeyError):
                 sets[b] = None  # a broken or stale file is rebuilt
-    todo = [b for b in range(task.num_envs) if sets[b] is None]
+    todo = [b for b in range(view.num_envs) if sets[b] is None]
     if todo:
-        built = _sweep(task, gts, lattices, target_flat, todo)
+        built = _sweep(view, gts, lattices, target_flat, todo)
         for b in todo:
             sets[b] = built[b]
             try:
@@ -150,21 +152,23 @@ def build_view_sets(task: Any, target_flat: list[torch.Tensor], spacing_m: float
     return sets  # type: ignore[return-value]
 
 
-def _sweep(task: Any, gts: list, lattices: list[np.ndarray], target_flat: list[torch.Tensor],
+def _sweep(view: ExplorerView, gts: list, lattices: list[np.ndarray], target_flat: list[torch.Tensor],
            todo: list[int]) -> dict[int, ViewSet]:
-    """Render the lattices of the envs ``todo`` (one viewpoint per env per render; others repeat their last)."""
-    b_all = task.num_envs
+    """Render the lattices of the envs ``todo`` (one viewpoint per env per render; the others render where they
+    believe they are, and their rows are dropped)."""
+    b_all = view.num_envs
+    seen_from = view.privileged_inputs().target_voxels_seen_from
     rounds = max(len(lattices[b]) for b in todo)
     rows: dict[int, list[np.ndarray]] = {b: [] for b in todo}
     centres = {b: np.asarray(gts[b].origin_xy, np.float32) + (lattices[b].astype(np.float32) + 0.5) * gts[b].cell_size_m
                for b in todo}
     log.info("oracle view sets: rendering %s viewpoints", {b: len(lattices[b]) for b in todo})
     for r in range(rounds):
-        xy = task.agent_xy.detach().cpu().numpy().astype(np.float32).copy()
+        xy = view.believed_xy.detach().cpu().numpy().astype(np.float32).copy()
         for b in todo:
             if len(centres[b]):
                 xy[b] = centres[b][min(r, len(centres[b]) - 1)]
-        seen = task.target_voxels_seen_from(torch.as_tensor(xy), torch.zeros(b_all))
+        seen = seen_from(torch.as_tensor(xy), torch.zeros(b_all))
         for b in todo:
             if r < len(centres[b]):
                 columns = torch.searchsorted(target_flat[b].to(seen[b].device), seen[b])

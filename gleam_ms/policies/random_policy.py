@@ -28,11 +28,11 @@ class RandomPolicy(ExplorationPolicy):
             raise ValueError(f"std must be > 0, got {std}")
         self.std = float(std)
 
-    def act(self, obs: Any, env: Any) -> torch.Tensor:
-        b = env.num_envs
+    def _act(self, obs: Any, view: ExplorerView) -> torch.Tensor:
+        b = view.num_envs
         draw = np.clip(self.rng.normal(0.0, self.std, size=(b, 3)), -1.0, 1.0).astype(np.float32)
-        if env.control_mode == "goal_se2":
-            return torch.as_tensor(draw, device=env.device)
-        size, half = env.cfg.ego_map_size, env.cfg.ego_map_size // 2
+        if view.control_mode == "goal_se2":
+            return torch.as_tensor(draw, device=view.device)
+        size, half = view.cfg.ego_map_size, view.cfg.ego_map_size // 2
         cells = np.clip(np.round(draw[:, :2] * half).astype(np.int64) + half, 0, size - 1)
-        return torch.as_tensor(cells[:, 0] * size + cells[:, 1], device=env.device)
+        return torch.as_tensor(cells[:, 0] * size + cells[:, 1], device=view.device)

@@ -15,15 +15,16 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from gleam_ms.explorer.view import ExplorerView, PolicyHost, as_view
 from gleam_ms.policies.base import ExplorationPolicy
 from gleam_ms.policies.flat_observation import flatten_observation
 
 __all__ = ["SB3Policy", "env_flat_observation_space", "load_sb3_policy"]
 
 
-def env_flat_observation_space(env: Any) -> gym.spaces.Dict:
+def env_flat_observation_space(view: ExplorerView) -> gym.spaces.Dict:
     """The single-env flat observation space ``env``'s observations convert to (its own shapes)."""
-    space = env.single_observation_space
+    space = view.single_observation_space
     try:
         return gym.spaces.Dict({"ego_map": space["extra"]["ego_map"], "pose_history": space["agent"]["pose_history"]})
     except KeyError as error:
@@ -49,10 +50,10 @@ class SB3Policy(ExplorationPolicy):
         """In ``goal_cell``: choose only among the goals of :func:`gleam_ms.policies.goal_mask.reachable_goal_mask`
         (the arg-max, or a sample, of the policy's distribution renormalised over them)."""
 
-    def check_compatible(self, env: Any) -> None:
+    def check_compatible(self, view: ExplorerView) -> None:
         """Raise ValueError unless the model's observation and action spaces fit ``env``'s."""
         expected = self.observation_space
-        flat = env_flat_observation_space(env)
+        flat = env_flat_observation_space(view)
         if not isinstance(expected, gym.spaces.Dict) or set(expected.spaces) != set(flat.spaces):
             raise ValueError(f"checkpoint {self.name!r} was trained for observations {expected}, but this env gives "
                              f"{flat}; it was trained for another observation space")
@@ -63,30 +64,30 @@ class SB3Policy(ExplorationPolicy):
                                  f"{space.shape} (check ego_map_size / pose_history_length of the config it was "
                                  "trained with)")
         act_space = self.model.action_space
-        env_space = env.single_action_space
+        env_space = view.single_action_space
         same = type(act_space) is type(env_space) and getattr(act_space, "shape", None) == getattr(env_space, "shape", None) \
             and getattr(act_space, "n", None) == getattr(env_space, "n", None)
         if not same:
             raise ValueError(f"checkpoint {self.name!r} acts in {act_space}, the env's control mode "
-                             f"{env.control_mode!r} needs {env_space}")
+                             f"{view.control_mode!r} needs {env_space}")
 
-    def act(self, obs: Any, env: Any) -> torch.Tensor:
+    def _act(self, obs: Any, view: ExplorerView) -> torch.Tensor:
         flat = flatten_observation(obs)
         batch = {}
         for key, space in self.observation_space.spaces.items():
             value = _to_numpy(flat[key])
             batch[key] = value.reshape((value.shape[0],) + tuple(space.shape)).astype(space.dtype, copy=False)
-        if self.goal_mask and env.control_mode == "goal_cell":
-            action = self._masked_goal_cells(batch, env)
+        if self.goal_mask and view.control_mode == "goal_cell":
+            action = self._masked_goal_cells(batch, view)
         else:
             action, _ = self.model.predict(batch, deterministic=self.deterministic)
-        action = torch.as_tensor(np.asarray(action), device=env.device)
-        if env.control_mode == "goal_se2":
-            return action.float().reshape(env.num_envs, -1)
-        return action.long().reshape(env.num_envs)
+        action = torch.as_tensor(np.asarray(action), device=view.device)
+        if view.control_mode == "goal_se2":
+            return action.float().reshape(view.num_envs, -1)
+        return action.long().reshape(view.num_envs)
 
 
-    def _masked_goal_cells(self, batch: dict, env: Any) -> np.ndarray:
+    def _masked_goal_cells(self, batch: dict, view: ExplorerView) -> np.ndarray:
         from gleam_ms.policies.goal_mask import reachable_goal_mask
 
         policy = self.model.policy
@@ -94,17 +95,17 @@ class SB3Policy(ExplorationPolicy):
         obs, _ = policy.obs_to_tensor(batch)
         with torch.no_grad():
             logits = policy.get_distribution(obs).distribution.logits
-        mask = reachable_goal_mask(env).to(logits.device)
+        mask = reachable_goal_mask(view).to(logits.device)
         logits = logits.masked_fill(~mask, float("-inf"))
         if self.deterministic:
             return logits.argmax(-1).cpu().numpy()
         return torch.distributions.Categorical(logits=logits).sample().cpu().numpy()
 
 
-def load_sb3_policy(path: str, env: Any, deterministic: bool = True, seed: Optional[int] = None,
+def load_sb3_policy(path: str, env: PolicyHost, deterministic: bool = True, seed: Optional[int] = None,
                     device: Optional[str] = None, goal_mask: bool = False,
                     trust_checkpoint: bool = False) -> SB3Policy:
-    """Load an SB3 PPO checkpoint (``.zip``) and check that it fits ``env``.
+    """Load an SB3 PPO checkpoint (``.zip``) and check that it fits ``env`` (the task, a wrapper or a view).
 
     With a policy card beside it (:mod:`gleam_ms.policies.policy_card`; the shipped checkpoints have one) nothing in
     the file is unpickled. Without one, SB3's ``PPO.load`` reads it, which can run code stored in the file: unless
@@ -114,12 +115,13 @@ def load_sb3_policy(path: str, env: Any, deterministic: bool = True, seed: Optio
         raise FileNotFoundError(f"no checkpoint at {path!r} (expected an SB3 .zip saved by model.save)")
     from gleam_ms.policies.policy_card import load_ppo
 
+    view = as_view(env, privileged=False)
     if device is None:
-        device = str(env.device) if str(env.device).startswith("cuda") else "cpu"
+        device = str(view.device) if str(view.device).startswith("cuda") else "cpu"
     model = load_ppo(path, "a stable-baselines3 PPO model", device=device, trust_checkpoint=trust_checkpoint)
     if goal_mask and not isinstance(model.action_space, gym.spaces.Discrete):
         raise ValueError(f"goal masking needs a goal_cell checkpoint; {path!r} acts in {model.action_space}")
     policy = SB3Policy(model, deterministic=deterministic, name=f"ppo:{os.path.basename(path)}", seed=seed,
                        goal_mask=goal_mask)
-    policy.check_compatible(env)
+    policy.check_compatible(view)
     return policy

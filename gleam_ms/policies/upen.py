@@ -17,7 +17,7 @@ Every keyframe, per env:
    nodes (:func:`path_gains`): what flying along it could reveal, each cell counted once. The paper's sensor is a
    forward camera of a few metres; ours sees 360 degrees to 20 m, so a fixed footprint stands in for its range.
 4. **Goal.** The end of the best path. The task re-plans every goal with its own planner, so candidates are
-   replayed best first through it (:func:`~gleam_ms.policies.base.first_safe_goal`) and the first whose task
+   replayed best first through it (:meth:`~gleam_ms.explorer.planner.Planner.first_safe_goal`) and the first whose task
    path stays on safe cells is flown to. With no candidate, a random planner-traversable cell within the action
    range is the goal (the task rejects it if it cannot be reached).
 """
@@ -33,9 +33,9 @@ import torch.nn.functional as F
 from gleam_ms.core.constants import UNKNOWN
 from gleam_ms.predictors.egocentric_input import crop_grid, crop_window, local_map_input
 from gleam_ms.predictors.occupancy_net import OccupancyNet, load_predictors, predict_probabilities
-from gleam_ms.policies.base import SAFE_EXTRA_CLEARANCE_M
-from gleam_ms.policies.base import (ExplorationPolicy, first_safe_goal, own_traversable, planner_cells,
-                                    world_goal_to_action)
+from gleam_ms.explorer.planner import SAFE_EXTRA_CLEARANCE_M
+from gleam_ms.explorer.view import ExplorerView
+from gleam_ms.policies.base import ExplorationPolicy, world_goal_to_action
 
 __all__ = ["UPENPolicy", "grow_rrt", "leaf_paths", "path_gains", "segment_free"]
 
@@ -145,28 +145,29 @@ class UPENPolicy(ExplorationPolicy):
         """(B, S, S) the last keyframe's ensemble variance over the crop (observed cells 0)."""
 
     @classmethod
-    def from_checkpoint(cls, path: str, env: Any, seed: Optional[int] = None, deterministic: bool = True,
+    def from_checkpoint(cls, path: str, view: ExplorerView, seed: Optional[int] = None, deterministic: bool = True,
                         **kwargs: Any) -> "UPENPolicy":
         """The policy with the ensemble of ``path`` (:func:`~gleam_ms.predictors.occupancy_net.load_predictors`).
 
         ``deterministic`` has no effect: the RRT's draws come from the policy's seeded generator.
         """
-        models = [m.to(env.device) for m in load_predictors(path)]
+        models = [m.to(view.device) for m in load_predictors(path)]
         if len(models) < 2:
             raise ValueError(f"{path!r} holds {len(models)} predictor; UPEN needs an ensemble "
                              f"(examples/train_predictor.py --members 4)")
         return cls(models, seed=seed, **kwargs)
 
-    def act(self, obs: Any, env: Any) -> torch.Tensor:
-        cfg = env.cfg
-        b, size = env.num_envs, self.crop_size
-        top_left = crop_window(env, size)
-        self.uncertainty = self._uncertainty(env, top_left)
+    def _act(self, obs: Any, view: ExplorerView) -> torch.Tensor:
+        cfg = view.cfg
+        b, size = view.num_envs, self.crop_size
+        top_left = crop_window(view, size)
+        self.uncertainty = self._uncertainty(view, top_left)
         # Strict first; the planner's own rule for an agent hemmed in by unseen space; its narrow-passage cells
         # where only a doorway the drone barely fits through leads on.
-        tiers = (own_traversable(env, self.extra_clearance_m, unknown_is_obstacle=True), own_traversable(env),
-                 planner_cells(env, narrow=True))
-        in_range = self._in_action_range(env, top_left)
+        planner = view.planner()
+        tiers = (planner.own_traversable(self.extra_clearance_m, unknown_is_obstacle=True), planner.own_traversable(),
+                 planner.traversable(narrow=True))
+        in_range = self._in_action_range(view, top_left)
         candidates = torch.full((b, self.candidates, 2), -1, dtype=torch.long)
         valid = torch.zeros(b, self.candidates, dtype=torch.bool)
         tier_of = torch.zeros(b, dtype=torch.long)
@@ -180,21 +181,21 @@ class UPENPolicy(ExplorationPolicy):
             tier_of[e] = k
             candidates[e, : len(cells)] = torch.as_tensor(cells) + top_left[e].cpu()
             valid[e, : len(cells)] = torch.as_tensor(ok)
-        device = env.device
+        device = view.device
         tier_of = tier_of.to(device)[:, None, None]
         safe = torch.where(tier_of == 0, tiers[0], torch.where(tier_of == 1, tiers[1], tiers[2]))
-        goal, found, _ = first_safe_goal(env, candidates.to(device), valid.to(device), safe)
-        goal = torch.where(found[:, None], goal, self._random_goal(env))
+        goal, found, _ = view.planner().first_safe_goal(candidates.to(device), valid.to(device), safe)
+        goal = torch.where(found[:, None], goal, self._random_goal(view))
         self.goal_cell = goal
-        goal_xy = env.gt.origin_xy + (goal.float() + 0.5) * cfg.map_cell_size_m
-        return world_goal_to_action(env, goal_xy)
+        goal_xy = view.frame.origin_xy + (goal.float() + 0.5) * cfg.map_cell_size_m
+        return world_goal_to_action(view, goal_xy)
 
     # ------------------------------------------------------------------ helpers
-    def _uncertainty(self, env: Any, top_left: torch.Tensor) -> torch.Tensor:
+    def _uncertainty(self, view: ExplorerView, top_left: torch.Tensor) -> torch.Tensor:
         """(B, S, S) ensemble variance of P(occupied), 0 on observed cells and outside the map."""
-        inputs = local_map_input(env, self.crop_size)
+        inputs = local_map_input(view, self.crop_size)
         variance = predict_probabilities(self.models, inputs).var(0, unbiased=False)
-        state = env.map_state()
+        state = view.map_state()
         unknown_inside = crop_grid(state == UNKNOWN, top_left, self.crop_size, fill=False)
         return variance * unknown_inside
 
@@ -220,29 +221,29 @@ class UPENPolicy(ExplorationPolicy):
         out[: len(best)], ok[: len(best)] = nodes[best], True
         return out, ok
 
-    def _in_action_range(self, env: Any, top_left: torch.Tensor) -> torch.Tensor:
+    def _in_action_range(self, view: ExplorerView, top_left: torch.Tensor) -> torch.Tensor:
         """(B, S, S) bool crop cells whose centre an action can reach without clipping."""
-        cfg = env.cfg
-        if env.control_mode == "goal_se2":
+        cfg = view.cfg
+        if view.control_mode == "goal_se2":
             limit = cfg.translation_range_m
         else:
             limit = (cfg.ego_map_size // 2) * cfg.ego_cell_size_m
         limit -= cfg.map_cell_size_m
-        steps = torch.arange(self.crop_size, device=env.device).float()
-        origin = env.gt.origin_xy + (top_left.float() + 0.5) * cfg.map_cell_size_m  # centre of crop cell (0, 0)
-        dx = origin[:, 0, None, None] + steps[None, :, None] * cfg.map_cell_size_m - env.believed_xy[:, 0, None, None]
-        dy = origin[:, 1, None, None] + steps[None, None, :] * cfg.map_cell_size_m - env.believed_xy[:, 1, None, None]
-        c, s = torch.cos(env.believed_yaw)[:, None, None], torch.sin(env.believed_yaw)[:, None, None]
+        steps = torch.arange(self.crop_size, device=view.device).float()
+        origin = view.frame.origin_xy + (top_left.float() + 0.5) * cfg.map_cell_size_m  # centre of crop cell (0, 0)
+        dx = origin[:, 0, None, None] + steps[None, :, None] * cfg.map_cell_size_m - view.believed_xy[:, 0, None, None]
+        dy = origin[:, 1, None, None] + steps[None, None, :] * cfg.map_cell_size_m - view.believed_xy[:, 1, None, None]
+        c, s = torch.cos(view.believed_yaw)[:, None, None], torch.sin(view.believed_yaw)[:, None, None]
         return ((c * dx + s * dy).abs() <= limit) & ((-s * dx + c * dy).abs() <= limit)
 
-    def _random_goal(self, env: Any) -> torch.Tensor:
+    def _random_goal(self, view: ExplorerView) -> torch.Tensor:
         """(B, 2) a random planner-traversable cell within the action range per env (the agent's cell if none)."""
         size = self.crop_size
-        top_left = crop_window(env, size)
-        reachable = crop_grid(env.planner_traversable(), top_left, size, fill=False) & \
-            self._in_action_range(env, top_left)
-        goal = env.believed_cells().clone()
-        for e in range(env.num_envs):
+        top_left = crop_window(view, size)
+        reachable = crop_grid(view.planner().traversable(), top_left, size, fill=False) & \
+            self._in_action_range(view, top_left)
+        goal = view.believed_cells().clone()
+        for e in range(view.num_envs):
             cells = torch.nonzero(reachable[e]).cpu().numpy()
             if len(cells):
                 goal[e] = torch.as_tensor(cells[self.rng.integers(len(cells))], device=goal.device) + top_left[e]

@@ -16,7 +16,7 @@ Per step and env:
    ``min_forward_m`` (equivalently: draw random 9-degree multiples until one is safe), and fly that run in
    the same keyframe. If no heading is safe, turn in place by a random multiple.
 3. The task plans its own grid path to the goal, which may leave the straight line; the run is shortened
-   (to 70, 45, 25 % or one cell) until that path, replayed with :func:`gleam_ms.policies.base.task_paths`,
+   (to 70, 45, 25 % or one cell) until that path, replayed with :meth:`gleam_ms.explorer.planner.Planner.candidate_paths`,
    stays on safe cells. If none does, the agent only turns and picks a new direction next step.
 
 With ``goal_cell`` actions (which keep the heading) "straight ahead" is the direction of the last accepted
@@ -31,9 +31,9 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
-from gleam_ms.policies.base import SAFE_EXTRA_CLEARANCE_M
-from gleam_ms.policies.base import (ExplorationPolicy, as_env_index, first_safe_goal, own_traversable,
-                                    world_goal_to_action)
+from gleam_ms.explorer.planner import SAFE_EXTRA_CLEARANCE_M
+from gleam_ms.explorer.view import ExplorerView
+from gleam_ms.policies.base import ExplorationPolicy, as_env_index, world_goal_to_action
 
 __all__ = ["VacuumPolicy", "straight_run_lengths"]
 
@@ -95,22 +95,22 @@ class VacuumPolicy(ExplorationPolicy):
         self._pending_heading: Optional[torch.Tensor] = None
         self._force_turn: Any = False
 
-    def act(self, obs: Any, env: Any) -> torch.Tensor:
-        cfg, device = env.cfg, env.device
-        b = env.num_envs
+    def _act(self, obs: Any, view: ExplorerView) -> torch.Tensor:
+        cfg, device = view.cfg, view.device
+        b = view.num_envs
         # Turn candidates k * step for k = 0 .. n-1, as signed angles in (-pi, pi].
         k = torch.arange(self.num_turns, device=device, dtype=torch.float32)
         turns = torch.remainder(k * self.turn_step_rad + math.pi, 2 * math.pi) - math.pi
         turns = torch.where(turns <= -math.pi + 1e-6, torch.full_like(turns, math.pi), turns)
-        heading_now = self._current_heading(env)
+        heading_now = self._current_heading(view)
         headings = heading_now[:, None] + turns[None]
-        safe_map = own_traversable(env, self.extra_clearance_m, unknown_is_obstacle=True)
+        safe_map = view.planner().own_traversable(self.extra_clearance_m, unknown_is_obstacle=True)
         reach = cfg.translation_range_m  # forward-only moves always fit in the action box
-        runs = straight_run_lengths(safe_map, env.gt.origin_xy, cfg.map_cell_size_m, env.believed_xy, headings, reach,
+        runs = straight_run_lengths(safe_map, view.frame.origin_xy, cfg.map_cell_size_m, view.believed_xy, headings, reach,
                                     step_m=cfg.map_cell_size_m / 2)
         safe = runs >= self.min_forward_m  # (B, K)
 
-        blocked = (env.rejected_goal != 0) | env.collision | ~safe[:, 0] | self._force_turn
+        blocked = (view.rejected_goal != 0) | view.collision | ~safe[:, 0] | self._force_turn
         # Uniform choice among the safe non-zero turns; a random turn (in place) when none is safe.
         safe_np = safe[:, 1:].cpu().numpy()
         pick = np.empty(b, np.int64)
@@ -130,34 +130,33 @@ class VacuumPolicy(ExplorationPolicy):
         fractions = torch.tensor([1.0, 0.7, 0.45, 0.25], device=device)
         lengths = torch.cat([distance[:, None] * fractions[None],
                              torch.full((b, 1), cfg.map_cell_size_m, device=device).minimum(distance[:, None])], 1)
-        points = env.believed_xy[:, None] + lengths[..., None] * direction[:, None]
-        cells = torch.floor((points - env.gt.origin_xy[:, None]) / cfg.map_cell_size_m).long()
-        _, found, index = first_safe_goal(env, cells, (lengths > 0) & (distance[:, None] > 0), safe_map)
+        points = view.believed_xy[:, None] + lengths[..., None] * direction[:, None]
+        cells = torch.floor((points - view.frame.origin_xy[:, None]) / cfg.map_cell_size_m).long()
+        _, found, index = view.planner().first_safe_goal(cells, (lengths > 0) & (distance[:, None] > 0), safe_map)
         flown = torch.where(found, lengths[env_ix, index.clamp(min=0)], torch.zeros_like(distance))
         self._force_turn = (distance > 0) & ~found  # no safe way ahead: pick a new direction next time
-        goal = env.believed_xy + flown[:, None] * direction
+        goal = view.believed_xy + flown[:, None] * direction
         self._pending_heading = heading
-        return world_goal_to_action(env, goal, turn)
+        return world_goal_to_action(view, goal, turn)
 
-    def reset(self, env: Any, env_idx=None, seed: Optional[int] = None) -> None:
-        super().reset(env, env_idx, seed)
-        if self._heading is None or env_idx is None or self._heading.shape[0] != env.num_envs:
-            self._heading = env.believed_yaw.clone()
+    def _reset(self, view: ExplorerView, env_idx=None, seed: Optional[int] = None) -> None:
+        if self._heading is None or env_idx is None or self._heading.shape[0] != view.num_envs:
+            self._heading = view.believed_yaw.clone()
         else:
-            idx = as_env_index(env_idx, env.num_envs, env.device)
-            self._heading[idx] = env.believed_yaw[idx]
+            idx = as_env_index(env_idx, view.num_envs, view.device)
+            self._heading[idx] = view.believed_yaw[idx]
         self._pending_heading = None
         self._force_turn = False
 
-    def _current_heading(self, env: Any) -> torch.Tensor:
+    def _current_heading(self, view: ExplorerView) -> torch.Tensor:
         """The direction "straight ahead": the agent's heading, or, with ``goal_cell`` actions (which keep the
         heading), the direction of the last accepted move."""
-        if env.control_mode == "goal_se2":
-            return env.believed_yaw
-        if getattr(self, "_heading", None) is None or self._heading.shape[0] != env.num_envs:
-            self._heading = env.believed_yaw.clone()
+        if view.control_mode == "goal_se2":
+            return view.believed_yaw
+        if getattr(self, "_heading", None) is None or self._heading.shape[0] != view.num_envs:
+            self._heading = view.believed_yaw.clone()
         if self._pending_heading is not None:
-            accepted = env.rejected_goal == 0
+            accepted = view.rejected_goal == 0
             self._heading = torch.where(accepted, self._pending_heading, self._heading)
             self._pending_heading = None
         return self._heading

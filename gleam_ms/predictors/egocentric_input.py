@@ -12,20 +12,21 @@ from typing import Any
 import torch
 
 from gleam_ms.core.constants import FREE, OCCUPIED
+from gleam_ms.explorer.view import ExplorerView
 
 __all__ = ["crop_window", "crop_grid", "local_map_input", "paste_grid"]
 
 
-def crop_window(env: Any, size: int) -> torch.Tensor:
+def crop_window(view: ExplorerView, size: int) -> torch.Tensor:
     """(B, 2) long global cells of the crops' top-left corners (may be negative or past the map).
 
     Args:
-        env: the unwrapped GleamExploreEnv (reads ``believed_cells()``).
+        view: a policy view (reads ``believed_cells()``).
         size: crop edge in cells.
     """
     if int(size) < 1:
         raise ValueError(f"crop size must be >= 1 cell, got {size}")
-    return env.believed_cells() - int(size) // 2
+    return view.believed_cells() - int(size) // 2
 
 
 def crop_grid(grid: torch.Tensor, top_left: torch.Tensor, size: int, fill: float = 0) -> torch.Tensor:
@@ -71,17 +72,17 @@ def paste_grid(grid: torch.Tensor, window: torch.Tensor, top_left: torch.Tensor,
     return out
 
 
-def local_map_input(env: Any, size: int = 64) -> torch.Tensor:
+def local_map_input(view: ExplorerView, size: int = 64) -> torch.Tensor:
     """(B, 2, size, size) float network input: known-occupied and known-free cells of the agent's map.
 
     Args:
-        env: the unwrapped GleamExploreEnv (reads ``map_state()`` and ``believed_cells()``).
+        view: a policy view (reads ``map_state()`` and ``believed_cells()``).
         size: crop edge in global-map cells (0.1 m each by default).
 
     Returns:
         Channel 0 is 1 on cells observed OCCUPIED, channel 1 on cells observed FREE; unknown cells and cells
         outside the map are 0 in both.
     """
-    state = env.map_state()
+    state = view.map_state()
     channels = torch.stack([state == OCCUPIED, state == FREE], 1).float()
-    return crop_grid(channels, crop_window(env, size), size, fill=0.0)
+    return crop_grid(channels, crop_window(view, size), size, fill=0.0)

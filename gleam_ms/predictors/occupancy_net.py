@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from gleam_ms.core.atomic import atomic_path
 from gleam_ms.core.constants import FREE, OCCUPIED, UNKNOWN
 from gleam_ms.predictors.egocentric_input import crop_window, local_map_input, paste_grid
+from gleam_ms.explorer.view import ExplorerView
 
 __all__ = ["NetConfig", "OccupancyNet", "save_predictors", "load_predictors", "predict_probabilities",
            "anticipate_global_map", "FILE_FORMAT"]
@@ -127,12 +128,12 @@ def predict_probabilities(models: Union[OccupancyNet, Sequence[OccupancyNet]], i
                             for m in models])
 
 
-def anticipate_global_map(env: Any, model: Union[OccupancyNet, Sequence[OccupancyNet]], size: int = 64,
+def anticipate_global_map(view: ExplorerView, model: Union[OccupancyNet, Sequence[OccupancyNet]], size: int = 64,
                           threshold: float = 0.5) -> torch.Tensor:
     """(B, H, W) uint8 map codes: the observed map with its unknown cells in the crop anticipated.
 
     Args:
-        env: the unwrapped GleamExploreEnv.
+        view: a policy view.
         model: one predictor, or several (their mean probability is used).
         size: crop edge in cells around the agent (the network is fully convolutional: any size works).
         threshold: unknown cells with P(occupied) > threshold become OCCUPIED, the others FREE.
@@ -143,11 +144,11 @@ def anticipate_global_map(env: Any, model: Union[OccupancyNet, Sequence[Occupanc
     """
     if not 0.0 < float(threshold) < 1.0:
         raise ValueError(f"threshold must be in (0, 1), got {threshold}")
-    state = env.map_state()
-    inputs = local_map_input(env, size)
+    state = view.map_state()
+    inputs = local_map_input(view, size)
     probability = predict_probabilities(model, inputs).mean(0)
     codes = torch.where(probability > threshold, torch.full_like(probability, OCCUPIED),
                         torch.full_like(probability, FREE)).to(state.dtype)
     unknown = inputs.sum(1) == 0  # neither known-occupied nor known-free
-    anticipated = paste_grid(state, codes, crop_window(env, size), unknown)
+    anticipated = paste_grid(state, codes, crop_window(view, size), unknown)
     return torch.where(state == UNKNOWN, anticipated, state)

@@ -27,13 +27,31 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from gleam_ms.explorer.view import ExplorerView, PrivilegedInputs
 from gleam_ms.policies.global_goal import AnticipatedMap, MapSource, global_goal_action, observed_map
 from gleam_ms.policies.global_map import (CHANNELS, VisitedTrace, correct_area_m2, global_grid, global_map_observation,
-                                          ground_truth_occupancy, known_area_m2)
+                                          known_area_m2)
 
-__all__ = ["REWARDS", "GlobalGoalEnv", "make_global_goal_env", "make_global_goal_vec_env"]
+__all__ = ["REWARDS", "GlobalGoalEnv", "ground_truth_occupancy", "make_global_goal_env", "make_global_goal_vec_env"]
 
 REWARDS = ("area", "correct_area", "task")
+
+
+def ground_truth_occupancy(inputs: PrivilegedInputs) -> torch.Tensor:
+    """Privileged: (B, H, W) bool ground-truth occupancy at flight height in the maps' frame (the training reward
+    of the learned baselines' ``correct_area`` mode).
+
+    Each scene's :attr:`~gleam_ms.core.scene.SceneGroundTruth.occupancy` padded to the batch's frame as the task
+    pads it (outside a smaller scene's footprint counts as occupied, see
+    :func:`gleam_ms.scene_builders.scene_tensors.stack_ground_truth`).
+    """
+    h, w = inputs.ground_truth.shape
+    grids = []
+    for gt in inputs.scene_ground_truths:
+        padded = np.ones((h, w), bool)
+        padded[: gt.occupancy.shape[0], : gt.occupancy.shape[1]] = gt.occupancy
+        grids.append(padded)
+    return torch.as_tensor(np.stack(grids), device=inputs.ground_truth.layout.device)
 
 
 class GlobalGoalEnv(gym.Wrapper):
@@ -66,24 +84,24 @@ class GlobalGoalEnv(gym.Wrapper):
         _, info = self.env.reset(seed=seed, options=options)
         base = self.env.unwrapped
         self.trace.reset(base)
-        self._occupancy = ground_truth_occupancy(base) if self.reward_mode == "correct_area" else None
+        self._occupancy = ground_truth_occupancy(base.privileged_inputs()) if self.reward_mode == "correct_area" else None
         state = self.map_source(base)
         self._area = self._area_of(state)
         return self._observation(base, state), info
 
     def step(self, action):
-        base = self.env.unwrapped
-        grid = global_grid(base.gt.shape, self.size)
-        inner = global_goal_action(base, torch.as_tensor(np.asarray(action)).reshape(1), grid)
+        view = self.env.unwrapped.policy_view()
+        grid = global_grid(view.frame.shape, self.size)
+        inner = global_goal_action(view, torch.as_tensor(np.asarray(action)).reshape(1), grid)
         _, reward, terminated, truncated, info = self.env.step(inner[0].cpu().numpy())
-        self.trace.update(base)
-        state = self.map_source(base)
+        self.trace.update(view)
+        state = self.map_source(view)
         if self.reward_mode != "task":
             area = self._area_of(state)
             penalised = bool(np.asarray(info["collision"])) or bool(np.asarray(info["goal_penalty"]))
-            reward = self.area_reward_scale * (area - self._area) + base.cfg.collision_penalty * penalised
+            reward = self.area_reward_scale * (area - self._area) + view.cfg.collision_penalty * penalised
             self._area = area
-        return self._observation(base, state), float(reward), bool(terminated), bool(truncated), info
+        return self._observation(view, state), float(reward), bool(terminated), bool(truncated), info
 
     def _area_of(self, state: torch.Tensor) -> float:
         cell = self.env.unwrapped.cfg.map_cell_size_m
@@ -91,8 +109,8 @@ class GlobalGoalEnv(gym.Wrapper):
             return float(correct_area_m2(state, self._occupancy, cell)[0])
         return float(known_area_m2(state, cell)[0])
 
-    def _observation(self, base: Any, state: torch.Tensor) -> np.ndarray:
-        obs = global_map_observation(state, base.believed_cells(), self.trace.cells, self.size)
+    def _observation(self, view: ExplorerView, state: torch.Tensor) -> np.ndarray:
+        obs = global_map_observation(state, view.believed_cells(), self.trace.cells, self.size)
         return obs[0].cpu().numpy()
 
 

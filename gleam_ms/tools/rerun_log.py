@@ -8,7 +8,7 @@ timeline (one row per keyframe, 0 = the start):
 - ``world/surface/target`` (static): the scene's ground-truth surface voxel centres;
   ``world/surface/observed``: the target voxels seen so far;
 - ``maps/global`` (global map codes, +y up) and ``maps/ego`` (the observation's ego map, forward up), coloured
-  as in the videos (:data:`gleam_ms.ops.drawing.MAP_PALETTE`);
+  as in the videos (:data:`gleam_ms.presentation.drawing.MAP_PALETTE`);
 - ``coverage/2d``, ``coverage/3d``, ``reward`` as time series.
 
 Open it with ``rerun out.rrd``. Only env 0 of a batch is logged.
@@ -17,12 +17,15 @@ Open it with ``rerun out.rrd``. Only env 0 of a batch is logged.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import TYPE_CHECKING, Any, Optional, Union
 
 import numpy as np
 import torch
 
-from gleam_ms.ops.drawing import ego_map_image, grid_to_image, map_codes_to_rgb
+from gleam_ms.presentation.drawing import ego_map_image, grid_to_image, map_codes_to_rgb
+
+if TYPE_CHECKING:
+    from gleam_ms.tasks.explore import GleamExploreEnv
 
 __all__ = ["EpisodeRerunLog", "TIMELINE"]
 
@@ -65,7 +68,7 @@ class EpisodeRerunLog:
         self._trajectory = []
         self._targets_logged = False
 
-    def log_keyframe(self, keyframe: int, env: Any, info: Optional[dict] = None, reward: Optional[float] = None) -> None:
+    def log_keyframe(self, keyframe: int, env: "GleamExploreEnv", info: Optional[dict] = None, reward: Optional[float] = None) -> None:
         """Log the state of ``env`` (the unwrapped task) after keyframe ``keyframe``; ``info``/``reward`` of the step."""
         rr, rec = self._rr, self._rec
         rec.set_time(TIMELINE, sequence=int(keyframe))
@@ -97,7 +100,7 @@ class EpisodeRerunLog:
         self._rec.disconnect()
 
     # ------------------------------------------------------------------ pieces
-    def _log_targets(self, env: Any) -> None:
+    def _log_targets(self, env: "GleamExploreEnv") -> None:
         surface = env.surface_coverage
         ijk = torch.nonzero(surface.surface[0]).to(torch.float32)
         centres = surface.voxel_origin[0] + (ijk + 0.5) * surface.voxel_size_m[0]
@@ -106,12 +109,12 @@ class EpisodeRerunLog:
         self._targets_logged = True
 
     @staticmethod
-    def _observed_voxels(env: Any) -> np.ndarray:
+    def _observed_voxels(env: "GleamExploreEnv") -> np.ndarray:
         surface = env.surface_coverage
         ijk = torch.nonzero(surface.surface[0] & surface.hit[0]).to(torch.float32)
         return _numpy(surface.voxel_origin[0] + (ijk + 0.5) * surface.voxel_size_m[0])
 
-    def _log_cameras(self, env: Any) -> None:
+    def _log_cameras(self, env: "GleamExploreEnv") -> None:
         rr, rec = self._rr, self._rec
         depth_m, intrinsic, cam2world = (_numpy(t[0]) for t in env.keyframe_rays())
         for i, name in enumerate(env.CAMERA_NAMES):

@@ -1,10 +1,10 @@
 """The per-env buffers of the running episodes, in one place: what a reset clears and what a step updates.
 
-:class:`EpisodeState` holds one row per env of everything the task tracks over an episode (pose, coverage,
-counters, the last plan). The task allocates it when the scenes are (re)built, because the coverage buffers
-take the map's shape, and resets rows of it when episodes start. Its fields are also attributes of the task
-(``env.agent_xy`` is ``env.episode.agent_xy``), declared one by one with :class:`EpisodeField`, since
-policies, wrappers and tests read them there.
+:class:`EpisodeState` holds one row per env of everything the explorer tracks over an episode (pose, coverage,
+counters, the last plan): the one state object the map, the belief, the planner and the coverage share
+(:class:`gleam_ms.explorer.core.Explorer` allocates it for its maps' shape and resets rows of it when episodes
+start). Its fields are also attributes of the task (``env.agent_xy`` is ``env.episode.agent_xy``), added by
+:func:`expose_episode_fields`, since wrappers and tests read them there.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 
 import torch
 
-__all__ = ["EpisodeField", "EpisodeState"]
+__all__ = ["EpisodeField", "EpisodeState", "expose_episode_fields"]
 
 
 @dataclass
@@ -116,3 +116,13 @@ class EpisodeField:
 
     def __set__(self, env: Any, value: Any) -> None:
         setattr(env.episode, self.name, value)
+
+
+def expose_episode_fields(cls: type) -> type:
+    """Class decorator: every :class:`EpisodeState` field becomes an :class:`EpisodeField` of ``cls`` (its
+    instances keep the state in ``self.episode``)."""
+    for name in EpisodeState.field_names():
+        field = EpisodeField()
+        field.__set_name__(cls, name)
+        setattr(cls, name, field)
+    return cls
