@@ -12,7 +12,7 @@ import pytest
 import torch
 
 import gleam_ms
-from gleam_ms.ops import drawing as vis
+from gleam_ms.presentation import drawing as vis
 from gleam_ms.core.constants import FREE, FRONTIER, OCCUPIED, UNKNOWN
 
 pytestmark = pytest.mark.render

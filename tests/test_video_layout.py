@@ -11,7 +11,7 @@ import pytest
 import torch
 from mani_skill.utils.visualization.misc import tile_images
 
-from gleam_ms.ops import drawing as vis
+from gleam_ms.presentation import drawing as vis
 from gleam_ms.tools.video_layout import (SIZE_MULTIPLE, frame_shape, parse_frame_bound, video_envs, video_frame_size,
                                    video_grid)
 

@@ -25,7 +25,7 @@ os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
 import numpy as np
 import torch
 
-from gleam_ms.ops import drawing as vis
+from gleam_ms.presentation import drawing as vis
 
 __all__ = ["GT_PALETTE", "ground_truth_panel", "scene_picture", "preview", "main"]
 

@@ -3,7 +3,7 @@
 ``RecordEpisode`` tiles every env's frame into one picture: with 64 envs and the 544 x 1280 default frame
 that is a 4352 x 10240 video. A video records a chosen subset of envs instead, tiled the way ManiSkill
 tiles them (``tile_images`` with ``nrows`` rows), with the bird's-eye edge S lowered until the tiled picture
-fits a bound. Frame layout: :func:`gleam_ms.ops.drawing.compose_frame`.
+fits a bound. Frame layout: :func:`gleam_ms.presentation.drawing.compose_frame`.
 """
 
 from __future__ import annotations

@@ -7,11 +7,11 @@ composes one CPU frame or the frames of thousands of GPU envs. The pieces:
   image (image right = world +x, image up = world +y). The bird's-eye render and the global-map panel
   share one view per env, so the two pictures line up pixel for pixel.
 * colouring: :func:`map_codes_to_rgb` (UNKNOWN / FREE / OCCUPIED / FRONTIER),
-  :func:`depth_to_rgb` (int16 millimetres to a perceptual colour ramp).
+  :func:`depth_to_rgb` (int16 millimetres to matplotlib's viridis ramp).
 * drawing: :func:`stamp_points`, :func:`draw_polylines`, :func:`draw_markers` (discs, rings, crosses,
   heading ticks), batched and vectorised (no Python loop over pixels).
-* :func:`text_image` (Pillow, bundled with matplotlib) for titles and numbers, and
-  :func:`compose_frame`, the fixed layout of one video frame.
+* :func:`text_image` (Pillow, bundled with matplotlib, writing in a font matplotlib ships) for titles and
+  numbers, and :func:`compose_frame`, the fixed layout of one video frame.
 
 Pixel convention: pixel ``(row v, column u)`` covers continuous image coordinates ``[u, u+1) x [v, v+1)``;
 :meth:`TopDownView.world_to_pixel` returns continuous ``(u, v)``, so ``floor`` gives the pixel index.
@@ -20,12 +20,11 @@ Pixel convention: pixel ``(row v, column u)`` covers continuous image coordinate
 from __future__ import annotations
 
 import functools
-import importlib.util
 import math
-import os
 from dataclasses import dataclass
 from typing import Optional, Sequence, Union
 
+import matplotlib
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -36,6 +35,8 @@ __all__ = [
     "COLORS",
     "MAP_PALETTE",
     "TopDownView",
+    "DEPTH_COLORMAP",
+    "TEXT_FONT",
     "ceiling_clip_height",
     "compose_frame",
     "depth_to_rgb",
@@ -81,26 +82,18 @@ MAP_PALETTE = torch.tensor(
 are drawn over the coloured map in :data:`COLORS`."""
 assert (UNKNOWN, FREE, OCCUPIED, FRONTIER) == (0, 1, 2, 3)
 
-# A perceptual ramp (approximately matplotlib's viridis) for depth, near = dark purple, far = yellow.
-_DEPTH_ANCHORS = torch.tensor(
-    [(68, 1, 84), (72, 40, 120), (62, 74, 137), (49, 104, 142), (38, 130, 142), (31, 158, 137),
-     (53, 183, 121), (110, 206, 88), (181, 222, 43), (253, 231, 37)],
-    dtype=torch.float32,
-)
+DEPTH_COLORMAP = "viridis"
+"""The matplotlib colour map of depth images: perceptual, near = dark purple, far = yellow."""
 
-
-_LUT_CACHE: dict = {}
+_LUT_CACHE: dict[str, torch.Tensor] = {}
 
 
 def _depth_lut(device: torch.device) -> torch.Tensor:
-    """(256, 3) uint8 colour ramp interpolated from the anchors (cached per device)."""
+    """(256, 3) uint8 colours of :data:`DEPTH_COLORMAP`, one per depth step (cached per device)."""
     key = str(device)
     if key not in _LUT_CACHE:
-        t = torch.linspace(0, len(_DEPTH_ANCHORS) - 1, 256)
-        lo = t.floor().long().clamp(max=len(_DEPTH_ANCHORS) - 2)
-        frac = (t - lo.float())[:, None]
-        lut = _DEPTH_ANCHORS[lo] * (1 - frac) + _DEPTH_ANCHORS[lo + 1] * frac
-        _LUT_CACHE[key] = lut.round().to(torch.uint8).to(device)
+        rgba = matplotlib.colormaps[DEPTH_COLORMAP](np.linspace(0.0, 1.0, 256))
+        _LUT_CACHE[key] = torch.from_numpy((rgba[:, :3] * 255.0).round().astype(np.uint8)).to(device)
     return _LUT_CACHE[key]
 
 
@@ -432,25 +425,18 @@ def fit_image(img: torch.Tensor, height: int, width: int, mode: str = "nearest",
     return out
 
 
+TEXT_FONT = "DejaVu Sans Mono"
+"""The font of titles and labels: monospaced, so numbers that change from frame to frame keep the text after them
+in place; matplotlib ships it, so no font is looked up outside the installed packages."""
+
+
 @functools.lru_cache(maxsize=8)
 def _font(size: int):
+    from matplotlib import font_manager
     from PIL import ImageFont
 
-    spec = importlib.util.find_spec("mani_skill")
-    candidates = []
-    if spec is not None and spec.origin:
-        candidates.append(os.path.join(os.path.dirname(spec.origin), "utils", "visualization",
-                                       "UbuntuSansMono-Regular.ttf"))
-    candidates.append("DejaVuSansMono.ttf")
-    for path in candidates:
-        try:
-            return ImageFont.truetype(path, size=size)
-        except OSError:
-            continue
-    try:
-        return ImageFont.load_default(size=size)
-    except TypeError:  # Pillow < 10.1
-        return ImageFont.load_default()
+    path = font_manager.findfont(font_manager.FontProperties(family=TEXT_FONT))
+    return ImageFont.truetype(path, size=size)
 
 
 def text_image(texts: Sequence[Sequence[tuple[str, Color]]], height: int, width: int,
