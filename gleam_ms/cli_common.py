@@ -3,7 +3,8 @@
 ``--budget`` (keyframes per episode), ``--device {auto,cpu,gpu}``, ``--set FIELD=VALUE`` (an ``ExploreConfig``
 override, JSON value, repeatable), ``--torch-threads`` and ``--learning-rate``. Older spellings (``--steps``,
 ``--max-episode-steps``, ``--backend``, ``--threads``, ``--lr``, ``--device cuda``) stay accepted as hidden
-aliases that write the same ``dest``, so no published command breaks.
+aliases that write the same ``dest``, so no published command breaks. :func:`configure_logging` shows a
+command's log messages: the library logs its progress and warnings rather than printing them.
 
 Plain argparse rather than tyro: the entry points keep their own parsers (the trainers layer a preset, ``--quick``
 and a resumed run's arguments under the flags given, which needs every flag to default to None), and the shared
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import typing
 from typing import Any, Optional, Sequence, Union
 
@@ -22,6 +24,16 @@ from gleam_ms.core.config import parse_overrides
 DEVICES = ("auto", "cpu", "gpu")
 _DEVICE_ALIASES = {"cuda": "gpu"}
 """Older spellings of a device value (train_ppo's ``--device cuda``)."""
+
+
+def configure_logging(level: int = logging.INFO) -> None:
+    """Show log messages of ``level`` and above on stderr, as bare lines, unless logging is configured already.
+
+    Called first in a command's ``main``: library code logs (so a caller can silence or redirect it), and a command
+    run from the shell should still say what it does. A program that set up its own handlers keeps them.
+    """
+    if not logging.getLogger().handlers:
+        logging.basicConfig(level=level, format="%(message)s")
 
 
 def add_alias(parser: argparse.ArgumentParser, flags: Sequence[str], dest: str, **options: Any) -> None:

@@ -13,16 +13,19 @@ shared by the machines). Cache files are written atomically, so concurrent write
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 import time
 from pathlib import Path
 from typing import Iterator, Optional, Sequence
 
-from gleam_ms.cli_common import add_overrides, overrides
+from gleam_ms.cli_common import add_overrides, configure_logging, overrides
 from gleam_ms.core.config import ExploreConfig
 from gleam_ms.scene_builders.catalog import SceneSource, default_cache_dir, resolve_scenes
 from gleam_ms.scene_builders.ground_truth import GroundTruthConfig, env_ground_truth_config
+
+log = logging.getLogger(__name__)
 
 __all__ = ["env_ground_truth_config", "cache_scene", "fill_cache", "main"]
 
@@ -72,6 +75,7 @@ def fill_cache(sources: Sequence[SceneSource], gt_config: GroundTruthConfig, cac
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    configure_logging()
     ap = argparse.ArgumentParser(prog="python -m gleam_ms.scene_builders.cache", description=__doc__.split("\n")[0])
     ap.add_argument("spec", help="scene spec (gleam_ms.scene_builders.catalog), e.g. procthor:train")
     ap.add_argument("--workers", type=int, default=1, help="scenes computed at a time (Ray, the 'ray' extra, if > 1)")
@@ -98,7 +102,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     for k, record in enumerate(fill_cache(sources, gt_config, cache_dir, a.workers, a.ray_address), 1):
         counts[record["status"]] += 1
         detail = record["error"] if record["error"] else record["path"]
-        print(f"[{k}/{len(sources)}] {record['scene']}: {record['status']} in {record['seconds']:.1f} s ({detail})")
+        log.info("[%d/%d] %s: %s in %.1f s (%s)", k, len(sources), record["scene"], record["status"],
+                 record["seconds"], detail)
     print(f"{len(sources)} scenes in {time.perf_counter() - t0:.1f} s: {counts['computed']} computed, "
           f"{counts['cached']} already cached, {counts['failed']} failed")
     return 1 if counts["failed"] else 0

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -41,6 +43,27 @@ def test_bad_device_and_override_values_are_usage_errors():
         camera_height=32, frontier_variant="yamauchi", interior_point_xy=[1, 2])
     with pytest.raises(ValueError, match="FIELD=VALUE"):
         overrides(["camera_height"])
+
+
+def test_configure_logging_shows_the_librarys_messages_unless_the_caller_set_up_logging():
+    code = ("import logging, sys\n"
+            "from gleam_ms.cli_common import configure_logging\n"
+            "if sys.argv[1] == 'own':\n"
+            "    logging.basicConfig(level=logging.ERROR, stream=sys.stdout, format='own: %(message)s')\n"
+            "configure_logging()\n"
+            "log = logging.getLogger('gleam_ms.evaluation.runner')\n"
+            "log.info('progress')\n"
+            "log.warning('notice')\n")
+
+    def run(mode: str) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", code, mode], cwd=REPO, capture_output=True, text=True,
+                              timeout=300)
+
+    bare = run("bare")  # a command: info and warnings on stderr, as bare lines
+    assert bare.returncode == 0 and bare.stderr.splitlines()[-2:] == ["progress", "notice"], bare.stderr[-2000:]
+    assert bare.stdout == ""
+    own = run("own")  # a program with its own handler keeps it (and its level)
+    assert own.returncode == 0 and own.stdout == "" and "progress" not in own.stderr and "notice" not in own.stderr
 
 
 def _script(name: str):

@@ -197,7 +197,7 @@ def test_start_poses_are_shared_across_policies(env, tmp_path):
 
 
 @pytest.mark.render
-def test_a_scene_that_fails_to_load_is_reported_and_skipped(tmp_path, capsys):
+def test_a_scene_that_fails_to_load_is_reported_and_skipped(tmp_path, caplog):
     # The evaluator builds its own env over [broken, two rooms]; whichever scene the env builds first,
     # the broken one is reported and skipped and the other one evaluated.
     from gleam_ms.evaluate import make_env_skipping_broken
@@ -210,7 +210,7 @@ def test_a_scene_that_fails_to_load_is_reported_and_skipped(tmp_path, capsys):
     finally:
         env.close()
     assert "test-broken" in summary["failed_scenes"] and "corrupt" in summary["failed_scenes"]["test-broken"]
-    assert summary["num_episodes"] == 1 and "failed to load" in capsys.readouterr().err
+    assert summary["num_episodes"] == 1 and "failed to load" in caplog.text
     assert summary["complete"] is False  # a missing scene is a missing result
 
 
@@ -225,10 +225,10 @@ class FlakyRandom(CountingRandom):
 
 
 @pytest.mark.render
-def test_an_episode_that_raises_is_reported_left_out_and_retried_on_resume(env, tmp_path, capsys):
+def test_an_episode_that_raises_is_reported_left_out_and_retried_on_resume(env, tmp_path, caplog):
     summary = evaluate(settings_for(tmp_path), policy=FlakyRandom(seed=0), env=env)
     assert summary["num_episodes"] == 1 and summary["complete"] is False
-    assert list(summary["failed_episodes"]) == ["test-two-room-v2#0"] and "raised" in capsys.readouterr().err
+    assert list(summary["failed_episodes"]) == ["test-two-room-v2#0"] and "raised" in caplog.text
     summary = evaluate(settings_for(tmp_path, resume=True), env=env)
     assert summary["num_episodes"] == 2 and summary["complete"] is True and not summary["failed_episodes"]
     assert sorted(r["episode"] for r in read_episodes(tmp_path / "episodes.csv")) == [0, 1]

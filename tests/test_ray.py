@@ -154,7 +154,7 @@ def test_loopback_addresses():
 
 
 @needs_ray
-def test_cache_command_fills_the_cache_with_the_envs_ground_truth_in_parallel(ray_local, tmp_path, capsys):
+def test_cache_command_fills_the_cache_with_the_envs_ground_truth_in_parallel(ray_local, tmp_path, capsys, caplog):
     import numpy as np
 
     from gleam_ms.core.config import ExploreConfig
@@ -162,9 +162,10 @@ def test_cache_command_fills_the_cache_with_the_envs_ground_truth_in_parallel(ra
     from gleam_ms.scene_builders.catalog import _GT_ARRAYS, _load_gt, resolve_scenes
     from gleam_ms.scene_builders.ground_truth import compute_ground_truth
 
-    assert main([SCENES, "--workers", "2", "--cache-dir", str(tmp_path)]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    assert sum(": computed in " in line for line in lines) == 2 and "2 computed, 0 already cached" in lines[-1]
+    with caplog.at_level("INFO", logger="gleam_ms.scene_builders.cache"):  # one progress line per scene
+        assert main([SCENES, "--workers", "2", "--cache-dir", str(tmp_path)]) == 0
+    assert sum(": computed in " in message for message in caplog.messages) == 2
+    assert "2 computed, 0 already cached" in capsys.readouterr().out.splitlines()[-1]  # the summary, on stdout
     files = sorted((tmp_path / "gt").iterdir())
     assert [f.suffix for f in files] == [".npz", ".npz"]  # no temporary files left behind
     source = resolve_scenes(SCENES)[0]

@@ -91,7 +91,7 @@ def test_a_card_never_unpickles_the_zip_and_must_match_it(tmp_path):
 
 
 @pytest.mark.render
-def test_a_zip_without_a_card_loads_with_a_warning_unless_trusted(tmp_path, capsys):
+def test_a_zip_without_a_card_loads_with_a_warning_unless_trusted(tmp_path, caplog):
     import shutil
 
     from test_policies import make_test_env
@@ -101,13 +101,15 @@ def test_a_zip_without_a_card_loads_with_a_warning_unless_trusted(tmp_path, caps
     shutil.copy(SHIPPED[0], plain)
     env = make_test_env(control_mode="goal_cell")
     try:
-        load_policy(str(plain), env.unwrapped)
-        assert "runs any code stored in the file" in capsys.readouterr().err
-        load_policy(str(plain), env.unwrapped, trust_checkpoint=True)
-        assert capsys.readouterr().err == ""
-        write_card(plain)
-        load_policy(str(plain), env.unwrapped)
-        assert capsys.readouterr().err == ""
+        with caplog.at_level("WARNING"):
+            load_policy(str(plain), env.unwrapped)
+            assert "runs any code stored in the file" in caplog.text
+            caplog.clear()
+            load_policy(str(plain), env.unwrapped, trust_checkpoint=True)
+            assert "runs any code" not in caplog.text
+            write_card(plain)
+            load_policy(str(plain), env.unwrapped)
+            assert "runs any code" not in caplog.text
     finally:
         env.close()
 

@@ -6,11 +6,13 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
-from gleam_ms.cli_common import add_budget, add_device, add_overrides, add_torch_threads, overrides
+from gleam_ms.cli_common import (add_budget, add_device, add_overrides, add_torch_threads, configure_logging,
+                                 overrides)
 from gleam_ms.core.config import CHOICES, ExploreConfig
 from gleam_ms.evaluation.result_files import write_text_atomic
 from gleam_ms.evaluation.runner import evaluate
@@ -18,6 +20,8 @@ from gleam_ms.evaluation.settings import NOISE_FLAG_FIELDS, EvalSettings
 from gleam_ms.evaluation.tables import compare_table
 from gleam_ms.core.presets import PROTOCOLS
 from gleam_ms.ray_cluster import INSTALL_HINT, ray_installed
+
+log = logging.getLogger(__name__)
 
 DESCRIPTION = ("The benchmark evaluation: fixed shared start poses, "
                "per-episode metrics, result files, the paper's tables.")
@@ -152,6 +156,7 @@ def settings_from_args(args: argparse.Namespace) -> EvalSettings:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     from gleam_ms.cli_errors import add_debug_flag
 
+    configure_logging()
     args = add_debug_flag(build_parser()).parse_args(argv)
     if args.compare:
         table = compare_table(args.compare)
@@ -176,16 +181,16 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         from gleam_ms.evaluation.result_files import read_episodes
 
         saved = len(read_episodes(Path(settings.out) / "episodes.csv"))
-        print(f"interrupted: {saved} episodes are saved in {settings.out}; run the same command with --resume to "
-              "go on from there", file=sys.stderr)
+        log.warning("interrupted: %d episodes are saved in %s; run the same command with --resume to go on from "
+                    "there", saved, settings.out)
         return 130
     print((Path(settings.out) / "table.md").read_text())
     if summary.get("failed_scenes"):
-        print(f"incomplete: {len(summary['failed_scenes'])} scenes failed to load and their episodes are missing: "
-              f"{summary['failed_scenes']}", file=sys.stderr)
+        log.warning("incomplete: %d scenes failed to load and their episodes are missing: %s",
+                    len(summary["failed_scenes"]), summary["failed_scenes"])
     if summary.get("failed_episodes"):
-        print(f"incomplete: {len(summary['failed_episodes'])} episodes raised and are missing: "
-              f"{summary['failed_episodes']}; --resume retries them", file=sys.stderr)
+        log.warning("incomplete: %d episodes raised and are missing: %s; --resume retries them",
+                    len(summary["failed_episodes"]), summary["failed_episodes"])
     return 0 if summary.get("complete") else 1
 
 

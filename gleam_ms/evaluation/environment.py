@@ -3,10 +3,12 @@ to load."""
 
 from __future__ import annotations
 
-import sys
+import logging
 from typing import Any, Iterable, Optional, Sequence
 
 from gleam_ms.evaluation.settings import EvalSettings
+
+log = logging.getLogger(__name__)
 
 
 def make_eval_env(settings: EvalSettings, scenes: Any = None):
@@ -45,7 +47,7 @@ def find_failing_scenes(gt_config: Any, candidates: Iterable[int], sources: Sequ
                          error: Optional[BaseException] = None) -> set[int]:
     """Which of ``candidates`` fail to load on their own (so one bad scene doesn't take a batch down).
 
-    Records them in ``failed`` ({name: error}) and reports them on stderr.
+    Records them in ``failed`` ({name: error}) and logs a warning for each.
     """
     bad = set()
     for i in sorted(set(candidates)):
@@ -54,8 +56,8 @@ def find_failing_scenes(gt_config: Any, candidates: Iterable[int], sources: Sequ
         except Exception as own_error:  # noqa: BLE001 - any failure to load skips the scene
             bad.add(i)
             failed[sources[i].name] = f"{type(own_error).__name__}: {own_error}"
-            print(f"[gleam_ms.evaluate] scene {sources[i].name} failed to load and is skipped: "
-                  f"{type(own_error).__name__}: {own_error}", file=sys.stderr)
+            log.warning("[gleam_ms.evaluate] scene %s failed to load and is skipped: %s: %s", sources[i].name,
+                        type(own_error).__name__, own_error)
     return bad
 
 

@@ -8,7 +8,7 @@ does not depend on where it ran: each batch seeds torch, numpy, the env and the 
 
 from __future__ import annotations
 
-import sys
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +21,8 @@ from gleam_ms.evaluation.episode_metrics import episode_auc
 from gleam_ms.evaluation.rollout import run_episode_batch
 from gleam_ms.evaluation.settings import EvalSettings
 from gleam_ms.evaluation.starts import StartPoses, episode_seed
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -134,8 +136,8 @@ class EpisodeRunner:
                 raise ValueError(f"{settings.starts} has {len(starts.poses[ep.scene])} start poses for "
                                  f"{ep.scene!r}, {settings.episodes_per_scene} episodes were asked for")
             if settings.starts:
-                print(f"[gleam_ms.evaluate] {settings.starts} has no start poses for {ep.scene}; drawing "
-                      f"them from seed {starts.seed}", file=sys.stderr)
+                log.warning("[gleam_ms.evaluate] %s has no start poses for %s; drawing them from seed %s",
+                            settings.starts, ep.scene, starts.seed)
             gt, counts = self.base.gt, int(self.base.gt.start_counts[b])
             pose = starts.draw(ep.scene, settings.episodes_per_scene, gt.start_cells[b, :counts].cpu().numpy(),
                                gt.origin_xy[b].cpu().numpy().astype(np.float64), self.base.cfg.map_cell_size_m)

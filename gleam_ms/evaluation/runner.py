@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import sys
 import time
 from pathlib import Path
@@ -21,6 +22,8 @@ from gleam_ms.evaluation.settings import PROTOCOL_ADDED_LATER, EvalSettings, nor
 from gleam_ms.evaluation.starts import StartPoses
 from gleam_ms.evaluation.summary import summarize
 from gleam_ms.evaluation.tables import policy_label, settings_line, format_table
+
+log = logging.getLogger(__name__)
 
 
 TOOL = "gleam_ms.evaluate"
@@ -154,7 +157,7 @@ class EvaluationRun:
             # short before its first episode) are set aside as *.bak.
             for path in (episodes_csv, curves_csv):
                 if path.exists() and len(path.read_text().splitlines()) > 1:
-                    print(f"[gleam_ms.evaluate] {path} set aside as {set_aside(path)}", file=sys.stderr)
+                    log.info("[gleam_ms.evaluate] %s set aside as %s", path, set_aside(path))
                 elif path.exists():
                     path.unlink()  # a header alone: nothing to keep
             return [], curve_header
@@ -165,8 +168,8 @@ class EvaluationRun:
             # Never dropped: rows that cannot be used go to episodes.csv.rejected (their curves to curves.csv.rejected).
             kept = append_rejected(episodes_csv, EPISODE_FIELDS, [line for line, _ in rejected])
             reasons = sorted({reason for _, reason in rejected})
-            print(f"[gleam_ms.evaluate] {len(rejected)} rows of {episodes_csv} cannot be used "
-                  f"({'; '.join(reasons[:3])}): moved to {kept}; their episodes run again", file=sys.stderr)
+            log.warning("[gleam_ms.evaluate] %d rows of %s cannot be used (%s): moved to %s; their episodes run "
+                        "again", len(rejected), episodes_csv, "; ".join(reasons[:3]), kept)
             reject_curves(curves_csv, curve_header, keep=done)
         rewrite_clean(episodes_csv, EPISODE_FIELDS, ([format_number(r[k]) for k in EPISODE_FIELDS] for r in rows))
         rewrite_clean(curves_csv, curve_header,
@@ -279,8 +282,8 @@ class ResultSink:
             return
         for key, error in outcome.failed_episodes.items():
             self.failed_episodes[key] = error
-            print(f"[gleam_ms.evaluate] episode {key} raised {error}; it is left out (not written, so --resume "
-                  "retries it)", file=sys.stderr)
+            log.warning("[gleam_ms.evaluate] episode %s raised %s; it is left out (not written, so --resume "
+                        "retries it)", key, error)
         if outcome.failed_episodes:
             self.skip(len(outcome.failed_episodes))
             self.write_outputs()

@@ -15,8 +15,8 @@ episodes with it (reported as failed episodes) and is replaced.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import os
-import sys
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -24,6 +24,8 @@ from typing import Any
 from gleam_ms.evaluation.episode_runner import BatchOutcome, EpisodeRunner, EvalEpisode
 from gleam_ms.evaluation.settings import EvalSettings
 from gleam_ms.evaluation.starts import StartPoses
+
+log = logging.getLogger(__name__)
 
 
 class EvalWorker:
@@ -136,5 +138,4 @@ def run_on_ray(settings: EvalSettings, sources: list, starts: StartPoses, starts
         if started:
             ray.shutdown()
     if any(dead):
-        print("[gleam_ms.evaluate] a worker process died during the run; its episodes are reported as failed",
-              file=sys.stderr)
+        log.warning("[gleam_ms.evaluate] a worker process died during the run; its episodes are reported as failed")

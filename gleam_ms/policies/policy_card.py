@@ -22,6 +22,7 @@ from __future__ import annotations
 import importlib
 import io
 import json
+import logging
 import sys
 import zipfile
 from dataclasses import dataclass
@@ -34,6 +35,8 @@ import torch
 
 from gleam_ms.core.atomic import atomic_path
 from gleam_ms.core.file_digest import file_sha256
+
+log = logging.getLogger(__name__)
 
 __all__ = ["CARD_FORMAT", "card_path", "write_card", "load_with_card", "load_ppo", "CardPolicy", "main"]
 
@@ -204,14 +207,14 @@ UNTRUSTED_WARNING = ("warning: {path} has no policy card, so stable-baselines3 l
 
 def load_ppo(path: Union[str, Path], what: str, device: str = "cpu", trust_checkpoint: bool = False) -> Any:
     """A PPO checkpoint's model: from its card when it has one (:func:`load_with_card`), else by SB3's ``PPO.load``,
-    which can run code stored in the file (a warning on stderr says so unless ``trust_checkpoint``). ``what`` names
+    which can run code stored in the file (a logged warning says so unless ``trust_checkpoint``). ``what`` names
     the expected checkpoint in the one-line error for a file ``PPO.load`` cannot read."""
     if card_path(path).exists():
         return load_with_card(path, device=device)
     from stable_baselines3 import PPO
 
     if not trust_checkpoint:
-        print(UNTRUSTED_WARNING.format(path=path), file=sys.stderr)
+        log.warning(UNTRUSTED_WARNING.format(path=path))
     try:
         return PPO.load(path, device=device)
     except Exception as error:  # noqa: BLE001 - corrupt file, other algorithm, missing custom classes: one line

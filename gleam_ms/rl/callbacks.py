@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import logging
 import signal
 import time
 from pathlib import Path
@@ -13,6 +14,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from gleam_ms.core.atomic import atomic_path
 from gleam_ms.rl.checkpoints import save_checkpoint
+
+log = logging.getLogger(__name__)
 
 __all__ = ["EpisodeMetricsCallback", "TqdmProgressCallback", "CheckpointCallback", "GracefulInterrupt",
            "SceneRotationCallback",
@@ -77,8 +80,8 @@ class EpisodeMetricsCallback(BaseCallback):
             file, writer = _open_episode_log(tmp, "w")
             with file:
                 writer.writerows(kept)
-        print(f"[train] {self.csv_path}: {len(later)} episodes logged after step {timestep} (the resume point) "
-              f"moved to {aside}")
+        log.warning("[train] %s: %d episodes logged after step %d (the resume point) moved to %s", self.csv_path,
+                    len(later), timestep, aside)
 
     def _on_rollout_start(self) -> None:
         self._steps_at_rollout_start = self.num_timesteps
@@ -223,8 +226,8 @@ class GracefulInterrupt(BaseCallback):
         if self.requested and signum == signal.SIGINT:
             raise KeyboardInterrupt
         self.requested = True
-        print(f"\n[train] got signal {signum}: stopping after this step and saving a checkpoint "
-              "(Ctrl-C again to abort without saving)", flush=True)
+        log.warning("[train] got signal %d: stopping after this step and saving a checkpoint (Ctrl-C again to abort "
+                    "without saving)", signum)
 
     def _on_training_start(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):

@@ -15,6 +15,7 @@ target layout (red) and the clearance band the drone's radius takes off (grey). 
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import os
 from pathlib import Path
@@ -25,7 +26,10 @@ os.environ.setdefault("MS_SKIP_ASSET_DOWNLOAD_PROMPT", "1")
 import numpy as np
 import torch
 
+from gleam_ms.cli_common import configure_logging
 from gleam_ms.presentation import drawing as vis
+
+log = logging.getLogger(__name__)
 
 __all__ = ["GT_PALETTE", "ground_truth_panel", "scene_picture", "preview", "main"]
 
@@ -137,7 +141,7 @@ def preview(spec, out: str, size: int = 640, max_scenes: Optional[int] = None, s
             path = out_dir / f"{name}.png"
             imageio.imwrite(path, picture)
             written.append(path)
-            print(f"[{i + 1}/{n}] {path}")
+            log.info("[%d/%d] %s", i + 1, n, path)
             if sheet:
                 bevs.append(base.render_birdseye(show_drone=False)[0].cpu().numpy())
                 names.append(name)
@@ -145,7 +149,7 @@ def preview(spec, out: str, size: int = 640, max_scenes: Optional[int] = None, s
             path = out_dir / "sheet.png"
             imageio.imwrite(path, _contact_sheet(bevs, names))
             written.append(path)
-            print(path)
+            log.info("%s", path)
     finally:
         if own:
             env.close()
@@ -162,6 +166,7 @@ def main(argv=None) -> None:
     p.add_argument("--sheet", action="store_true", help="also write a contact sheet of all scenes")
     p.add_argument("--shader", default="minimal", choices=["minimal", "default"])
     args = p.parse_args(argv)
+    configure_logging()
     torch.set_num_threads(1)
     preview(args.spec, args.out, size=args.size, max_scenes=args.max_scenes, sheet=args.sheet, shader=args.shader)
 

@@ -28,18 +28,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import logging
 from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
 
 from gleam_ms.core.atomic import atomic_path
-from gleam_ms.cli_common import add_overrides, overrides
+from gleam_ms.cli_common import add_overrides, configure_logging, overrides
 from gleam_ms.cli_errors import add_debug_flag, run_cli
 from gleam_ms.scene_builders.catalog import resolve_scenes
 from gleam_ms.scene_builders.ground_truth import (budget_spacing, compute_maps_2d, observable_layout,
                                                 sweep_viewpoints)
+
+log = logging.getLogger(__name__)
 
 __all__ = ["sweep_viewpoints", "oracle_coverage", "oracle_episode", "check_scene", "main"]
 
@@ -59,9 +61,9 @@ def sweep_spacing(navigable, cell_size_m: float, spacing_m: float, max_viewpoint
 def oracle_coverage(env, spacing_m: float = 1.0, max_viewpoints: int = MAX_VIEWPOINTS, progress: bool = False) -> dict:
     """Sweep the viewpoints of env 0's scene with a reset ``GLEAM-Explore-v0`` env (num_envs=1).
 
-    The spacing grows from ``spacing_m`` until the sweep has at most ``max_viewpoints`` viewpoints (said on stderr
-    when it does). Returns ``oracle_coverage`` (0..1), ``oracle_coverage_exact`` (tolerance 0), the number of
-    viewpoints, the spacing used and the (H, W) bool maps ``layout`` and ``covered``.
+    The spacing grows from ``spacing_m`` until the sweep has at most ``max_viewpoints`` viewpoints (a logged
+    warning says when it does). Returns ``oracle_coverage`` (0..1), ``oracle_coverage_exact`` (tolerance 0), the
+    number of viewpoints, the spacing used and the (H, W) bool maps ``layout`` and ``covered``.
     """
     import torch
 
@@ -73,8 +75,8 @@ def oracle_coverage(env, spacing_m: float = 1.0, max_viewpoints: int = MAX_VIEWP
     gt = scene.ground_truth
     spacing = sweep_spacing(gt.navigable, gt.cell_size_m, spacing_m, max_viewpoints)
     if spacing > spacing_m + 1e-9:
-        print(f"[scene_check] {scene.name}: sweep spacing {spacing:.1f} m instead of {spacing_m:g} m, to keep to "
-              f"{max_viewpoints} viewpoints (--max-viewpoints, --spacing)", file=sys.stderr)
+        log.warning("[scene_check] %s: sweep spacing %.1f m instead of %g m, to keep to %d viewpoints "
+                    "(--max-viewpoints, --spacing)", scene.name, spacing, spacing_m, max_viewpoints)
     views = sweep_viewpoints(gt.navigable, gt.cell_size_m, spacing)
     ever_occupied = torch.zeros(1, *task.gt.shape, dtype=torch.bool, device=task.device)
     if progress:
@@ -217,6 +219,7 @@ def _png_path(base: Path, name: str, many: bool) -> Path:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
+    configure_logging()
     parser = argparse.ArgumentParser(prog="python -m gleam_ms.tools.scene_check", description=__doc__.split("\n")[0])
     parser.add_argument("spec", help="scene spec: 'procthor-4-room:test:2', a mesh file or folder, a ProcTHOR .json ...")
     parser.add_argument("--json", type=Path, help="write the reports (a list, one per scene) to this file")
