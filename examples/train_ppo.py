@@ -11,239 +11,248 @@ Readable top to bottom: arguments, environments, model, callbacks, training, sav
     # continue an interrupted run exactly where its last checkpoint stopped
     python examples/train_ppo.py --resume runs/stage1/checkpoints --out runs/stage1
 
-Every hyperparameter is a flag (``--help``). The defaults follow the paper's hyper-parameter table (GAE 0.99,
-stagnation termination in training) except the CPU recipe's ``--num-envs`` and ``--total-timesteps``;
-``--protocol reference`` switches to the authors' code (500-keyframe episodes, GAE 0.95, 5 epochs, ...) and
-``--protocol`` also sets the task's values (gleam_ms.protocol). Outputs under ``--out``: ``tb/`` (TensorBoard),
-``episodes.csv`` (one row per finished episode), ``checkpoints/`` (periodic, atomic, resumable),
-``final.zip`` + ``final.json`` (also written on Ctrl-C).
+Every hyperparameter is a flag (``--help``): the command line is derived from :class:`Args` with tyro, a field's
+docstring its help. The defaults follow the paper's hyper-parameter table (GAE 0.99, stagnation termination in
+training) except the CPU recipe's ``--num-envs`` and ``--total-timesteps``; ``--protocol reference`` switches to the
+authors' code (500-keyframe episodes, GAE 0.95, 5 epochs, ...) and ``--protocol`` also sets the task's values
+(gleam_ms.protocol). Outputs under ``--out``: ``tb/`` (TensorBoard), ``episodes.csv`` (one row per finished
+episode), ``checkpoints/`` (periodic, atomic, resumable), ``final.zip`` + ``final.json`` (also written on Ctrl-C).
 """
 
-from __future__ import annotations
-
-import argparse
 import dataclasses
 import json
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Any, Literal, Optional
+
+import tyro
+from tyro.conf import OmitArgPrefixes
+
+from gleam_ms.cli_common import DebugFlag, Device, Overrides, device_value, overrides, resolve_device, shared_flag
+from gleam_ms.protocol import PROTOCOLS, ProtocolName, protocol_training_values
 
 REPO = Path(__file__).resolve().parents[1]
 CURRICULUM_FILE = REPO / "configs" / "curriculum.json"
 
 
+def set_by_protocol(field_name: str) -> Any:
+    """The tyro marker of an :class:`Args` field the protocol presets set: ``--help`` lists each preset's value
+    after the default (the chosen preset's: :func:`layered_defaults`)."""
+    def hint(default: str) -> str:
+        values = ", ".join(f"{name} {protocol_training_values(name)[field_name]}" for name in PROTOCOLS)
+        return f"(default: {default}; set by --protocol: {values})"
+    return tyro.conf.arg(help_behavior_hint=hint)
+
+
 @dataclass
 class Args:
+    """Every argument of a training run (saved as args.json and in each checkpoint; a field's docstring is its
+    ``--help``, and tyro keeps the docstring's line breaks, so they fall between clauses)."""
+
     # --- run -----------------------------------------------------------------------------------
-    out: str = field(default="runs/ppo", metadata={"help": "output directory (TensorBoard, CSV, checkpoints)"})
-    seed: int = field(default=1, metadata={"help": "seed of the policy init, the trainer RNG and the env resets"})
-    total_timesteps: int = field(default=2_000_000, metadata={"help": "environment steps to train for (in total, "
-                                                                       "counting the steps of a resumed run); the "
-                                                                       "paper's 2500 iterations x 32 envs x 512 "
-                                                                       "steps are 40.96 M: the CPU recipe keeps 2 M "
-                                                                       "on purpose"})
-    num_envs: int = field(default=2, metadata={"help": "parallel envs (CPU: one process each; GPU: sub-scenes); the "
-                                                       "paper trains 32 (GPU), the CPU recipe keeps 2 on purpose "
-                                                       "(two cores)"})
-    device: str = field(default="cpu", metadata={"help": "simulation: 'cpu' (physx_cpu + lavapipe), 'gpu' (CUDA) or "
-                                                         "'auto' (gpu when CUDA is available); saved as 'cpu' or "
-                                                         "'cuda', the older spelling it still accepts"})
-    policy_device: str = field(default="auto", metadata={"help": "torch device of the policy ('auto', 'cpu', 'cuda')"})
-    torch_threads: int = field(default=1, metadata={"help": "torch threads of the trainer process (1: fastest "
-                                                            "measured on 2 shared cores, benchmarks/bench_train.py; "
-                                                            "2 spin-wait against the env workers)"})
-    quick: bool = field(default=False, metadata={"help": "smoke-test settings that finish in <= 10 min on 2 CPU "
-                                                         "cores (2 envs, 64x64 cameras, 16-step episodes, n_steps 64, 512 steps); "
-                                                         "flags given explicitly still win"})
-    resume: Optional[str] = field(default=None, metadata={"help": "continue from a checkpoint (zip, json or "
-                                                                  "checkpoint dir): weights, Adam state, step "
-                                                                  "counter and trainer RNGs; the run's saved "
-                                                                  "arguments are the defaults"})
-    force: bool = field(default=False, metadata={"help": "start a new run in an --out that already holds one (or "
-                                                         "another tool's files): they are renamed *.bak, never deleted"})
-    init_from: Optional[str] = field(default=None, metadata={"help": "start from these weights and Adam state with a "
-                                                                     "fresh step counter (curriculum stage 2)"})
-    checkpoint_freq: int = field(default=20_000, metadata={"help": "save a checkpoint every this many env steps"})
-    progress_bar: bool = field(default=True, metadata={"help": "show a tqdm progress bar"})
-    verbose: int = field(default=0, metadata={"help": "1: print SB3's table of training statistics every rollout"})
+    out: str = "runs/ppo"
+    """Output directory (TensorBoard, CSV, checkpoints)."""
+    seed: int = 1
+    """Seed of the policy init, the trainer RNG and the env resets."""
+    total_timesteps: int = 2_000_000
+    """Environment steps to train for (in total, counting the steps of a resumed run);
+    the paper's 2500 iterations x 32 envs x 512 steps are 40.96 M: the CPU recipe keeps 2 M on purpose."""
+    num_envs: int = 2
+    """Parallel envs (CPU: one process each; GPU: sub-scenes);
+    the paper trains 32 (GPU), the CPU recipe keeps 2 on purpose (two cores)."""
+    device: Device = "cpu"
+    """Simulation: cpu (physx_cpu + lavapipe), gpu (CUDA) or auto (gpu when CUDA is available);
+    saved as cpu or cuda, the older spelling it still accepts."""
+    policy_device: str = "auto"
+    """Torch device of the policy (auto, cpu, cuda)."""
+    torch_threads: Annotated[int, shared_flag("torch_threads", metavar="N")] = 1
+    """Torch threads of the trainer process (1: fastest measured on 2 shared cores, benchmarks/bench_train.py;
+    2 spin-wait against the env workers)."""
+    quick: bool = False
+    """Smoke-test settings that finish in <= 10 min on 2 CPU cores
+    (2 envs, 64x64 cameras, 16-step episodes, n_steps 64, 512 steps); flags given explicitly still win."""
+    resume: Optional[str] = None
+    """Continue from a checkpoint (zip, json or checkpoint dir): weights, Adam state, step counter and trainer RNGs;
+    the run's saved arguments are the defaults."""
+    force: bool = False
+    """Start a new run in an --out that already holds one (or another tool's files):
+    they are renamed *.bak, never deleted."""
+    init_from: Optional[str] = None
+    """Start from these weights and Adam state with a fresh step counter (curriculum stage 2)."""
+    checkpoint_freq: int = 20_000
+    """Save a checkpoint every this many env steps."""
+    progress_bar: bool = True
+    """Show a tqdm progress bar."""
+    verbose: int = 0
+    """1: print SB3's table of training statistics every rollout."""
     # --- scenes and task ----------------------------------------------------------------------
-    protocol: str = field(default="gleam-ms", metadata={"help": "'gleam-ms', 'paper' or 'reference': the task's "
-                                                                "protocol preset (gleam_ms.protocol) and the "
-                                                                "defaults marked 'protocol' below"})
-    scenes: str = field(default="procthor:train", metadata={"help": "scene spec(s), comma separated (grammar of "
-                                                                    "gleam_ms.scene_builders.catalog.resolve_scenes)"})
-    curriculum: Optional[str] = field(default=None, metadata={"help": "'stage1' or 'stage2': use that stage's scene "
-                                                                      "split from configs/curriculum.json "
-                                                                      "(overrides --scenes)"})
-    max_episode_steps: int = field(default=50, metadata={"help": "keyframes per training episode, counted as the "
-                                                                 "protocol counts them (protocol: 50; reference "
-                                                                 "code: 500)"})
-    camera_size: int = field(default=256, metadata={"help": "width = height of each depth camera (paper: 256)"})
-    action_space: str = field(default="long", metadata={"help": "'long': goal_se2 with translation_range_m 6.4 "
-                                                                "(the paper's long-term goals); 'short': the same "
-                                                                "action scaled to --short-range-m (short-term goal "
-                                                                "ablation); 'cell': goal_cell (any cell of the "
-                                                                "12.8 m ego map) with a spatial action head, one "
-                                                                "logit per cell (locotransformer only)"})
-    short_range_m: float = field(default=0.5, metadata={"help": "translation range of --action-space short (m)"})
-    random_starts: bool = field(default=True, metadata={"help": "random initial poses (paper); --no-random-starts: "
-                                                                "a fixed start per scene (ablation)"})
-    scene_update_prob: float = field(default=1.0, metadata={"help": "paper's p: probability that a reset loads "
-                                                                    "another scene (CPU envs; ablation: 0.05)"})
-    rotate_scenes_every: Optional[int] = field(default=None, metadata={
-        "help": "GPU: rebuild all sub-scenes with newly drawn scenes every N rollouts (the GPU stand-in for p, "
-                "which only works on CPU envs); 0 = never; default: 10 on cuda when the pool has more scenes "
-                "than --num-envs, else 0"})
-    env_kwargs: Optional[str] = field(default=None, metadata={"help": "extra gym.make keywords as JSON (any "
-                                                                      "ExploreConfig field), e.g. "
-                                                                      "'{\"pose_history_length\": 10}'"})
-    terminate_on_collision: bool = field(default=True, metadata={"help": "end episodes on collision (paper)"})
-    stagnation_keyframes: Optional[int] = field(default=10, metadata={"help": "end training episodes when coverage "
-                                                                             "gains < 1 point over this many "
-                                                                             "keyframes; 0 = off (protocol: the "
-                                                                             "paper's 10; reference code: 9)"})
+    protocol: ProtocolName = "gleam-ms"
+    """The task's protocol preset (gleam_ms.protocol) and the defaults marked 'set by --protocol'."""
+    scenes: str = "procthor:train"
+    """Scene spec(s), comma separated (grammar of gleam_ms.scene_builders.catalog.resolve_scenes)."""
+    curriculum: Optional[Literal["stage1", "stage2"]] = None
+    """Use that stage's scene split from configs/curriculum.json (overrides --scenes)."""
+    max_episode_steps: Annotated[int, shared_flag("max_episode_steps", metavar="N"),
+                                 set_by_protocol("max_episode_steps")] = 50
+    """Keyframes per training episode, counted as the protocol counts them."""
+    camera_size: int = 256
+    """Width = height of each depth camera (paper: 256)."""
+    action_space: Literal["long", "short", "cell"] = "long"
+    """long: goal_se2 with translation_range_m 6.4 (the paper's long-term goals);
+    short: the same action scaled to --short-range-m (short-term goal ablation);
+    cell: goal_cell (any cell of the 12.8 m ego map) with a spatial action head, one logit per cell
+    (locotransformer only)."""
+    short_range_m: float = 0.5
+    """Translation range of --action-space short (m)."""
+    random_starts: bool = True
+    """Random initial poses (paper); --no-random-starts: a fixed start per scene (ablation)."""
+    scene_update_prob: float = 1.0
+    """Paper's p: probability that a reset loads another scene (CPU envs; ablation: 0.05)."""
+    rotate_scenes_every: Optional[int] = None
+    """GPU: rebuild all sub-scenes with newly drawn scenes every N rollouts
+    (the GPU stand-in for p, which only works on CPU envs); 0 = never;
+    default: 10 on cuda when the pool has more scenes than --num-envs, else 0."""
+    env_kwargs: Optional[str] = None
+    """Extra gym.make keywords as JSON (any ExploreConfig field), e.g. '{"pose_history_length": 10}'."""
+    terminate_on_collision: bool = True
+    """End episodes on collision (paper)."""
+    stagnation_keyframes: Annotated[Optional[int], set_by_protocol("stagnation_keyframes")] = 10
+    """End training episodes when coverage gains < 1 point over this many keyframes; 0 = off."""
     # --- policy -------------------------------------------------------------------------------
-    encoder: str = field(default="locotransformer", metadata={"help": "'locotransformer', 'unet' or 'cnn'"})
-    map_input: str = field(default="semantic", metadata={"help": "'semantic' (4 states), 'probabilistic' "
-                                                                 "(occupancy prob. scalar) or 'binary' (occupied)"})
-    pooling: str = field(default="mean", metadata={"help": "LocoTransformer pooling over all tokens: 'mean' or "
-                                                           "'attention'"})
-    features_dim: int = field(default=256, metadata={"help": "encoder output size"})
-    log_std_init: float = field(default=0.0, metadata={"help": "initial log std of the Gaussian action head (SB3: 0, "
-                                                              "i.e. std 1 on the [-1, 1] action box; -0.7 starts "
-                                                              "near the Random baseline's std 0.5)"})
+    encoder: Literal["locotransformer", "unet", "cnn"] = "locotransformer"
+    """The observation encoder."""
+    map_input: Literal["semantic", "probabilistic", "binary"] = "semantic"
+    """semantic (4 states), probabilistic (occupancy prob. scalar) or binary (occupied)."""
+    pooling: Literal["mean", "attention"] = "mean"
+    """LocoTransformer pooling over all tokens."""
+    features_dim: int = 256
+    """Encoder output size."""
+    log_std_init: float = 0.0
+    """Initial log std of the Gaussian action head
+    (SB3: 0, i.e. std 1 on the [-1, 1] action box; -0.7 starts near the Random baseline's std 0.5)."""
     # --- PPO (paper / reference values) -----------------------------------------------------
-    learning_rate: float = field(default=1e-4, metadata={"help": "Adam learning rate (constant)"})
-    n_steps: int = field(default=512, metadata={"help": "steps per env per rollout"})
-    batch_size: int = field(default=128, metadata={"help": "minibatch size"})
-    n_epochs: int = field(default=4, metadata={"help": "epochs per rollout (protocol: paper table 4; reference "
-                                                       "code 5)"})
-    gamma: float = field(default=0.99, metadata={"help": "discount"})
-    gae_lambda: float = field(default=0.99, metadata={"help": "GAE lambda (protocol: the paper's table 'GAE tau "
-                                                              "0.99'; reference code 0.95)"})
-    clip_range: float = field(default=0.2, metadata={"help": "PPO clip range"})
-    clip_range_vf: Optional[float] = field(default=None, metadata={"help": "value clip (protocol: off; reference "
-                                                                          "code 0.2, which slows the critic with "
-                                                                          "returns of ~10-20)"})
-    vf_coef: float = field(default=0.8, metadata={"help": "value loss coefficient"})
-    ent_coef: float = field(default=0.01, metadata={"help": "entropy coefficient"})
-    max_grad_norm: float = field(default=1.0, metadata={"help": "gradient clipping"})
-    target_kl: Optional[float] = field(default=None, metadata={"help": "stop an update's epochs above this KL "
-                                                                      "(protocol: off; reference code 0.05)"})
+    learning_rate: Annotated[float, shared_flag("learning_rate")] = 1e-4
+    """Adam learning rate (constant)."""
+    n_steps: int = 512
+    """Steps per env per rollout."""
+    batch_size: int = 128
+    """Minibatch size."""
+    n_epochs: Annotated[int, set_by_protocol("n_epochs")] = 4
+    """Epochs per rollout."""
+    gamma: float = 0.99
+    """Discount."""
+    gae_lambda: Annotated[float, set_by_protocol("gae_lambda")] = 0.99
+    """GAE lambda (the paper's table: 'GAE tau 0.99')."""
+    clip_range: float = 0.2
+    """PPO clip range."""
+    clip_range_vf: Annotated[Optional[float], set_by_protocol("clip_range_vf")] = None
+    """Value clip (the reference code's 0.2 slows the critic with returns of ~10-20)."""
+    vf_coef: float = 0.8
+    """Value loss coefficient."""
+    ent_coef: float = 0.01
+    """Entropy coefficient."""
+    max_grad_norm: float = 1.0
+    """Gradient clipping."""
+    target_kl: Annotated[Optional[float], set_by_protocol("target_kl")] = None
+    """Stop an update's epochs above this KL."""
+
+
+@dataclass
+class TrainCommand:
+    """The command line: :class:`Args` under their own flags, and the options that are no training argument."""
+
+    args: OmitArgPrefixes[Args] = field(default_factory=Args)
+    """The training arguments (saved as args.json)."""
+    set: Overrides = ()
+    """ExploreConfig override (JSON value), e.g. --set pose_history_length=10;
+    merged into --env-kwargs (and wins over it)."""
+    debug: DebugFlag = False
 
 
 QUICK = dict(num_envs=2, camera_size=64, n_steps=64, batch_size=64, n_epochs=2, total_timesteps=512,
              checkpoint_freq=256, max_episode_steps=16)
+DESCRIPTION = (__doc__.split("\n\n")[0] + "\n--protocol sets the defaults marked 'set by --protocol' (each preset's "
+               "value listed; the defaults shown are the chosen preset's, e.g. --protocol reference --help); --quick "
+               "and --resume (the run's own arguments) set defaults too; flags given explicitly win.")
+"""The ``--help`` text above the flags."""
 
 
-def _preset_help() -> dict:
-    """Per field the protocol presets set: the value each preset gives it (shown in --help, where the default
-    printed is the gleam-ms one)."""
-    from gleam_ms.protocol import PROTOCOLS, protocol_training_values
-
-    values = {name: protocol_training_values(name) for name in PROTOCOLS}
-    return {field_name: "set by --protocol: " + ", ".join(f"{name} {values[name][field_name]}" for name in PROTOCOLS)
-            for field_name in values[PROTOCOLS[0]]}
+def _parse(argv: list[str], defaults: Args) -> TrainCommand:
+    """tyro's parse of ``argv`` over ``defaults``; bad flags print tyro's error and exit 2 (``DisallowNone``: an
+    optional flag takes a value or is left out, as before: no ``--resume None``)."""
+    return tyro.cli(TrainCommand, args=argv, default=TrainCommand(args=defaults), description=DESCRIPTION,
+                    config=(tyro.conf.DisallowNone,))
 
 
-def _help_defaults(argv: Optional[list[str]]) -> dict:
-    """The defaults ``--help`` shows: the chosen preset's (``--protocol`` on the same command line) and ``--quick``'s
-    over the dataclass's, as :func:`parse_args` layers them."""
-    from gleam_ms.protocol import PROTOCOLS, protocol_training_values
+def layered_defaults(argv: list[str]) -> Args:
+    """The defaults the flags given override: the protocol's < --quick's < a resumed run's own arguments.
 
-    early = argparse.ArgumentParser(add_help=False)
-    early.add_argument("--protocol", default=Args.protocol)
-    early.add_argument("--quick", action="store_true")
-    known, _ = early.parse_known_args(argv)
-    preset = protocol_training_values(known.protocol) if known.protocol in PROTOCOLS else {}
-    return {**preset, **(QUICK if known.quick else {})}
+    tyro cannot tell a flag given from its default, so each layer is read by parsing ``argv`` (less ``--help``) over
+    the layers below it: --quick and --resume over the dataclass's defaults, then --protocol over the resumed run's
+    arguments (a run resumed without --protocol keeps its own)."""
+    peek = [arg for arg in argv if arg not in ("-h", "--help")]
+    first = _parse(peek, Args()).args
+    saved = _checkpoint_args(first.resume) if first.resume else {}
+    protocol = _parse(peek, Args(**saved)).args.protocol if saved else first.protocol
+    return Args(**{**protocol_training_values(protocol), **(QUICK if first.quick else {}), **saved})
 
 
 def parse_args(argv: Optional[list[str]] = None) -> Args:
-    """argparse built from the dataclass (gleam_ms.cli_common); --flag / --no-flag for booleans; unknown flags
-    are errors."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.HelpFormatter,
-                                     epilog="--protocol sets the defaults marked 'set by --protocol' (each preset's "
-                                            "value listed; the defaults shown are the preset's given with --help, "
-                                            "e.g. --protocol reference --help); flags given explicitly win. "
-                                            "--max-episode-steps is an old name of --budget.")
-    from gleam_ms.cli_common import add_dataclass_arguments, add_overrides, device_value, overrides
-    from gleam_ms.cli_errors import add_debug_flag
-
-    add_dataclass_arguments(parser, Args, globals(), extra_help=_preset_help(), types=dict(device=device_value),
-                            defaults=_help_defaults(argv))
-    add_overrides(parser, help="ExploreConfig override (JSON value), repeatable, e.g. --set pose_history_length=10; "
-                               "merged into --env-kwargs (and wins over it)")
-    add_debug_flag(parser)  # read by run_cli, not a training argument
-    given = {k: v for k, v in vars(parser.parse_args(argv)).items() if v is not None and k != "debug"}
-    if "device" in given:  # the shared vocabulary (auto, cpu, gpu) -> the simulation backend saved in args.json
-        from gleam_ms.cli_common import resolve_device
-
-        given["device"] = "cuda" if resolve_device(given["device"]) == "gpu" else "cpu"
-    items = given.pop("set")
-    if items:  # --set FIELD=VALUE joins the env keywords, saved in args.json as --env-kwargs
+    """The run's :class:`Args`: the flags given over :func:`layered_defaults`, ``--device`` as the simulation
+    backend saved in args.json (cpu or cuda), ``--set`` joined to the env keywords; checked (:func:`validate`)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command = _parse(argv, layered_defaults(argv))
+    args = dataclasses.replace(command.args,
+                               device="cuda" if resolve_device(device_value(command.args.device)) == "gpu" else "cpu")
+    if command.set:  # --set FIELD=VALUE joins the env keywords, saved in args.json as --env-kwargs
         try:
-            extra = {**json.loads(given.get("env_kwargs") or "{}"), **overrides(items)}
+            extra = {**json.loads(args.env_kwargs or "{}"), **overrides(command.set)}
         except (ValueError, TypeError) as err:
-            parser.error(f"--set / --env-kwargs: {err}")
-        given["env_kwargs"] = json.dumps(extra)
-    # On --resume, the checkpoint's own arguments are the defaults (flags given now still win).
-    saved = _checkpoint_args(given["resume"], parser) if given.get("resume") else {}
-    protocol = given.get("protocol", saved.get("protocol", Args.protocol))
-    from gleam_ms.protocol import PROTOCOLS, protocol_training_values
-
-    if protocol not in PROTOCOLS:
-        parser.error(f"--protocol must be one of {list(PROTOCOLS)}, got {protocol!r}")
-    # Precedence: the protocol's defaults < --quick < a resumed run's own arguments < flags given now.
-    values = {**protocol_training_values(protocol), **(QUICK if given.get("quick") else {}), **saved, **given}
-    args = Args(**values)
-    validate(args, parser)
+            raise ValueError(f"--set / --env-kwargs: {err}") from None
+        args = dataclasses.replace(args, env_kwargs=json.dumps(extra))
+    validate(args)
     return args
 
 
-def _checkpoint_args(path: str, parser: argparse.ArgumentParser) -> dict:
+def _checkpoint_args(path: str) -> dict:
+    """The arguments a checkpoint's run was started with (less --resume, --init-from and --quick)."""
     from gleam_ms.rl.checkpoints import CheckpointError, resolve_checkpoint
     try:
         _, meta = resolve_checkpoint(path)
     except CheckpointError as err:
-        parser.error(f"--resume: {err}")
+        raise ValueError(f"--resume: {err}") from None
     names = {f.name for f in dataclasses.fields(Args)} - {"resume", "init_from", "quick"}
     return {k: v for k, v in meta.get("args", {}).items() if k in names}
 
 
-def validate(args: Args, parser: argparse.ArgumentParser) -> None:
-    choices = dict(device=("cpu", "cuda"), action_space=("long", "short", "cell"), encoder=("locotransformer", "unet", "cnn"),
-                   map_input=("semantic", "probabilistic", "binary"), pooling=("mean", "attention"))
-    for name, allowed in choices.items():
-        if getattr(args, name) not in allowed:
-            parser.error(f"--{name.replace('_', '-')} must be one of {allowed}, got {getattr(args, name)!r}")
-    if args.curriculum not in (None, "stage1", "stage2"):
-        parser.error(f"--curriculum must be 'stage1' or 'stage2', got {args.curriculum!r}")
+def validate(args: Args) -> None:
+    """ValueError (one line: ``run_cli`` prints it) for arguments that cannot work together; tyro has checked each
+    flag's type and choices."""
     if args.action_space == "cell" and args.encoder != "locotransformer":
-        parser.error("--action-space cell builds its spatial head on the LocoTransformer; use --encoder locotransformer")
+        raise ValueError("--action-space cell builds its spatial head on the LocoTransformer; use --encoder "
+                         "locotransformer")
     if args.resume and args.init_from:
-        parser.error("--resume and --init-from exclude each other (resume continues a run; init-from starts one)")
+        raise ValueError("--resume and --init-from exclude each other (resume continues a run; init-from starts one)")
     for name in ("resume", "init_from"):
         path = getattr(args, name)
         if path and not Path(path).exists():
-            parser.error(f"--{name.replace('_', '-')} {path!r} does not exist")
+            raise ValueError(f"--{name.replace('_', '-')} {path!r} does not exist")
     if args.num_envs * args.n_steps % args.batch_size:
-        parser.error(f"num_envs * n_steps ({args.num_envs * args.n_steps}) must be a multiple of --batch-size "
-                     f"({args.batch_size})")
+        raise ValueError(f"num_envs * n_steps ({args.num_envs * args.n_steps}) must be a multiple of --batch-size "
+                         f"({args.batch_size})")
     if not 0.0 <= args.scene_update_prob <= 1.0:
-        parser.error("--scene-update-prob must be in [0, 1]")
+        raise ValueError("--scene-update-prob must be in [0, 1]")
     if args.rotate_scenes_every is not None and args.rotate_scenes_every < 0:
-        parser.error("--rotate-scenes-every must be >= 0")
+        raise ValueError("--rotate-scenes-every must be >= 0")
     if args.env_kwargs:
         try:
             extra = json.loads(args.env_kwargs)
         except json.JSONDecodeError as err:
-            parser.error(f"--env-kwargs must be a JSON object: {err}")
+            raise ValueError(f"--env-kwargs must be a JSON object: {err}") from None
         if not isinstance(extra, dict):
-            parser.error("--env-kwargs must be a JSON object")
+            raise ValueError("--env-kwargs must be a JSON object")
 
 
 def scene_specs(args: Args) -> list[str]:

@@ -2,13 +2,15 @@
 
 ``--budget`` (keyframes per episode), ``--device {auto,cpu,gpu}``, ``--set FIELD=VALUE`` (an ``ExploreConfig``
 override, JSON value, repeatable), ``--torch-threads`` and ``--learning-rate``. Older spellings (``--steps``,
-``--max-episode-steps``, ``--backend``, ``--threads``, ``--lr``, ``--device cuda``) stay accepted as hidden
-aliases that write the same ``dest``, so no published command breaks. :func:`configure_logging` shows a
+``--max-episode-steps``, ``--backend``, ``--threads``, ``--lr``, ``--device cuda``) stay accepted, as aliases
+that write the same ``dest`` (hidden in the argparse parsers, listed after the shared name by tyro), so no published
+command breaks. :func:`configure_logging` shows a
 command's log messages: the library logs its progress and warnings rather than printing them.
 
-Plain argparse rather than tyro: the entry points keep their own parsers (the trainers layer a preset, ``--quick``
-and a resumed run's arguments under the flags given, which needs every flag to default to None), and the shared
-part is a handful of flags plus :func:`add_dataclass_arguments`.
+Two flavours of the same vocabulary. The command lines that mirror a dataclass (``python -m gleam_ms.evaluate``,
+``examples/train_ppo.py``) are derived from it with tyro, its fields annotated with :data:`Device`, :data:`Overrides`,
+:data:`DebugFlag` and :func:`shared_flag`; the other entry points build argparse parsers with the ``add_*`` helpers
+and :func:`add_dataclass_arguments`.
 """
 
 from __future__ import annotations
@@ -17,8 +19,11 @@ import argparse
 import dataclasses
 import logging
 import typing
-from typing import Any, Optional, Sequence, Union
+from typing import Any, Annotated, Callable, Optional, Sequence, Union
 
+import tyro
+
+from gleam_ms.cli_errors import DEBUG_HELP
 from gleam_ms.core.config import parse_overrides
 
 DEVICES = ("auto", "cpu", "gpu")
@@ -155,3 +160,35 @@ def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type, namespac
         flag, old = SHARED_FLAGS.get(f.name, ("--" + f.name.replace("_", "-"), ()))
         parser.add_argument(flag, dest=f.name, default=None, help=help_text, **options)
         add_alias(parser, old, f.name, default=None, **options)
+
+
+# --- tyro: the same vocabulary as annotations of a command's dataclass fields ---------------------------------------
+
+def _from_strings(parse: Callable[[str], Any]) -> Callable[[list[str]], Any]:
+    """tyro's ``instance_from_str`` of an argparse ``type=`` function (tyro reports a ValueError's message)."""
+    def instance(args: list[str]) -> Any:
+        try:
+            return parse(args[0])
+        except argparse.ArgumentTypeError as err:
+            raise ValueError(str(err)) from None
+    return instance
+
+
+Device = Annotated[str, tyro.constructors.PrimitiveConstructorSpec(
+    nargs=1, metavar="{auto,cpu,gpu}", instance_from_str=_from_strings(device_value),
+    is_instance=lambda value: isinstance(value, str), str_from_instance=lambda value: [value])]
+"""A ``--device`` field: auto, cpu or gpu (``cuda`` is read as gpu)."""
+
+Overrides = Annotated[tuple[str, ...], tyro.conf.UseAppendAction, tyro.conf.arg(metavar="FIELD=VALUE")]
+"""A ``--set FIELD=VALUE`` field, repeatable (read it with :func:`overrides`)."""
+
+DebugFlag = Annotated[bool, tyro.conf.arg(help=DEBUG_HELP)]
+"""A ``--debug`` field: declared so ``--help`` lists it and the parser accepts it (``run_cli`` reads it)."""
+
+
+def shared_flag(field_name: str, metavar: Optional[str] = None) -> Any:
+    """The tyro ``arg`` marker of a field whose flag is a shared name (:data:`SHARED_FLAGS`), its old names still
+    parsed. tyro lists aliases before the flag itself, so the shared name is given as the alias and the first old
+    name as the flag: help and errors read ``--budget N, --max-episode-steps N``."""
+    flag, old = SHARED_FLAGS[field_name]
+    return tyro.conf.arg(name=old[0].removeprefix("--"), aliases=(flag, *old[1:]), metavar=metavar)

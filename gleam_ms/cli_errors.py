@@ -22,13 +22,14 @@ USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, KeyError, FileNotFou
 ``FileExistsError``: an output folder that already holds results the command would overwrite)."""
 
 DEBUG_ENV = "GLEAM_DEBUG"
+DEBUG_HELP = f"show the full Python traceback of an error (or set {DEBUG_ENV}=1)"
+"""The help of ``--debug`` in every entry point."""
 USAGE_ERROR = 2  # argparse's exit status for bad arguments, used for every bad input
 
 
 def add_debug_flag(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Declare ``--debug`` on ``parser`` (so ``--help`` lists it and the parser accepts it)."""
-    parser.add_argument("--debug", action="store_true",
-                        help=f"show the full Python traceback of an error (or set {DEBUG_ENV}=1)")
+    parser.add_argument("--debug", action="store_true", help=DEBUG_HELP)
     return parser
 
 

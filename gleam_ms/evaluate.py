@@ -32,7 +32,7 @@ import sys
 from gleam_ms.cli_errors import run_cli
 
 # The public names outside __all__ (marked noqa: F401) stay importable from here for existing callers.
-from gleam_ms.evaluation.cli import build_parser, main  # noqa: F401
+from gleam_ms.evaluation.cli import EvalCommand, main, parse_command  # noqa: F401
 from gleam_ms.evaluation.environment import make_env_skipping_broken, make_eval_env  # noqa: F401
 from gleam_ms.evaluation.episode_metrics import area_under_curve, episode_chamfer  # noqa: F401
 from gleam_ms.evaluation.machine import machine_description  # noqa: F401

@@ -4,8 +4,8 @@ The table itself is :mod:`gleam_ms.core.presets`: the task's configuration resol
 core imports nothing above it. Code inside the package imports it from there.
 """
 
-from gleam_ms.core.presets import (DEFAULT_PROTOCOL, PRESETS, PROTOCOLS, ProtocolPreset, episode_steps, get_preset,
-                                   protocol_env_values, protocol_training_values)
+from gleam_ms.core.presets import (DEFAULT_PROTOCOL, PRESETS, PROTOCOLS, ProtocolName, ProtocolPreset, episode_steps,
+                                   get_preset, protocol_env_values, protocol_training_values)
 
-__all__ = ["DEFAULT_PROTOCOL", "PRESETS", "PROTOCOLS", "ProtocolPreset", "episode_steps", "get_preset",
+__all__ = ["DEFAULT_PROTOCOL", "PRESETS", "PROTOCOLS", "ProtocolName", "ProtocolPreset", "episode_steps", "get_preset",
            "protocol_env_values", "protocol_training_values"]

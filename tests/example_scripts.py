@@ -14,9 +14,8 @@ def load_example(name: str, as_name: str) -> ModuleType:
     """examples/<name>.py, imported under the module name ``as_name``."""
     spec = importlib.util.spec_from_file_location(as_name, REPO / "examples" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
-    try:
-        spec.loader.exec_module(module)
-    finally:
-        del sys.modules[spec.name]
+    # Registered for good: dataclasses look their module up while the class is built, and tyro (the parsers of
+    # train_ppo.py) reads each field's help from the class's source, which inspect finds through sys.modules.
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
     return module

@@ -48,9 +48,8 @@ def test_infinite_noise_is_refused(tmp_path, capsys):
 
 
 def test_torch_threads_zero_is_a_usage_error(tmp_path, capsys):
-    with pytest.raises(SystemExit) as exit_info:
-        evaluate_main(["--policy", "fbe", "--torch-threads", "0", "--out", str(tmp_path)])
-    assert exit_info.value.code == 2 and "--torch-threads: must be an integer >= 1" in capsys.readouterr().err
+    assert run_cli(evaluate_main, ["--policy", "fbe", "--torch-threads", "0", "--out", str(tmp_path)]) == 2
+    assert "--torch-threads must be an integer >= 1, got 0" in _one_error_line(capsys)
 
 
 def test_compare_of_a_malformed_summary_is_one_line(tmp_path, capsys):

@@ -70,18 +70,28 @@ def _script(name: str):
     return load_example(name, f"{name}_for_cli_tests")
 
 
+def _help_text(capsys) -> str:
+    """The ``--help`` just printed, as one line of words (without the borders of tyro's boxes)."""
+    return " ".join(word for word in capsys.readouterr().out.split() if word != "│")
+
+
 def test_train_ppo_help_states_what_each_preset_sets(capsys):
+    from gleam_ms.protocol import PROTOCOLS, protocol_training_values
+
     train_ppo = _script("train_ppo")
     with pytest.raises(SystemExit):
         train_ppo.parse_args(["--help"])
-    text = " ".join(capsys.readouterr().out.split())
-    assert "set by --protocol: gleam-ms 50, paper 50, reference 500" in text
+    text = _help_text(capsys)
+    assert "(default: 50; set by --protocol: gleam-ms 50, paper 50, reference 500)" in text
     assert "set by --protocol: gleam-ms 0.99, paper 0.99, reference 0.95" in text
-    assert "(default: 50); set by" in text
+    for name in protocol_training_values(PROTOCOLS[0]):  # every value a preset sets says so
+        values = ", ".join(f"{p} {protocol_training_values(p)[name]}" for p in PROTOCOLS)
+        assert f"set by --protocol: {values})" in text, name
     with pytest.raises(SystemExit):  # the defaults shown are the chosen preset's
         train_ppo.parse_args(["--protocol", "reference", "--help"])
-    text = " ".join(capsys.readouterr().out.split())
-    assert "(default: 500); set by" in text and "(default: 0.95); set by" in text
+    text = _help_text(capsys)
+    assert "(default: 500; set by" in text and "(default: 0.95; set by" in text
+    assert "--budget N, --max-episode-steps N" in text  # the shared name first, the old one still listed
     assert train_ppo.parse_args(["--protocol", "reference"]).max_episode_steps == 500
     assert train_ppo.parse_args(["--max-episode-steps", "30"]).max_episode_steps == 30
     assert train_ppo.parse_args(["--device", "gpu"]).device == train_ppo.parse_args(["--device", "cuda"]).device == "cuda"
@@ -93,8 +103,9 @@ def test_train_ans_reads_the_shared_names():
 
 
 def test_evaluation_and_trainers_take_torch_threads():
-    from gleam_ms.evaluation.cli import build_parser
+    from gleam_ms.evaluation.cli import parse_command
 
-    assert build_parser().parse_args(["--policy", "fbe", "--torch-threads", "1"]).torch_threads == 1
+    assert parse_command(["--policy", "fbe", "--torch-threads", "1"]).torch_threads == 1
+    assert parse_command(["--policy", "fbe", "--threads", "2"]).torch_threads == 2  # the old name still parses
     assert _script("train_ppo").parse_args(["--torch-threads", "2"]).torch_threads == 2
     assert _script("train_ans").parse_args(["--torch-threads", "2"])[0].torch_threads == 2

@@ -146,22 +146,22 @@ def _same(a, b):
 
 @pytest.mark.parametrize("name", FIELDS)
 def test_reachable_from_the_evaluation_command_line(name):
-    from gleam_ms.evaluation.cli import build_parser, settings_from_args
+    from gleam_ms.evaluation.cli import parse_command
 
     good, _ = CASES[name]
     if name in EVAL_FIXED:
         argv = ["--policy", "fbe", "--set", f"{name}={_value_as_json(good)}"]
-        assert settings_from_args(build_parser().parse_args(argv)).resolved_config()[name] == EVAL_FIXED[name]
+        assert parse_command(argv).to_settings().resolved_config()[name] == EVAL_FIXED[name]
         return
     argv = ["--policy", "fbe", *(EVAL_FLAGS.get(name) or ["--set", f"{name}={_value_as_json(good)}"])]
-    settings = settings_from_args(build_parser().parse_args(argv))
+    settings = parse_command(argv).to_settings()
     settings.validate()
     assert _same(settings.resolved_config()[name], good)
     if name in EVAL_FLAGS:  # the flag is a spelling of the field: --set gives the same, both at once is refused
         by_set = ["--policy", "fbe", "--set", f"{name}={_value_as_json(good)}"]
-        assert _same(settings_from_args(build_parser().parse_args(by_set)).resolved_config()[name], good)
+        assert _same(parse_command(by_set).to_settings().resolved_config()[name], good)
         with pytest.raises(ValueError, match="give it once"):
-            settings_from_args(build_parser().parse_args(by_set + EVAL_FLAGS[name]))
+            parse_command(by_set + EVAL_FLAGS[name]).to_settings()
 
 
 @pytest.fixture(scope="module")
@@ -192,10 +192,10 @@ def test_the_ground_truth_config_is_built_from_the_task_config():
 
 
 def test_contradicting_stagnation_flags_are_refused():
-    from gleam_ms.evaluation.cli import build_parser, settings_from_args
+    from gleam_ms.evaluation.cli import parse_command
 
     argv = ["--policy", "fbe", "--no-stagnation", "--stagnation-keyframes", "7"]
     with pytest.raises(ValueError, match="contradict"):
-        settings_from_args(build_parser().parse_args(argv))
-    off = settings_from_args(build_parser().parse_args(["--policy", "fbe", "--protocol", "paper", "--no-stagnation"]))
+        parse_command(argv).to_settings()
+    off = parse_command(["--policy", "fbe", "--protocol", "paper", "--no-stagnation"]).to_settings()
     assert off.resolved_config()["stagnation_keyframes"] is None

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from gleam_ms.evaluation.cli import build_parser, settings_from_args
+from gleam_ms.evaluation.cli import parse_command
 from gleam_ms.evaluation.runner import check_resume
 from gleam_ms.evaluation.settings import effective_config
 
@@ -20,7 +20,7 @@ RECORDS = sorted(p for p in (REPO / "results").rglob("config.json")
 
 def settings_of(record: Path):
     argv = shlex.split(json.loads(record.read_text())["command"])[3:]  # after "python -m gleam_ms.evaluate"
-    return settings_from_args(build_parser().parse_args(argv))
+    return parse_command(argv).to_settings()
 
 
 def test_there_are_records():

@@ -166,11 +166,11 @@ def test_checkpoint_errors_are_clear(tmp_path):
     other.close()
 
 
-@pytest.mark.parametrize("argv,message", [
-    (["--no-such-flag"], "unrecognized arguments"),
+@pytest.mark.parametrize("argv,message", [  # tyro's errors (a flag, a type, a choice), then the script's own checks
+    (["--no-such-flag"], "Unrecognized options: --no-such-flag"),
+    (["--encoder", "resnet"], "invalid choice 'resnet' for argument '--encoder'"),
+    (["--action-space", "medium"], "invalid choice 'medium' for argument '--action-space'"),
     (["--resume", "/nonexistent/ckpt.zip"], "does not exist"),
-    (["--encoder", "resnet"], "--encoder must be one of"),
-    (["--action-space", "medium"], "--action-space must be one of"),
     (["--action-space", "cell", "--encoder", "cnn"], "spatial head on the LocoTransformer"),
     (["--num-envs", "3", "--n-steps", "10", "--batch-size", "128"], "multiple of --batch-size"),
 ])
@@ -180,7 +180,7 @@ def test_train_script_rejects_bad_input(train_ppo_script, argv, message, capsys)
 
     try:
         status = run_cli(train_ppo_script.main, argv)
-    except SystemExit as stop:  # argparse's own errors
+    except SystemExit as stop:  # tyro's own errors
         status = stop.code
     err = capsys.readouterr().err
     assert status == 2 and message in err, err
@@ -189,7 +189,7 @@ def test_train_script_rejects_bad_input(train_ppo_script, argv, message, capsys)
 def test_train_script_as_a_process_exits_2_on_bad_input():
     proc = subprocess.run([sys.executable, str(REPO / "examples" / "train_ppo.py"), "--no-such-flag"],
                           capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "unrecognized arguments" in proc.stderr, proc.stderr
+    assert proc.returncode == 2 and "Unrecognized options: --no-such-flag" in proc.stderr, proc.stderr
 
 
 @pytest.fixture(scope="module")
@@ -214,15 +214,7 @@ def test_train_script_help_lists_every_hyperparameter(train_ppo_script, capsys):
     assert "(default: 1) (default: None)" not in text  # --seed shows its real default, once
 
 
-def test_log_std_init_reaches_the_policy():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("train_ppo", REPO / "examples" / "train_ppo.py")
-    script = importlib.util.module_from_spec(spec)
-    sys.modules["train_ppo"] = script  # dataclasses look their module up while the class is built
-    try:
-        spec.loader.exec_module(script)
-    finally:
-        del sys.modules["train_ppo"]
+def test_log_std_init_reaches_the_policy(train_ppo_script):
+    script = train_ppo_script
     assert script._policy_kwargs(script.parse_args([]))["log_std_init"] == 0.0  # SB3's default
     assert script._policy_kwargs(script.parse_args(["--log-std-init", "-0.7"]))["log_std_init"] == -0.7

@@ -15,13 +15,15 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Literal, Mapping, get_args
 
 # presets -> config only: config reads this module lazily (in ExploreConfig.from_kwargs), so no import cycle
 # runs at import time.
 from gleam_ms.core.config import ExploreConfig
 
-PROTOCOLS = ("gleam-ms", "paper", "reference")
+ProtocolName = Literal["gleam-ms", "paper", "reference"]
+"""A preset's name: the type of every ``--protocol`` (command lines take their choices from it)."""
+PROTOCOLS: tuple[str, ...] = get_args(ProtocolName)
 DEFAULT_PROTOCOL = "gleam-ms"
 
 

@@ -1,14 +1,23 @@
-"""Settings of one evaluation run, their validation, and the protocol keys ``--resume`` compares."""
+"""Settings of one evaluation run, their validation, and the protocol keys ``--resume`` compares.
+
+The fields are the flags of ``python -m gleam_ms.evaluate`` too (:mod:`gleam_ms.evaluation.cli` derives its parser
+from them with tyro): a field's docstring is its ``--help`` text (tyro keeps the docstring's line breaks, so they
+fall between clauses), its annotation's tyro markers the flag's name and form. The fields the command line sets
+another way (``--policy``, ``--control-mode``, ``--set`` and the noise flags, ``--fail-fast``) are ``Suppress``-ed.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Annotated, Optional
 
 import torch
+import tyro
+from tyro.conf import Suppress
 
-from gleam_ms.core.presets import DEFAULT_PROTOCOL
+from gleam_ms.cli_common import Device
+from gleam_ms.core.presets import DEFAULT_PROTOCOL, ProtocolName
 
 PROTOCOL_KEYS = ("policy", "scenes", "budget", "seed", "control_mode", "config", "stochastic", "protocol_preset",
                  "goal_mask")
@@ -20,9 +29,9 @@ PROTOCOL_ADDED_LATER = {"stochastic": False, "protocol_preset": "gleam-ms", "goa
 
 NOISE_FLAG_FIELDS = {"pose_noise": "pose_noise_std_m", "depth_noise": "depth_noise_std_m",
                      "pose_noise_mode": "pose_noise_mode", "pose_noise_model": "pose_noise_model"}
-"""The evaluation's noise flags (argparse dests), with the ExploreConfig field each one sets. Result folders written
-before the flags became ``config`` entries hold the values under these names (and stagnation as ``stagnation``
-on/off and ``stagnation_keyframes``)."""
+"""The evaluation's noise flags (fields of :class:`gleam_ms.evaluation.cli.EvalCommand`), with the ExploreConfig
+field each one sets. Result folders written before the flags became ``config`` entries hold the values under these
+names (and stagnation as ``stagnation`` on/off and ``stagnation_keyframes``)."""
 
 
 def recorded_config(settings: dict) -> dict:
@@ -61,55 +70,63 @@ def normalised_config(settings: dict) -> dict:
 
 @dataclass
 class EvalSettings:
-    """Everything one evaluation run needs (the command line maps onto these fields one to one)."""
+    """Everything one evaluation run needs (the command line maps onto these fields, see the module docstring)."""
 
-    policy: str = "fbe"
+    policy: Suppress[str] = "fbe"
     """"random", "vacuum", "fbe" or the path of an SB3 ``.zip``."""
     scenes: str = "procthor:test"
-    """Scene spec (see ``gleam_ms.scene_builders.catalog``)."""
+    """Scene spec (gleam_ms.scene_builders.catalog)."""
     episodes_per_scene: int = 10
-    budget: int = 50
-    """Keyframe budget per episode, counted as the protocol counts keyframes: moves after a free start
-    (gleam-ms), or including the start keyframe (paper, reference: then ``max_episode_steps = budget - 1``)."""
-    max_scenes: Optional[int] = None
+    """Episodes per scene, each from its own start pose (shared by every method)."""
+    budget: Annotated[int, tyro.conf.arg(metavar="N")] = 50
+    """Keyframes per episode, counted as the protocol counts them: moves after a free start (gleam-ms),
+    or including the start keyframe (paper, reference: then max_episode_steps = budget - 1)."""
+    max_scenes: Annotated[Optional[int], tyro.conf.arg(metavar="N")] = None
     """Keep only the first N scenes of the spec."""
     seed: int = 0
     """Seed of the start poses, the policies' draws and the sensor noise."""
     out: str = "results/eval"
+    """Result folder."""
     num_envs: int = 1
     """Parallel envs; the CPU backend supports only 1."""
     starts: Optional[str] = None
-    """A ``starts.json`` to reuse (e.g. another method's), instead of drawing from ``seed``."""
+    """Reuse the start poses of this starts.json (e.g. another method's) instead of drawing them from the seed."""
     resume: bool = False
-    protocol_preset: str = DEFAULT_PROTOCOL
-    """"gleam-ms", "paper" or "reference" (:mod:`gleam_ms.protocol`): the task values underneath ``config``."""
-    control_mode: str = "goal_se2"
-    device: str = "auto"
-    """"cpu", "gpu" or "auto" (gpu when CUDA is available)."""
-    config: dict = field(default_factory=dict)
+    """Skip the episodes already in the result folder's episodes.csv."""
+    protocol_preset: Annotated[ProtocolName, tyro.conf.arg(name="protocol")] = DEFAULT_PROTOCOL
+    """Preset of every protocol choice (coverage target, counting, termination, noise model; docs/evaluation.md):
+    the task values under the config overrides, which the noise and stagnation flags and --set write."""
+    control_mode: Suppress[str] = "goal_se2"
+    """The task's action space, "goal_se2" or "goal_cell" (the one an SB3 policy was trained for)."""
+    device: Device = "auto"
+    """Simulation and rendering: auto (gpu when CUDA is available), cpu or gpu."""
+    config: Suppress[dict] = field(default_factory=dict)
     """ExploreConfig overrides on top of the preset (e.g. {"camera_height": 32}; the command line's noise and
     stagnation flags write ``pose_noise_std_m``, ``pose_noise_mode``, ``pose_noise_model``, ``depth_noise_std_m``
     and ``stagnation_keyframes`` here)."""
     progress: bool = True
+    """A progress bar (--no-progress: none)."""
     stochastic: bool = False
     """Trained (SB3) policies sample their actions instead of acting with the mean (no effect on baselines)."""
     goal_mask: bool = False
     """A GLEAM (SB3 goal_cell) policy chooses only among reachable, safe goals (gleam_ms.policies.goal_mask)."""
-    skip_failed_episodes: bool = True
+    skip_failed_episodes: Suppress[bool] = True
     """An episode whose env step raises is reported (stderr, ``summary.json["failed_episodes"]``) and left
     out instead of ending the run; ``--resume`` retries it. False: the exception propagates."""
     workers: int = 1
-    """Worker processes, each with its own env, taking whole scenes (Ray, the ``ray`` extra, when > 1 or with
-    ``ray_address``). Not part of the protocol: per-episode results are the same for every value."""
+    """Worker processes, each with its own env, taking whole scenes (Ray, the 'ray' extra, when > 1 or with a Ray
+    address).
+    Not part of the protocol: per-episode results are the same for every value."""
     trust_checkpoint: bool = False
-    """Load an SB3 ``--policy`` zip that has no policy card with SB3's loader (cloudpickle, which can run code stored
-    in the file) without the warning that says so (docs/security.md). Not part of the protocol."""
+    """An SB3 --policy zip without a policy card is yours:
+    load it with SB3's loader (cloudpickle, which can run code stored in the file) without the warning that says so
+    (docs/security.md). Not part of the protocol."""
     force: bool = False
-    """Write into a folder that another tool (or another configuration) wrote: its files in the way are renamed
-    ``*.bak`` first (:mod:`gleam_ms.core.output_folder`), never deleted."""
-    ray_address: Optional[str] = None
-    """An existing Ray cluster to run the workers on (``ray.init(address=...)``); None: a local, loopback-only
-    Ray instance when ``workers > 1``."""
+    """Write into a result folder that another tool (or another configuration) wrote:
+    its files in the way are renamed *.bak first (gleam_ms.core.output_folder), never deleted."""
+    ray_address: Annotated[Optional[str], tyro.conf.arg(metavar="ADDR")] = None
+    """An existing Ray cluster to run the workers on (ray.init(address=...), e.g. auto or HOST:PORT);
+    None: a local, loopback-only Ray instance when workers > 1."""
 
     def validate(self) -> None:
         if self.episodes_per_scene < 1:
