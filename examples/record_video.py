@@ -156,7 +156,7 @@ def record(args: argparse.Namespace) -> dict:
                         source_type="gleam_ms", source_desc=f"examples/record_video.py --policy {args.policy}")
     rec.video_nrows = nrows  # ManiSkill tiles sqrt(num_envs) rows; only the shown envs are rendered
     base = env.unwrapped
-    base.render_envs = shown
+    base.renderer.render_envs = shown
     policy = load_policy(args.policy, base, seed=args.seed)
     summary = dict(policy=args.policy, scenes=args.scenes, episodes=[])
     log3d = None
@@ -182,7 +182,7 @@ def record(args: argparse.Namespace) -> dict:
                 keyframe += 1
                 log3d.log_keyframe(keyframe, base, info, reward=torch.as_tensor(reward).float().cpu())
             if args.flythrough > 0 and rec.render_images:
-                extra = [video_frame(f, nrows) for f in base.render_flythrough(args.flythrough)]
+                extra = [video_frame(f, nrows) for f in base.renderer.render_flythrough(args.flythrough)]
                 rec.render_images[-1:-1] = extra  # before this step's keyframe frame
             coverage.append(float(info["coverage"].reshape(-1)[0]))
             if "coverage_3d" in info:
@@ -193,7 +193,7 @@ def record(args: argparse.Namespace) -> dict:
         final = base.render()
         name = base._scene(base.scene_idxs[0]).name if base.num_envs == 1 else args.scenes
         imageio.imwrite(out / f"episode{ep}_final.png", video_frame(final, nrows))
-        map_panel = base._render_side_panels()["map"][list(shown)]
+        map_panel = base.renderer._render_side_panels()["map"][list(shown)]
         imageio.imwrite(out / f"episode{ep}_map.png", video_frame(map_panel, nrows))
         save_coverage_plot(out / f"episode{ep}_coverage.png", coverage, coverage_3d,
                            f"{args.policy} on {name}: {100 * coverage[-1]:.1f}% after {len(coverage) - 1} keyframes")

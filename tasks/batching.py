@@ -8,10 +8,46 @@ from __future__ import annotations
 
 from typing import Optional
 
+import gymnasium as gym
 import numpy as np
 import torch
 
 from gleam_ms.registration import ENV_ID
+
+
+CONTROL_MODES = ("goal_se2", "goal_cell")
+
+
+def check_task_arguments(control_mode: Optional[str], obs_mode: Optional[str], robot_uids: Optional[str]) -> str:
+    """The task's control mode (the paper's ``goal_se2`` by default), after one clear error for any argument the
+    task does not take."""
+    from gleam_ms.tasks.obs_modes import OBS_MODES
+
+    control_mode = control_mode or CONTROL_MODES[0]
+    if control_mode not in CONTROL_MODES:
+        raise ValueError(f"unknown control_mode {control_mode!r}; choose one of {CONTROL_MODES}")
+    if obs_mode is not None and obs_mode not in OBS_MODES:
+        raise ValueError(f"unknown obs_mode {obs_mode!r} for {ENV_ID}; choose one of {OBS_MODES}")
+    if robot_uids not in (None, "none"):
+        raise ValueError(f"{ENV_ID} has its own camera agent; robot_uids must be 'none', got {robot_uids!r}")
+    return control_mode
+
+
+def action_space(control_mode: str, ego_map_size: int) -> gym.Space:
+    """One env's action space: ``goal_se2`` Box(-1, 1, (3,)), ``goal_cell`` one cell of the egocentric map."""
+    if control_mode == "goal_se2":
+        return gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    return gym.spaces.Discrete(ego_map_size ** 2)
+
+
+def check_budget(elapsed_steps: torch.Tensor, episode_budget: Optional[int]) -> None:
+    """Refuse a move past the episode budget: it would count keyframes the protocol does not have."""
+    if episode_budget is None:
+        return
+    spent = torch.nonzero(elapsed_steps >= episode_budget)[:, 0].tolist()
+    if spent:
+        raise RuntimeError(f"envs {spent} have used their budget of {episode_budget} moves (the episode was "
+                           "truncated): reset them before stepping again")
 
 
 def batch_action(action, control_mode: str, num_envs: int, num_cells: int,

@@ -2,10 +2,57 @@
 
 from __future__ import annotations
 
+import math
+
+import sapien
 import torch
 from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils.structs.pose import Pose
+from transforms3d.euler import euler2quat
 
-__all__ = ["capture_depth", "rays_of", "render_rays"]
+from gleam_ms.core.config import ExploreConfig
+from gleam_ms.tasks.batching import rig_pose_rows
+from gleam_ms.tasks.crazyflie import build_crazyflie
+from gleam_ms.tasks.depth_shader import depth_only_shader_config
+
+__all__ = ["build_rig", "camera_configs", "capture_depth", "move_rig", "rays_of", "render_rays", "set_rig_pose"]
+
+
+def build_rig(scene, height_m: float, drone_visual_scale: float):
+    """The shape-less kinematic actor the cameras mount on, and the Crazyflie model (a visual only), at ``height_m``."""
+    builder = scene.create_actor_builder()
+    builder.initial_pose = sapien.Pose(p=[0, 0, height_m])
+    rig = builder.build_kinematic(name="camera_rig")
+    drone = build_crazyflie(scene, name="crazyflie", scale=drone_visual_scale, initial_z=height_m)
+    return rig, drone
+
+
+def set_rig_pose(env: BaseEnv, xy: torch.Tensor, yaw: torch.Tensor, env_idx=None) -> None:
+    """Pose the rig and the drone model of envs ``env_idx`` (all when None) at ``xy`` / ``yaw``."""
+    # ManiSkill writes pose rows to the reset envs in ascending order: rig_pose_rows sorts env_idx.
+    p, q = rig_pose_rows(xy, yaw, env.cfg.flight_height_m, env_idx)
+    pose = Pose.create_from_pq(p, q)
+    env.rig.set_pose(pose)
+    env.drone.set_pose(pose)
+
+
+def move_rig(env: BaseEnv, xy: torch.Tensor, yaw: torch.Tensor) -> None:
+    """Pose every env's rig and drone at ``xy`` (B, 2) / ``yaw`` (B,); on GPU, push the poses to PhysX's buffers
+    now (the next render reads them)."""
+    set_rig_pose(env, xy, yaw)
+    if env.gpu_sim_enabled:
+        env.scene.px.gpu_apply_rigid_dynamic_data()
+        env.scene.px.gpu_fetch_rigid_dynamic_data()
+
+
+def camera_configs(cfg: ExploreConfig, camera_names: tuple[str, ...], mount) -> list[CameraConfig]:
+    """The four depth cameras at yaw 0/90/180/270 deg on ``mount``."""
+    shader = depth_only_shader_config()  # the task reads depth only; same depth as the "minimal" pack
+    return [CameraConfig(name, sapien.Pose(q=euler2quat(0, 0, i * math.pi / 2)), cfg.camera_width, cfg.camera_height,
+                         fov=cfg.camera_vfov_rad, near=cfg.camera_near_m, far=cfg.camera_far_m, mount=mount,
+                         shader_config=shader)
+            for i, name in enumerate(camera_names)]
 
 
 def capture_depth(env: BaseEnv, camera_names: tuple[str, ...]) -> dict[str, dict[str, torch.Tensor]]:

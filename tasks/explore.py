@@ -9,86 +9,70 @@ dict from :mod:`gleam_ms.tasks.state_io`.
 
 from __future__ import annotations
 
-import math
+import functools
 from functools import cached_property
 from typing import Optional, Sequence, Union
 
 import gymnasium as gym
 import numpy as np
-import sapien
 import torch
 from gymnasium.vector.utils import batch_space
-from transforms3d.euler import euler2quat
 
 from mani_skill.envs.sapien_env import BaseEnv
-from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import common, gym_utils
 from mani_skill.utils.registration import register_env
-from mani_skill.utils.structs.pose import Pose
 from mani_skill.utils.structs.types import SimConfig
 
 from gleam_ms.core.config import ExploreConfig
 from gleam_ms.core.scene import Scene
 from gleam_ms.explorer import Explorer, ExplorerView, PrivilegedInputs, ViewHost
-from gleam_ms.explorer.state import EpisodeState, expose_episode_fields
+from gleam_ms.explorer.state import EpisodeState, ExplorerField, expose_episode_fields
 from gleam_ms.registration import ENV_ID
 from gleam_ms.scene_builders.catalog import SceneSource, resolve_scenes
 from gleam_ms.scene_builders.ground_truth import env_ground_truth_config
 from gleam_ms.scene_builders.scene_tensors import EnvGroundTruth, stack_ground_truth
-from gleam_ms.tasks import depth_rig, obs_modes, state_io
-from gleam_ms.tasks.batching import batch_action, rig_pose_rows
-from gleam_ms.tasks.crazyflie import build_crazyflie
-from gleam_ms.tasks.depth_shader import depth_only_shader_config
+from gleam_ms.tasks import batching, depth_rig, obs_modes, state_io, view_sweep
+from gleam_ms.tasks.batching import batch_action
 from gleam_ms.tasks.rendering import TaskRenderer
-from gleam_ms.tasks.sapien_scene import GleamSceneBuilder
+from gleam_ms.tasks.sapien_scene import GleamSceneBuilder, pick_scene_idxs
 
-CONTROL_MODES = ("goal_se2", "goal_cell")
+CONTROL_MODES = batching.CONTROL_MODES
 
 
 @register_env(ENV_ID, max_episode_steps=50)
 @expose_episode_fields
 class GleamExploreEnv(BaseEnv, ViewHost):
     """**Task Description:**
-    A floating Crazyflie 2.1 carrying four depth cameras (yaw 0/90/180/270 deg, 256 x 256, 90 deg
-    FOV by default) explores a multi-room indoor scene at a fixed flight height (1.5 m). Each step
-    the policy picks a long-term goal; the agent plans a path through cells its own map knows to be
-    free (obstacles inflated by the drone radius), flies it, and takes one keyframe of four depth
-    images at the goal. The images are fused into a global log-odds occupancy map (2D Bresenham
-    ray casting in a height band around the flight height).
+    A floating Crazyflie 2.1 with four depth cameras (yaw 0/90/180/270 deg, 256 x 256, 90 deg FOV by default)
+    explores a multi-room indoor scene at a fixed flight height (1.5 m). Each step the policy picks a long-term
+    goal; the agent plans a path through cells its own map knows to be free, flies it, and takes one keyframe of
+    four depth images at the goal, fused into a global log-odds occupancy map (the explorer core,
+    :mod:`gleam_ms.explorer`).
 
-    **Observation** (``obs_mode="state_dict"``): ``agent/pose_history`` (K, 3) float32 poses of the
-    last K keyframes relative to the current one (forward m, left m, yaw rad; zeros before the
-    episode start) and ``extra/ego_map`` (128, 128) uint8 egocentric map at 0.1 m aligned with the
-    heading (codes ``UNKNOWN=0 FREE=1 OCCUPIED=2 FRONTIER=3`` from :mod:`gleam_ms.core.constants`; row
-    index grows along the agent's forward axis, column index along its left axis, the agent sits in
-    cell (64, 64)). ``obs_mode="depth"`` adds the four int16-millimetre depth images; ``state`` (one flat
-    float32 vector), ``sensor_data``, ``pointcloud`` and ``none`` are ManiSkill's (tasks/obs_modes.py).
+    **Observation** (``obs_mode="state_dict"``): ``agent/pose_history`` (K, 3) float32 poses of the last K keyframes
+    relative to the current one (forward m, left m, yaw rad; zeros before the start) and ``extra/ego_map``
+    (128, 128) uint8 heading-aligned map at 0.1 m (codes of :mod:`gleam_ms.core.constants`; the agent in cell
+    (64, 64), rows forward, columns left). ``depth`` adds the four int16-millimetre images; ``state``,
+    ``sensor_data``, ``pointcloud`` and ``none`` are ManiSkill's (tasks/obs_modes.py).
 
-    **Action** (``control_mode``): ``goal_se2`` (default, the paper's) is Box(-1, 1, (3,)) scaled to
-    (forward, left, turn) = (6.4 m, 6.4 m, pi); ``goal_cell`` is Discrete(128 * 128): a cell of the
-    egocentric map, heading kept. Out-of-range actions are clipped to the space; NaN or inf raise. One
-    unbatched action ((3,) or one cell) applies to every env.
+    **Action** (``control_mode``): ``goal_se2`` (default, the paper's) Box(-1, 1, (3,)) scaled to (forward, left,
+    turn) = (6.4 m, 6.4 m, pi); ``goal_cell`` Discrete(128 * 128), a cell of the egocentric map. Out-of-range
+    actions are clipped; NaN or inf raise; an unbatched action applies to every env.
 
-    **Reward** (``reward_mode="dense"``): 100 x coverage gain (coverage as a fraction), -1 on a
-    collision or a rejected goal (known obstacle, unreachable, path longer than 20 m: the agent
-    stays and the keyframe is used), +1 when the episode ends with coverage > 0.75.
+    **Reward** (``"dense"``): 100 x coverage gain, -1 on a collision or a rejected goal (the agent stays), +1 when
+    the episode ends with coverage > 0.75.
 
-    **Randomizations:**
-    - the scene: one from the ``scenes`` pool per env; on CPU a reset draws a new one with
-      probability ``scene_update_prob`` (the paper's p, default 1)
-    - the start pose: uniform over the scene's navigable area eroded by ``start_margin_m``, and a
-      uniform heading; fixed starts via ``reset(options={"start_pose": (x, y, yaw)})``
+    **Randomizations:** the scene (one of ``scenes`` per env; on CPU a reset draws anew with probability
+    ``scene_update_prob``); the start pose, uniform over the eroded navigable area with a uniform heading (fixed
+    with ``reset(options={"start_pose": (x, y, yaw)})``).
 
-    **Success Conditions:**
-    - coverage (2D layout cells at flight height observed as occupied) >= 0.90
+    **Success Conditions:** coverage (2D layout cells at flight height observed as occupied) >= 0.90.
 
-    **Fail Conditions:**
-    - the planned path touches the real geometry (privileged check; ends the episode by default)
-    - optional stagnation: coverage gain below 1 point over ``stagnation_keyframes`` keyframes
+    **Fail Conditions:** the planned path touches the real geometry (privileged check); optionally stagnation
+    (under 1 point of coverage over ``stagnation_keyframes`` keyframes).
 
     Every field of :class:`~gleam_ms.explorer.state.EpisodeState` is an attribute (``env.agent_xy``, ``env.coverage``).
     """
-
 
     SUPPORTED_ROBOTS = ["none"]
     SUPPORTED_OBS_MODES = obs_modes.OBS_MODES  # tasks/obs_modes.py
@@ -106,14 +90,7 @@ class GleamExploreEnv(BaseEnv, ViewHost):
                  config: Union[ExploreConfig, dict, None] = None, control_mode: Optional[str] = None,
                  drone_visual_scale: float = 1.0, **kwargs):
         self.cfg = ExploreConfig.from_kwargs(config, kwargs)
-        control_mode = control_mode or CONTROL_MODES[0]
-        if control_mode not in CONTROL_MODES:
-            raise ValueError(f"unknown control_mode {control_mode!r}; choose one of {CONTROL_MODES}")
-        obs_mode = kwargs.get("obs_mode")
-        if obs_mode is not None and obs_mode not in self.SUPPORTED_OBS_MODES:
-            raise ValueError(f"unknown obs_mode {obs_mode!r} for {ENV_ID}; choose one of {self.SUPPORTED_OBS_MODES}")
-        if robot_uids not in (None, "none"):
-            raise ValueError(f"{ENV_ID} has its own camera agent; robot_uids must be 'none', got {robot_uids!r}")
+        control_mode = batching.check_task_arguments(control_mode, kwargs.get("obs_mode"), robot_uids)
         self.scene_sources: list[SceneSource] = resolve_scenes(scenes)
         if not self.scene_sources:
             raise ValueError(f"scene spec {scenes!r} resolved to no scenes")
@@ -133,7 +110,7 @@ class GleamExploreEnv(BaseEnv, ViewHost):
         super().__init__(*args, robot_uids="none", control_mode=control_mode, **kwargs)
         # robot_uids="none" leaves BaseEnv without an action space; it is ours to set (public attributes). BaseEnv's
         # private _orig_single_action_space is read only by BaseEnv._step_action, which this task replaces.
-        self.single_action_space = self._make_action_space()
+        self.single_action_space = batching.action_space(control_mode, self.cfg.ego_map_size)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
     # ------------------------------------------------------------------ configuration
@@ -144,14 +121,7 @@ class GleamExploreEnv(BaseEnv, ViewHost):
 
     @property
     def _default_sensor_configs(self):
-        cfg = self.cfg
-        shader = depth_only_shader_config()  # the task reads depth only; same depth as the "minimal" pack
-        return [
-            CameraConfig(name, sapien.Pose(q=euler2quat(0, 0, i * math.pi / 2)), cfg.camera_width, cfg.camera_height,
-                         fov=cfg.camera_vfov_rad, near=cfg.camera_near_m, far=cfg.camera_far_m, mount=self.rig,
-                         shader_config=shader)
-            for i, name in enumerate(self.CAMERA_NAMES)
-        ]
+        return depth_rig.camera_configs(self.cfg, self.CAMERA_NAMES, self.rig)
 
     @property
     def _default_human_render_camera_configs(self):
@@ -161,39 +131,19 @@ class GleamExploreEnv(BaseEnv, ViewHost):
     def control_mode(self) -> str:
         return self._control_mode_name
 
-    def _make_action_space(self) -> gym.Space:
-        if self._control_mode_name == "goal_se2":
-            return gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
-        return gym.spaces.Discrete(self.cfg.ego_map_size ** 2)
-
     # ------------------------------------------------------------------ scene
     def _scene(self, idx: int) -> Scene:
         if idx not in self._loaded_scenes:
             self._loaded_scenes[idx] = self.scene_sources[idx].load(gt_config=self.gt_config)
         return self._loaded_scenes[idx]
 
-    def _pick_scene_idxs(self, options: dict) -> list[int]:
-        requested = options.get("build_config_idxs")
-        if requested is None:
-            return [int(i) for i in self._batched_episode_rng.randint(0, len(self.scene_sources))]
-        idxs = [int(i) for i in np.atleast_1d(requested)]
-        if len(idxs) == 1 and self.num_envs > 1:
-            idxs = idxs * self.num_envs
-        if len(idxs) != self.num_envs or any(not 0 <= i < len(self.scene_sources) for i in idxs):
-            raise ValueError(f"build_config_idxs must give {self.num_envs} indices in [0, {len(self.scene_sources)}), "
-                             f"got {requested!r}")
-        return idxs
-
     def _load_scene(self, options: dict):
-        self.scene_idxs = self._pick_scene_idxs(options)
+        self.scene_idxs = pick_scene_idxs(options.get("build_config_idxs"), self.num_envs, len(self.scene_sources),
+                                          self._batched_episode_rng)
         used = sorted(set(self.scene_idxs))
         self.scene_builder = GleamSceneBuilder(self, [self._scene(i) for i in used])
         self.scene_builder.build([used.index(i) for i in self.scene_idxs])
-        height = self.cfg.flight_height_m
-        rig_builder = self.scene.create_actor_builder()
-        rig_builder.initial_pose = sapien.Pose(p=[0, 0, height])
-        self.rig = rig_builder.build_kinematic(name="camera_rig")  # shape-less: cameras mount here
-        self.drone = build_crazyflie(self.scene, name="crazyflie", scale=self.drone_visual_scale, initial_z=height)
+        self.rig, self.drone = depth_rig.build_rig(self.scene, self.cfg.flight_height_m, self.drone_visual_scale)
         self._hidden_objects.append(self.drone)  # never the rig: hiding moves actors on GPU
 
     def _setup_sensors(self, options: dict):
@@ -244,61 +194,25 @@ class GleamExploreEnv(BaseEnv, ViewHost):
         with torch.device(self.device):
             start = options.get("start_pose")
             if start is not None:
-                xy, yaw = self._given_starts(env_idx, start)
+                xy, yaw = self.explorer.given_starts(env_idx, start, self.gt.collision)
             else:
                 # The per-env numpy RNG makes starts independent of num_envs and of CPU vs GPU.
-                rng = self._batched_episode_rng[env_idx.cpu().numpy()]
-                draw = [torch.as_tensor(d, dtype=torch.float32, device=self.device) for d in
-                        (rng.rand(), rng.rand(2), rng.rand())]
                 xy, yaw = self.explorer.sample_starts(env_idx, self.gt.start_cells[env_idx],
-                                                      self.gt.start_counts[env_idx], draw[0].reshape(-1),
-                                                      draw[1].reshape(-1, 2), draw[2].reshape(-1))
+                                                      self.gt.start_counts[env_idx],
+                                                      self._batched_episode_rng[env_idx.cpu().numpy()])
             self.explorer.reset(env_idx, xy, yaw)
-            self._set_rig_pose(env_idx)
-
-    def _given_starts(self, env_idx: torch.Tensor, start) -> tuple[torch.Tensor, torch.Tensor]:
-        """``options["start_pose"]`` for the envs reset, checked against the scene."""
-        n = len(env_idx)
-        start = torch.as_tensor(np.asarray(start, np.float32), device=self.device).reshape(-1, 3)
-        if start.shape[0] == 1 and n > 1:
-            start = start.expand(n, 3)
-        if start.shape[0] != n or not torch.isfinite(start).all():
-            raise ValueError(f"start_pose must be finite (x, y, yaw) for each of the {n} envs reset, got {start.shape}")
-        cells = torch.floor((start[:, :2] - self.gt.origin_xy[env_idx]) / self.cfg.map_cell_size_m).long()
-        h, w = self.gt.shape
-        if not ((cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)).all():
-            raise ValueError(f"start_pose {start[:, :2].tolist()} lies outside the scene's map")
-        hits = self.gt.collision[env_idx, cells[:, 0], cells[:, 1]]
-        if hits.any():
-            raise ValueError(f"start_pose {start[hits, :2].tolist()} is inside or too close to an obstacle")
-        return start[:, :2], start[:, 2]
-
-    def _set_rig_pose(self, env_idx: Optional[torch.Tensor] = None, xy: Optional[torch.Tensor] = None,
-                      yaw: Optional[torch.Tensor] = None) -> None:
-        # ManiSkill writes pose rows to the reset envs in ascending order: rig_pose_rows sorts env_idx.
-        p, q = rig_pose_rows(self.agent_xy if xy is None else xy, self.agent_yaw if yaw is None else yaw,
-                             self.cfg.flight_height_m, env_idx)
-        pose = Pose.create_from_pq(p, q)
-        self.rig.set_pose(pose)
-        self.drone.set_pose(pose)
+            depth_rig.set_rig_pose(self, self.agent_xy, self.agent_yaw, env_idx)
 
     def _move_rig(self, xy: Optional[torch.Tensor] = None, yaw: Optional[torch.Tensor] = None) -> None:
         """Put every env's rig and drone at the agent pose (or at ``xy`` (B, 2) / ``yaw`` (B,), for a privileged
-        view sweep); on GPU, push the poses to PhysX's buffers now."""
-        self._set_rig_pose(xy=xy, yaw=yaw)
-        if self.gpu_sim_enabled:
-            self.scene.px.gpu_apply_rigid_dynamic_data()
-            self.scene.px.gpu_fetch_rigid_dynamic_data()
+        view sweep), pushed to PhysX's buffers on GPU."""
+        depth_rig.move_rig(self, self.agent_xy if xy is None else xy, self.agent_yaw if yaw is None else yaw)
 
     # ------------------------------------------------------------------ step
     def _step_action(self, action):
         if self.rig is None:  # _clear() dropped the scene: close() was called
             raise RuntimeError(f"this {ENV_ID} env is closed: make a new one with gym.make to step again")
-        if self.episode_budget is not None:
-            spent = torch.nonzero(self._elapsed_steps >= self.episode_budget)[:, 0].tolist()
-            if spent:  # a move past the budget would count keyframes the protocol does not have
-                raise RuntimeError(f"envs {spent} have used their budget of {self.episode_budget} moves (the episode "
-                                   "was truncated): reset them before stepping again")
+        batching.check_budget(self._elapsed_steps, self.episode_budget)
         action = batch_action(action, self._control_mode_name, self.num_envs, self.cfg.ego_map_size ** 2,
                               device=self.device)
         self.explorer.move(action, self.gt.collision)
@@ -330,17 +244,7 @@ class GleamExploreEnv(BaseEnv, ViewHost):
 
     def evaluate(self) -> dict:
         self._fuse_pending_keyframe()
-        core, cfg = self.explorer, self.cfg
-        success = core.coverage.success(self.episode)
-        stagnated = core.coverage.stagnated(self.episode)
-        rejected, goal_penalty, unviable_goal = core.goal_viability()
-        fail = (self.collision & cfg.terminate_on_collision) | stagnated | unviable_goal
-        return dict(success=success, fail=fail, coverage=self.coverage.clone(), coverage_3d=self.coverage_3d.clone(),
-                    coverage_2d=core.coverage.layout_coverage(self.episode),  # the layout's, whatever the target
-                    coverage_gain=self.coverage_gain.clone(), collision=self.collision.clone(),
-                    rejected_goal=rejected, goal_penalty=goal_penalty, unviable_goal=unviable_goal,
-                    stagnated=stagnated, keyframes=self.keyframes + int(cfg.count_start_keyframe),
-                    trajectory_length=self.trajectory_length.clone())
+        return self.explorer.outcome()
 
     # ------------------------------------------------------------------ observations
     def _get_obs_agent(self):
@@ -355,13 +259,7 @@ class GleamExploreEnv(BaseEnv, ViewHost):
         self._fuse_pending_keyframe()
         if self._depth_cache is None:
             self._depth_cache = depth_rig.capture_depth(self, self.CAMERA_NAMES)
-        if self._obs_mode in ("sensor_data", "pointcloud"):  # more of the captured texture than the depth
-            flags = obs_modes.sensor_textures(self._obs_mode)
-            images = {name: self._sensors[name].get_obs(**flags) for name in self.CAMERA_NAMES}
-            if self._obs_mode == "pointcloud":
-                images = {name: obs_modes.pointcloud_images(data) for name, data in images.items()}
-            return images
-        return {name: dict(depth=d["depth"]) for name, d in self._depth_cache.items()}
+        return obs_modes.sensor_data(self._obs_mode, self._sensors, self.CAMERA_NAMES, self._depth_cache)
 
     def _flatten_raw_obs(self, obs):
         if self._obs_mode == "state":  # ManiSkill's flattening needs leaves of at most 2 dims
@@ -379,40 +277,11 @@ class GleamExploreEnv(BaseEnv, ViewHost):
     # ------------------------------------------------------------------ state
     def get_state_dict(self):
         """The actors' poses and, under ``"task"``, every env's whole episode (tasks/state_io.py)."""
-        state = self.scene.get_sim_state()
-        state.setdefault("actors", {})
-        state.setdefault("articulations", {})  # BaseEnv.set_state indexes both keys
-        if self.episode is not None:  # None only inside BaseEnv.__init__, before the first scenes
-            state[state_io.TASK_KEY] = state_io.capture(self._task_state_parts())
-        return state
+        return state_io.task_state_dict(self)
 
     def set_state_dict(self, state: dict, env_idx: Optional[torch.Tensor] = None):
-        """Restore a :meth:`get_state_dict` (rows ``env_idx``): stepping on is then as if never having left.
-
-        A state without ``"task"`` (an older trajectory) restores the actors' poses only.
-        """
-        if state_io.TASK_KEY not in state:
-            super().set_state_dict(state, env_idx)
-            return
-        # Check the whole task entry before writing anything, the actors' poses included.
-        writes = state_io.prepare(self._task_state_parts(), state[state_io.TASK_KEY], env_idx)
-        super().set_state_dict(state, env_idx)
-        for write in writes:
-            write()
-        # What derives from the episode: the map codes, the egocentric map, the keyframe's images and rays.
-        self.explorer.forget_derived()
-        depth_m, intrinsic, cam2world = self._render_rays()  # the restored poses' images (no depth noise)
-        if self.cfg.pose_noise_std_m > 0:
-            cam2world = self.pose_noise.apply_to_cam2world(cam2world, self.agent_xy)
-        self.explorer.keyframe_rays = (depth_m, intrinsic, cam2world)
-
-    def _task_state_parts(self) -> state_io.TaskStateParts:
-        core = self.explorer
-        return state_io.TaskStateParts(
-            episode=self.episode, grid=core.mapper.grid, surface=core.coverage.surface, pose_noise=self.pose_noise,
-            truth_grid=core.mapper.truth_grid, reconstruction=core.coverage.reconstruction,
-            elapsed_steps=self._elapsed_steps, scene_idxs=self.scene_idxs, scene_digests=self._scene_digests,
-            path_capacity=state_io.path_capacity(self.cfg.max_path_length_m, self.cfg.map_cell_size_m))
+        """Restore a :meth:`get_state_dict` (rows ``env_idx``): stepping on is then as if never having left."""
+        state_io.restore_task_state_dict(self, state, env_idx, BaseEnv.set_state_dict)
 
     # ------------------------------------------------------------------ reward
     def compute_dense_reward(self, obs, action: torch.Tensor, info: dict):
@@ -438,11 +307,10 @@ class GleamExploreEnv(BaseEnv, ViewHost):
         return self._views[privileged]
 
     def privileged_inputs(self) -> PrivilegedInputs:
-        """Privileged: the scenes' ground truth, for the oracle, scene checks and training rewards (never for an
-        honest policy at test time)."""
+        """Privileged: the scenes' ground truth, for the oracle and training rewards (never an honest policy)."""
         return PrivilegedInputs(self.gt, self.explorer.scene_ground_truths,
                                 [self.scene_sources[i].name for i in self.scene_idxs], self.surface_coverage,
-                                self.target_voxels_seen_from)
+                                functools.partial(view_sweep.target_voxels_seen_from, self))
 
     def observe_from(self, xy: torch.Tensor, yaw: torch.Tensor) -> None:
         """Privileged: put every env's rig at world ``xy`` (B, 2) / ``yaw`` (B,) and fuse one keyframe there, with
@@ -451,27 +319,17 @@ class GleamExploreEnv(BaseEnv, ViewHost):
         self._move_rig()
         self.explorer.integrate(*self._render_rays())
 
-    def target_voxels_seen_from(self, xy: torch.Tensor, yaw: torch.Tensor) -> list[torch.Tensor]:
-        """Privileged: per env, the 3D target voxels the cameras at world ``xy`` / ``yaw`` would hit; the episode
-        is left as it was (:mod:`gleam_ms.tasks.view_sweep`)."""
-        from gleam_ms.tasks.view_sweep import target_voxels_seen_from
-
-        return target_voxels_seen_from(self, xy, yaw)
-
-    # The explorer's public state, where ManiSkill users look for it.
-    map_state = property(lambda self: self.explorer.map_state, doc="Explorer.map_state: the policies' map codes.")
-    observed_map_state = property(lambda self: lambda: self.explorer.mapper.codes,
-                                  doc="() -> (B, H, W) the map's codes as the mapper built them, without the fence.")
-    believed_xy = property(lambda self: self.explorer.believed_xy, doc="(B, 2) the believed positions.")
-    believed_yaw = property(lambda self: self.explorer.believed_yaw, doc="(B,) the believed headings.")
-    believed_cells = property(lambda self: self.explorer.believed_cells, doc="() -> (B, 2) their map cells.")
-    agent_cells = property(lambda self: lambda: self.explorer.frame.cell_of(self.agent_xy),
-                           doc="() -> (B, 2) the map cells of the true poses.")
-    ego_map = property(lambda self: self.explorer.ego_map, doc="() -> the observation's egocentric map.")
-    pose_noise = property(lambda self: self.explorer.belief.noise, doc="The pose-noise model's state.")
-    surface_coverage = property(lambda self: self.explorer.coverage.surface, doc="Privileged: the scored 3D grid.")
-    surface_reconstruction = property(lambda self: self.explorer.coverage.mapped_surface,
-                                      doc="The voxels the mapper's own inputs hit (its 3D reconstruction).")
+    # The explorer's public state, where ManiSkill users look for it (gleam_ms/explorer/core.py says what each is).
+    map_state = ExplorerField("map_state", "() -> (B, H, W) uint8 the policies' map codes.")
+    observed_map_state = ExplorerField("observed_map_state", "() -> (B, H, W) uint8 the map without the fence.")
+    believed_xy = ExplorerField("believed_xy", "(B, 2) where the agents believe they are.")
+    believed_yaw = ExplorerField("believed_yaw", "(B,) the headings they believe.")
+    believed_cells = ExplorerField("believed_cells", "() -> (B, 2) the map cells of the believed poses.")
+    agent_cells = ExplorerField("agent_cells", "() -> (B, 2) the map cells of the true poses.")
+    ego_map = ExplorerField("ego_map", "() -> (B, S, S) uint8 the observation's egocentric map.")
+    pose_noise = ExplorerField("belief.noise", "The pose-noise model's state.")
+    surface_coverage = ExplorerField("coverage.surface", "Privileged: the scored 3D voxel grid.")
+    surface_reconstruction = ExplorerField("coverage.mapped_surface", "The voxels the mapper's own inputs hit.")
 
     def keyframe_rays(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The rays of the latest keyframe as the mapper fused them (:data:`gleam_ms.explorer.KeyframeRays`)."""

@@ -27,7 +27,7 @@ import torch
 
 from gleam_ms.core.constants import NUM_MAP_STATES
 
-__all__ = ["OBS_MODES", "declare_bounds", "flatten_state", "sensor_textures"]
+__all__ = ["OBS_MODES", "declare_bounds", "flatten_state", "sensor_data", "sensor_textures"]
 
 OBS_MODES = ("state_dict", "state", "depth", "sensor_data", "pointcloud", "none")
 """The supported modes; the first is the default."""
@@ -46,6 +46,19 @@ def pointcloud_images(images: dict[str, torch.Tensor]) -> dict[str, torch.Tensor
     """``position`` (B, H, W, 3) mm and a ``segmentation`` (B, H, W, 1) int16 that is 1 where the pixel hit the
     scene (depth > 0): what ManiSkill's point-cloud conversion reads."""
     return dict(position=images["position"], segmentation=(images["depth"] > 0).to(torch.int16))
+
+
+def sensor_data(obs_mode: str, sensors: dict, camera_names: tuple[str, ...],
+                depth_images: dict[str, dict[str, torch.Tensor]]) -> dict:
+    """The observation's ``sensor_data``: the keyframe's depth images, or under ``sensor_data`` / ``pointcloud``
+    more of the textures the cameras captured."""
+    if obs_mode in ("sensor_data", "pointcloud"):
+        flags = sensor_textures(obs_mode)
+        images = {name: sensors[name].get_obs(**flags) for name in camera_names}
+        if obs_mode == "pointcloud":
+            images = {name: pointcloud_images(data) for name, data in images.items()}
+        return images
+    return {name: dict(depth=d["depth"]) for name, d in depth_images.items()}
 
 
 def flatten_state(obs: dict[str, Any], num_envs: int) -> torch.Tensor:

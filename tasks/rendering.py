@@ -1,7 +1,7 @@
 """Human-facing rendering of GLEAM-Explore-v0 (bird's-eye view and map panels), composed into the task.
 
 ``env.render()`` (``render_mode="rgb_array"``) returns one composed frame per env, ``(B, H, W, 3)`` uint8
-torch (layout: :func:`gleam_ms.ops.drawing.compose_frame`):
+torch (layout: :func:`gleam_ms.presentation.drawing.compose_frame`):
 
 * an **orthographic bird's-eye render** of the env's own scene (image right = +x, image up = +y), the
   ceiling cut away by the near plane (it lies inside the ceiling slab: the slab's top face is clipped

@@ -126,3 +126,16 @@ class GleamSceneBuilder(SceneBuilder):
 
     def initialize(self, env_idx, init_config_idxs=None) -> None:
         """Scenes are static: nothing to place per episode."""
+
+
+def pick_scene_idxs(requested, num_envs: int, pool_size: int, rng) -> list[int]:
+    """Which scene of the pool each env builds: ``requested`` (``reset(options={"build_config_idxs": ...})``, one
+    index for all envs or one per env) or a draw per env from ManiSkill's batched episode ``rng``."""
+    if requested is None:
+        return [int(i) for i in rng.randint(0, pool_size)]
+    idxs = [int(i) for i in np.atleast_1d(requested)]
+    if len(idxs) == 1 and num_envs > 1:
+        idxs = idxs * num_envs
+    if len(idxs) != num_envs or any(not 0 <= i < pool_size for i in idxs):
+        raise ValueError(f"build_config_idxs must give {num_envs} indices in [0, {pool_size}), got {requested!r}")
+    return idxs

@@ -29,16 +29,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Optional
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Optional
 
 import torch
 
+from gleam_ms.explorer.core import Explorer
+from gleam_ms.explorer.state import EpisodeState
 from gleam_ms.ops.depth import PoseNoise
 from gleam_ms.ops.mapping import OccupancyGrid
 from gleam_ms.ops.metrics import SurfaceCoverage3D
-from gleam_ms.explorer.state import EpisodeState
 
-__all__ = ["TASK_KEY", "TaskStateParts", "capture", "path_capacity", "prepare", "restore", "scene_digest"]
+if TYPE_CHECKING:
+    from gleam_ms.tasks.explore import GleamExploreEnv
+
+__all__ = ["TASK_KEY", "TaskStateParts", "capture", "parts_of", "restore_task_state_dict", "task_state_dict", "path_capacity", "prepare", "restore", "scene_digest"]
 
 TASK_KEY = "task"
 """The key of the task's entry in ``env.get_state_dict()``."""
@@ -81,6 +85,17 @@ def scene_digest(ground_truth: Any) -> torch.Tensor:
 def path_capacity(max_path_length_m: float, cell_size_m: float) -> int:
     """Cells of the longest path the planner accepts (each step costs at least one cell), plus its start."""
     return int(math.ceil(max_path_length_m / cell_size_m)) + 2
+
+
+def parts_of(explorer: Explorer, elapsed_steps: torch.Tensor, scene_idxs: list[int],
+             scene_digests: Optional[torch.Tensor]) -> TaskStateParts:
+    """The state parts of a task's explorer core, its step counters and its scenes."""
+    cfg = explorer.cfg
+    return TaskStateParts(
+        episode=explorer.state, grid=explorer.mapper.grid, surface=explorer.coverage.surface,
+        pose_noise=explorer.belief.noise, truth_grid=explorer.mapper.truth_grid,
+        reconstruction=explorer.coverage.reconstruction, elapsed_steps=elapsed_steps, scene_idxs=scene_idxs,
+        scene_digests=scene_digests, path_capacity=path_capacity(cfg.max_path_length_m, cfg.map_cell_size_m))
 
 
 def capture(parts: TaskStateParts) -> dict[str, Any]:
@@ -246,3 +261,38 @@ def _path_write(episode: EpisodeState, saved: torch.Tensor, rows: torch.Tensor, 
         width = int(episode.last_path_lengths.max()) if episode.last_path_lengths.numel() else 0
         episode.last_path = paths[:, :width].contiguous()
     return write
+
+
+def task_state_dict(env: "GleamExploreEnv") -> dict:
+    """``env.get_state_dict()``: the actors' poses and, under :data:`TASK_KEY`, every env's whole episode."""
+    state = env.scene.get_sim_state()
+    state.setdefault("actors", {})
+    state.setdefault("articulations", {})  # BaseEnv.set_state indexes both keys
+    if env.episode is not None:  # None only inside BaseEnv.__init__, before the first scenes
+        state[TASK_KEY] = capture(_parts_of_task(env))
+    return state
+
+
+def restore_task_state_dict(env: "GleamExploreEnv", state: dict, env_idx: Optional[torch.Tensor],
+                            set_actor_state: Callable) -> None:
+    """``env.set_state_dict(state, env_idx)``: stepping on is then as if never having left. ``set_actor_state`` is
+    ManiSkill's own ``BaseEnv.set_state_dict`` (the actors' poses); a state without :data:`TASK_KEY` (an older
+    trajectory) restores those only."""
+    if TASK_KEY not in state:
+        set_actor_state(env, state, env_idx)
+        return
+    # Check the whole task entry before writing anything, the actors' poses included.
+    writes = prepare(_parts_of_task(env), state[TASK_KEY], env_idx)
+    set_actor_state(env, state, env_idx)
+    for write in writes:
+        write()
+    # What derives from the episode: the map codes, the egocentric map, the keyframe's images and rays.
+    env.explorer.forget_derived()
+    depth_m, intrinsic, cam2world = env._render_rays()  # the restored poses' images (no depth noise)
+    if env.cfg.pose_noise_std_m > 0:
+        cam2world = env.pose_noise.apply_to_cam2world(cam2world, env.agent_xy)
+    env.explorer.keyframe_rays = (depth_m, intrinsic, cam2world)
+
+
+def _parts_of_task(env: "GleamExploreEnv") -> TaskStateParts:
+    return parts_of(env.explorer, env._elapsed_steps, env.scene_idxs, env._scene_digests)

@@ -118,3 +118,21 @@ def test_an_upward_import_breaks_the_contract(tmp_path):
     constants.write_text(constants.read_text() + "\nfrom gleam_ms.tasks import explore  # noqa\n")
     result = _lint_imports(layout)
     assert result.returncode != 0 and "gleam_ms.core.constants -> gleam_ms.tasks" in result.stdout, result.stdout[-4000:]
+
+
+def test_a_policy_importing_the_task_breaks_the_contract(tmp_path):
+    """Policies get an ExplorerView: one that imports the task (to read the env) is reported."""
+    layout = _installed_layout(tmp_path)
+    fbe = layout / "gleam_ms" / "policies" / "fbe.py"
+    fbe.write_text(fbe.read_text() + "\nfrom gleam_ms.tasks.explore import GleamExploreEnv  # noqa\n")
+    result = _lint_imports(layout)
+    assert result.returncode != 0 and "policies and their predictors never import the task BROKEN" in result.stdout, \
+        result.stdout[-4000:]
+
+
+def test_the_explorer_core_importing_the_simulator_breaks_the_contract(tmp_path):
+    layout = _installed_layout(tmp_path)
+    core = layout / "gleam_ms" / "explorer" / "core.py"
+    core.write_text(core.read_text() + "\nimport sapien  # noqa\n")
+    result = _lint_imports(layout)
+    assert result.returncode != 0 and "gleam_ms.explorer.core -> sapien" in result.stdout, result.stdout[-4000:]

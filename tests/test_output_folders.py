@@ -50,7 +50,7 @@ def test_evaluate_into_a_training_folder_leaves_it_alone(env, tmp_path):
 
 
 @pytest.mark.render
-def test_resume_sets_aside_malformed_repeated_and_out_of_range_rows(env, tmp_path, capsys):
+def test_resume_sets_aside_malformed_repeated_and_out_of_range_rows(env, tmp_path, caplog):
     evaluate(settings_for(tmp_path, episodes_per_scene=2), env=env)
     lines = (tmp_path / "episodes.csv").read_text().splitlines()
     header, first = lines[0].split(","), lines[1]
@@ -67,7 +67,7 @@ def test_resume_sets_aside_malformed_repeated_and_out_of_range_rows(env, tmp_pat
     with pytest.raises(ValueError, match="not results"):  # the publisher refuses such a folder
         load_folder(tmp_path.parent, tmp_path.name)
     summary = evaluate(settings_for(tmp_path, episodes_per_scene=2, resume=True), env=env)
-    assert summary["num_episodes"] == 2 and "moved to" in capsys.readouterr().err
+    assert summary["num_episodes"] == 2 and "moved to" in caplog.text
     assert (tmp_path / "episodes.csv.rejected").read_text().splitlines()[1:] == [first, ",".join(bad_value),
                                                                                  "garbage,,"]
     assert len(read_episodes(tmp_path / "episodes.csv")) == 2

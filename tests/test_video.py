@@ -99,7 +99,7 @@ def _run(env, steps: int, seed: int = 3, flythrough: int = 0):
     for t in range(steps):
         obs, reward, *_ = env.step(ACTIONS[t % len(ACTIONS)])
         if flythrough:
-            env.unwrapped.render_flythrough(flythrough)
+            env.unwrapped.renderer.render_flythrough(flythrough)
         out.append(obs)
         rewards.append(reward)
     return out, torch.stack([torch.as_tensor(r).reshape(-1) for r in rewards])
@@ -154,13 +154,13 @@ def test_map_panel_shows_trajectory_and_frame_not_blank(env):
     bev, map_panel, header = _frame_regions(frame, s)
     assert bev.reshape(-1, 3).std(0).min() > 5 and map_panel.reshape(-1, 3).std(0).min() > 5
     assert frame[:header].std() > 5  # the text header
-    traj = base._render_trajectories()[0]
+    traj = base.renderer._render_trajectories()[0]
     assert len(traj) >= 2
     # sample the polyline between its vertices (away from the agent and start markers)
     seg = np.stack([traj[:-1] * (1 - t) + traj[1:] * t for t in (0.3, 0.5, 0.7)], 1).reshape(-1, 2)
     far = (np.linalg.norm(seg - traj[-1], axis=1) > 0.5) & (np.linalg.norm(seg - traj[0], axis=1) > 0.3)
     assert far.sum() >= 2
-    uv = base.birdseye_view.world_to_pixel(torch.as_tensor(seg[far])[None])[0].floor().long().numpy()
+    uv = base.renderer.birdseye_view.world_to_pixel(torch.as_tensor(seg[far])[None])[0].floor().long().numpy()
     colour = np.array(vis.COLORS["trajectory"])
     on_map = np.abs(map_panel[uv[:, 1], uv[:, 0]].astype(int) - colour).sum(-1) < 30
     on_bev = np.abs(bev[uv[:, 1], uv[:, 0]].astype(int) - colour).sum(-1) < 30
@@ -184,8 +184,8 @@ def _expected_pixel(base, xy: np.ndarray) -> np.ndarray:
 
 
 def _drone_pixel(base) -> np.ndarray:
-    shown = base.render_birdseye(show_drone=True)[0].cpu().numpy().astype(int)
-    hidden = base.render_birdseye(show_drone=False)[0].cpu().numpy().astype(int)
+    shown = base.renderer.render_birdseye(show_drone=True)[0].cpu().numpy().astype(int)
+    hidden = base.renderer.render_birdseye(show_drone=False)[0].cpu().numpy().astype(int)
     changed = np.abs(shown - hidden).sum(-1) > 30
     assert changed.sum() > 10, "the drone is not visible in the bird's-eye view"
     v, u = np.nonzero(changed)
@@ -200,16 +200,16 @@ def test_drone_pixel_matches_world_pose(env):
     points = (base.gt.origin_xy[0] + (cells.float() + 0.5) * base.cfg.map_cell_size_m).cpu().numpy()
     try:
         for xy, yaw in zip(points, (0.0, 1.0, -2.0)):
-            base._render_set_drone_pose(torch.as_tensor(xy)[None], torch.tensor([yaw]))
+            base.renderer._render_set_drone_pose(torch.as_tensor(xy)[None], torch.tensor([yaw]))
             expected = _expected_pixel(base, xy)
-            mapped = base.birdseye_view.world_to_pixel(torch.as_tensor(xy)[None])[0].numpy()
+            mapped = base.renderer.birdseye_view.world_to_pixel(torch.as_tensor(xy)[None])[0].numpy()
             assert np.abs(expected - mapped).max() < 0.5
             assert np.abs(_drone_pixel(base) - expected).max() < 2.0, (xy, expected)
     finally:
-        base._render_set_drone_pose(base.agent_xy, base.agent_yaw)
+        base.renderer._render_set_drone_pose(base.agent_xy, base.agent_yaw)
     assert np.ptp(points, axis=0).max() > 1.0  # the poses really differ
     # the ceiling is cut away: inside the house the render shows the floor, not the ceiling's colour
-    bev = base.render_birdseye(show_drone=False)[0].cpu().numpy().astype(int)
+    bev = base.renderer.render_birdseye(show_drone=False)[0].cpu().numpy().astype(int)
     from gleam_ms.tasks.sapien_scene import SURFACE_COLORS
 
     ceiling = np.array(SURFACE_COLORS["ceiling"]) * 255
@@ -224,11 +224,11 @@ def test_flythrough_frames_and_drone_restored(env):
     env.render()
     env.step(ACTIONS[0])
     after = env.render()
-    frames = base.render_flythrough(2)
+    frames = base.renderer.render_flythrough(2)
     assert len(frames) == 2 and all(f.shape == after.shape for f in frames)
     pose = base.drone.pose.p[0].cpu().numpy()
     assert np.allclose(pose[:2], base.agent_xy[0].cpu().numpy(), atol=1e-5)
-    assert base.render_flythrough(0) == []
+    assert base.renderer.render_flythrough(0) == []
 
 
 def test_preview_picture(env, tmp_path):
@@ -244,13 +244,13 @@ def test_render_envs_picks_the_frames_of_those_envs(env):
     env.reset(seed=3)
     full = env.render()
     try:
-        base.render_envs = (0, 0)
+        base.renderer.render_envs = (0, 0)
         picked = env.render()
         assert picked.shape == (2, *full.shape[1:])
         for frame in picked:
             assert torch.equal(frame, full[0])
-        base.render_envs = (1,)
+        base.renderer.render_envs = (1,)
         with pytest.raises(ValueError, match=r"render_envs \(1,\) must be env indices in \[0, 1\)"):
             env.render()
     finally:
-        base.render_envs = None
+        base.renderer.render_envs = None

@@ -12,7 +12,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from gleam_ms.evaluation.episode_metrics import episode_auc
 from gleam_ms.evaluation.rollout import run_episode_batch
 from gleam_ms.evaluation.settings import EvalSettings
 from gleam_ms.evaluation.starts import StartPoses, episode_seed
+
+if TYPE_CHECKING:
+    from gleam_ms.tasks.explore import GleamExploreEnv
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +82,7 @@ class EpisodeRunner:
             ``BatchOutcome.drawn_starts`` itself).
     """
 
-    def __init__(self, settings: EvalSettings, env: Any, policy: Any, pool: list, starts: StartPoses,
+    def __init__(self, settings: EvalSettings, env: "GleamExploreEnv", policy: Any, pool: list, starts: StartPoses,
                  starts_path: Optional[Path]) -> None:
         self.settings, self.env, self.policy, self.pool = settings, env, policy, pool
         self.base = env.unwrapped

@@ -8,7 +8,7 @@ import logging
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Optional
 
 from gleam_ms.core.output_folder import claim_folder, config_digest, set_aside
 from gleam_ms.evaluation.environment import check_env_matches, make_env_skipping_broken
@@ -22,6 +22,9 @@ from gleam_ms.evaluation.settings import PROTOCOL_ADDED_LATER, EvalSettings, nor
 from gleam_ms.evaluation.starts import StartPoses
 from gleam_ms.evaluation.summary import summarize
 from gleam_ms.evaluation.tables import policy_label, settings_line, format_table
+
+if TYPE_CHECKING:
+    from gleam_ms.tasks.explore import GleamExploreEnv
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +64,7 @@ def check_resume(out: Path, settings: EvalSettings) -> None:
                              "settings or choose another --out")
 
 
-def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dict:
+def evaluate(settings: EvalSettings, policy: Any = None, env: Optional["GleamExploreEnv"] = None) -> dict:
     """Run the evaluation ``settings`` describe and return the summary (also written to ``out``).
 
     Args:
@@ -81,7 +84,7 @@ def evaluate(settings: EvalSettings, policy: Any = None, env: Any = None) -> dic
 class EvaluationRun:
     """One evaluation, in the order :meth:`run` lists its steps."""
 
-    def __init__(self, settings: EvalSettings, policy: Any = None, env: Any = None) -> None:
+    def __init__(self, settings: EvalSettings, policy: Any = None, env: Optional["GleamExploreEnv"] = None) -> None:
         self.settings, self.policy, self.env = settings, policy, env
         self.out = Path(settings.out)
 
@@ -199,7 +202,7 @@ class EvaluationRun:
 
 
 def _run_here(settings: EvalSettings, sources: list, starts: StartPoses, starts_path: Path, todo: list[EvalEpisode],
-              sink: "ResultSink", policy: Any, env: Any) -> None:
+              sink: "ResultSink", policy: Any, env: "GleamExploreEnv") -> None:
     """Run ``todo`` in this process, on ``env`` or on an env made here (closed at the end)."""
     from gleam_ms.policies import load_policy
 

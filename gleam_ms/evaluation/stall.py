@@ -16,7 +16,7 @@ The ground truth is read here for scoring only; no policy sees it.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 from scipy import ndimage

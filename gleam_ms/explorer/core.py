@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from typing import Optional, Sequence
 
+import numpy as np
 import torch
 
 from gleam_ms.core.config import ExploreConfig
@@ -85,14 +86,36 @@ class Explorer:
         self.belief.noise.reset(env_idx)
 
     def sample_starts(self, env_idx: torch.Tensor, start_cells: torch.Tensor, start_counts: torch.Tensor,
-                      u: torch.Tensor, jitter: torch.Tensor, yaw_u: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Start poses of envs ``env_idx`` from uniform draws: ``u`` (n,) picks one of each env's ``start_counts``
-        candidate ``start_cells``, ``jitter`` (n, 2) places it inside the cell's central half, ``yaw_u`` (n,) the
-        heading."""
+                      rng) -> tuple[torch.Tensor, torch.Tensor]:
+        """Start poses of envs ``env_idx``: one of each env's ``start_counts`` candidate ``start_cells`` (n, N, 2),
+        a place inside the cell's central half and a heading, drawn from ``rng`` (one generator per env, numpy's
+        ``rand`` interface: ManiSkill's batched episode RNG)."""
+        u, jitter, yaw_u = (torch.as_tensor(d, dtype=torch.float32, device=self.device)
+                            for d in (rng.rand(), rng.rand(2), rng.rand()))
+        u, jitter, yaw_u = u.reshape(-1), jitter.reshape(-1, 2), yaw_u.reshape(-1)
         pick = torch.minimum((u * start_counts).long(), start_counts - 1)
         cells = start_cells[torch.arange(len(env_idx), device=u.device), pick]
         xy = self.frame.origin_xy[env_idx] + (cells.float() + 0.25 + 0.5 * jitter) * self.cfg.map_cell_size_m
         return xy, (yaw_u * 2 - 1) * math.pi
+
+    def given_starts(self, env_idx: torch.Tensor, start, collision_map: torch.Tensor
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Start poses (x, y, yaw) given for envs ``env_idx`` (one for all, or one each), checked: finite, on the
+        map, and not inside the real geometry's ``collision_map`` (B, H, W)."""
+        n = len(env_idx)
+        start = torch.as_tensor(np.asarray(start, np.float32), device=self.device).reshape(-1, 3)
+        if start.shape[0] == 1 and n > 1:
+            start = start.expand(n, 3)
+        if start.shape[0] != n or not torch.isfinite(start).all():
+            raise ValueError(f"start_pose must be finite (x, y, yaw) for each of the {n} envs reset, got {start.shape}")
+        cells = torch.floor((start[:, :2] - self.frame.origin_xy[env_idx]) / self.cfg.map_cell_size_m).long()
+        h, w = self.frame.shape
+        if not ((cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)).all():
+            raise ValueError(f"start_pose {start[:, :2].tolist()} lies outside the scene's map")
+        hits = collision_map[env_idx, cells[:, 0], cells[:, 1]]
+        if hits.any():
+            raise ValueError(f"start_pose {start[hits, :2].tolist()} is inside or too close to an obstacle")
+        return start[:, :2], start[:, 2]
 
     def place(self, xy: torch.Tensor, yaw: torch.Tensor) -> None:
         """Put every env's agent at world ``xy`` (B, 2) / ``yaw`` (B,) with a keyframe pending there (no
@@ -116,6 +139,10 @@ class Explorer:
         """(B, 2) long global-map cells of :attr:`believed_xy`, the cells policies plan from."""
         return self.frame.cell_of(self.believed_xy)
 
+    def agent_cells(self) -> torch.Tensor:
+        """(B, 2) long global-map cells of the true poses."""
+        return self.frame.cell_of(self.state.agent_xy)
+
     def relative_pose_history(self) -> torch.Tensor:
         """(B, K, 3) previous keyframe poses in the current agent frame (forward m, left m, yaw rad); zeros
         where unfilled."""
@@ -134,6 +161,11 @@ class Explorer:
         """(B, H, W) uint8 global map codes (UNKNOWN/FREE/OCCUPIED) after the latest keyframe, as every policy and
         the planner see them (fenced: seen cells outside the building's fence are OCCUPIED)."""
         return self.mapper.policy_codes
+
+    def observed_map_state(self) -> torch.Tensor:
+        """(B, H, W) uint8 the map's codes as the mapper built them, without the fence (the reconstruction the 2D
+        Chamfer distance measures)."""
+        return self.mapper.codes
 
     def planner(self) -> Planner:
         """The planner on the current maps, from the believed cells."""
@@ -273,6 +305,20 @@ class Explorer:
         self.state.dirty[:] = False
 
     # ------------------------------------------------------------------ outcomes
+    def outcome(self) -> dict[str, torch.Tensor]:
+        """The latest keyframe's outcome per env (the task's ``info``): success, fail (collision when it ends the
+        episode, stagnation, an unviable goal), the coverages and the counters."""
+        cfg, s = self.cfg, self.state
+        success = self.coverage.success(s)
+        stagnated = self.coverage.stagnated(s)
+        rejected, goal_penalty, unviable_goal = self.goal_viability()
+        fail = (s.collision & cfg.terminate_on_collision) | stagnated | unviable_goal
+        return dict(success=success, fail=fail, coverage=s.coverage.clone(), coverage_3d=s.coverage_3d.clone(),
+                    coverage_2d=self.coverage.layout_coverage(s),  # the layout's, whatever the target
+                    coverage_gain=s.coverage_gain.clone(), collision=s.collision.clone(), rejected_goal=rejected,
+                    goal_penalty=goal_penalty, unviable_goal=unviable_goal, stagnated=stagnated,
+                    keyframes=s.keyframes + int(cfg.count_start_keyframe), trajectory_length=s.trajectory_length.clone())
+
     def goal_viability(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(B,) bool triple for the latest goals: (rejected, earns the penalty, ends the episode), per
         ``goal_viability``."""

@@ -15,7 +15,7 @@ from typing import Any
 
 import torch
 
-__all__ = ["EpisodeField", "EpisodeState", "expose_episode_fields"]
+__all__ = ["EpisodeField", "EpisodeState", "ExplorerField", "expose_episode_fields"]
 
 
 @dataclass
@@ -109,13 +109,29 @@ class EpisodeField:
     def __set_name__(self, owner: type, name: str) -> None:
         self.name = name
 
-    def __get__(self, env: Any, owner: type = None) -> Any:
-        if env is None:
+    def __get__(self, host: Any, owner: type = None) -> Any:
+        if host is None:
             return self
-        return getattr(env.episode, self.name)
+        return getattr(host.episode, self.name)
 
-    def __set__(self, env: Any, value: Any) -> None:
-        setattr(env.episode, self.name, value)
+    def __set__(self, host: Any, value: Any) -> None:
+        setattr(host.episode, self.name, value)
+
+
+class ExplorerField:
+    """A read-only task attribute that is an attribute of the task's explorer core (``env.<name>`` is
+    ``env.explorer.<path>``, e.g. ``ExplorerField("belief.noise")``)."""
+
+    def __init__(self, path: str, doc: str) -> None:
+        self.path, self.__doc__ = path.split("."), doc
+
+    def __get__(self, host: Any, owner: type = None) -> Any:
+        if host is None:
+            return self
+        value = host.explorer
+        for name in self.path:
+            value = getattr(value, name)
+        return value
 
 
 def expose_episode_fields(cls: type) -> type:

@@ -21,7 +21,7 @@ from gleam_ms.policies.fbe import FrontierPolicy
 from gleam_ms.policies.random_policy import RandomPolicy
 from gleam_ms.policies.vacuum import VacuumPolicy
 
-__all__ = ["BASELINES", "PRIVILEGED", "PRIVILEGED_MODULES", "is_privileged", "LEARNED_BASELINES", "LearnedBaseline", "ExplorationPolicy", "split_policy_name", "policy_names", "sb3_path", "TRAINED_GLEAM", "FrontierPolicy", "RandomPolicy", "VacuumPolicy", "load_policy",
+__all__ = ["BASELINES", "PRIVILEGED", "PRIVILEGED_MODULES", "is_privileged", "policy_class", "LEARNED_BASELINES", "LearnedBaseline", "ExplorationPolicy", "split_policy_name", "policy_names", "sb3_path", "TRAINED_GLEAM", "FrontierPolicy", "RandomPolicy", "VacuumPolicy", "load_policy",
            "world_goal_to_action"]
 
 BASELINES = {"random": RandomPolicy, "vacuum": VacuumPolicy, "fbe": FrontierPolicy}
@@ -81,9 +81,28 @@ def policy_names() -> list[str]:
     return sorted(BASELINES) + sorted(LEARNED_BASELINES) + list(TRAINED_GLEAM) + sorted(PRIVILEGED)
 
 
+def policy_class(name_or_path: str) -> type[ExplorationPolicy]:
+    """The :class:`ExplorationPolicy` subclass ``--policy name_or_path`` loads (imported only when asked for)."""
+    key = str(name_or_path).lower()
+    learned, _ = split_policy_name(name_or_path)
+    if key in BASELINES:
+        return BASELINES[key]
+    if key in PRIVILEGED:
+        from gleam_ms.policies.oracle import OraclePolicy
+
+        return OraclePolicy
+    if learned in LEARNED_BASELINES:
+        baseline = LEARNED_BASELINES[learned]
+        return getattr(importlib.import_module(baseline.module), baseline.cls)
+    from gleam_ms.policies.sb3_policy import SB3Policy
+
+    return SB3Policy
+
+
 def is_privileged(name_or_path: str) -> bool:
-    """Whether ``--policy name_or_path`` reads ground truth (its rows are marked privileged, never ranked)."""
-    return str(name_or_path).lower() in PRIVILEGED
+    """Whether ``--policy name_or_path`` reads ground truth, as its class declares (``privileged``): its rows are
+    marked privileged, never ranked."""
+    return policy_class(name_or_path).privileged
 
 
 def sb3_path(name_or_path: str) -> str:

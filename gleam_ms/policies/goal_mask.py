@@ -11,7 +11,6 @@ nothing), so a masked policy chooses only among goals it can reach. It reads the
 
 from __future__ import annotations
 
-from typing import Any
 
 import torch
 

@@ -4,7 +4,7 @@ A **view set** belongs to one scene and one rig. Its viewpoints are a lattice ov
 at flight height, every ``spacing_m`` (0.5 m, coarser on big floors so that there are at most ``max_views``): in
 each block, the navigable cell nearest the block centre that keeps one cell of clearance, else the nearest
 navigable cell. For every viewpoint, the task renders its four depth cameras at heading 0 and voxelises the points
-exactly as a keyframe's 3D coverage does (:meth:`gleam_ms.tasks.explore.GleamExploreEnv.target_voxels_seen_from`).
+exactly as a keyframe's 3D coverage does (:func:`gleam_ms.tasks.view_sweep.target_voxels_seen_from`).
 The result is a sparse (views x target voxels) 0/1 matrix: a candidate's gain is a sparse product with the unseen
 target, not a render.
 

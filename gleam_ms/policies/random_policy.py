@@ -7,6 +7,7 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
+from gleam_ms.explorer.view import ExplorerView
 from gleam_ms.policies.base import ExplorationPolicy
 
 __all__ = ["RandomPolicy"]

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import numpy as np
 import torch
@@ -26,6 +26,9 @@ from tqdm import tqdm
 
 from gleam_ms.core.atomic import atomic_path
 from gleam_ms.predictors.egocentric_input import crop_grid, crop_window, local_map_input
+
+if TYPE_CHECKING:
+    from gleam_ms.tasks.explore import GleamExploreEnv
 
 __all__ = ["RolloutDataConfig", "building_footprint", "scene_targets", "target_crop", "generate_shards",
            "load_shards", "check_training_scenes"]
@@ -65,7 +68,7 @@ def building_footprint(occupancy: np.ndarray, navigable: np.ndarray) -> np.ndarr
     return ndimage.binary_fill_holes(occupancy | near)
 
 
-def scene_targets(env: Any) -> tuple[torch.Tensor, torch.Tensor]:
+def scene_targets(env: "GleamExploreEnv") -> tuple[torch.Tensor, torch.Tensor]:
     """(B, H, W) uint8 ground-truth occupancy and (B, H, W) bool valid cells of the envs' current scenes.
 
     Privileged: read from each env's :class:`~gleam_ms.core.scene.SceneGroundTruth` (the task's own per-env ground
@@ -82,14 +85,14 @@ def scene_targets(env: Any) -> tuple[torch.Tensor, torch.Tensor]:
     return torch.as_tensor(occupancy, device=env.device), torch.as_tensor(valid, device=env.device)
 
 
-def target_crop(env: Any, size: int, targets: Optional[tuple] = None) -> tuple[torch.Tensor, torch.Tensor]:
+def target_crop(env: "GleamExploreEnv", size: int, targets: Optional[tuple] = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, S, S) uint8 ground-truth occupancy and (B, S, S) bool valid cells in the crop of ``local_map_input``."""
     occupancy, valid = targets if targets is not None else scene_targets(env)
-    top_left = crop_window(env, size)
+    top_left = crop_window(env.policy_view(), size)
     return crop_grid(occupancy, top_left, size, fill=0), crop_grid(valid, top_left, size, fill=False)
 
 
-def _episode(env: Any, policy: Any, seed: int, cfg: RolloutDataConfig) -> list[tuple[np.ndarray, ...]]:
+def _episode(env: "GleamExploreEnv", policy: Any, seed: int, cfg: RolloutDataConfig) -> list[tuple[np.ndarray, ...]]:
     """The (inputs, target, valid) samples of one episode."""
     obs, _ = env.reset(seed=seed)
     base = env.unwrapped
@@ -99,7 +102,7 @@ def _episode(env: Any, policy: Any, seed: int, cfg: RolloutDataConfig) -> list[t
     for keyframe in range(max(cfg.keyframes) + 1):
         if keyframe in cfg.keyframes:
             target, valid = target_crop(base, cfg.crop_size, targets)
-            inputs = local_map_input(base, cfg.crop_size)
+            inputs = local_map_input(base.policy_view(), cfg.crop_size)
             samples.append((inputs[0].to(torch.uint8).cpu().numpy(), target[0].cpu().numpy(), valid[0].cpu().numpy()))
         obs, _, terminated, truncated, _ = env.step(policy.act(obs, base))
         if bool(terminated[0]) or bool(truncated[0]):

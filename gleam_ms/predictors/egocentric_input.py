@@ -7,7 +7,6 @@ pastes back onto the global map cell for cell). Cells outside the global map rea
 
 from __future__ import annotations
 
-from typing import Any
 
 import torch
 

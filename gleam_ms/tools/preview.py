@@ -87,8 +87,8 @@ def _describe(scene) -> list[tuple[str, tuple]]:
 
 def scene_picture(base) -> np.ndarray:
     """(H, W, 3) uint8 preview of env 0 of an unwrapped, reset GleamExploreEnv."""
-    bev = base.render_birdseye(show_drone=False)[:1].cpu()
-    view = base.birdseye_view
+    bev = base.renderer.render_birdseye(show_drone=False)[:1].cpu()
+    view = base.renderer.birdseye_view
     scene = base._scene(base.scene_idxs[0])
     gt_panel = ground_truth_panel(scene.ground_truth, view)
     s = bev.shape[1]
@@ -143,7 +143,7 @@ def preview(spec, out: str, size: int = 640, max_scenes: Optional[int] = None, s
             written.append(path)
             log.info("[%d/%d] %s", i + 1, n, path)
             if sheet:
-                bevs.append(base.render_birdseye(show_drone=False)[0].cpu().numpy())
+                bevs.append(base.renderer.render_birdseye(show_drone=False)[0].cpu().numpy())
                 names.append(name)
         if sheet and bevs:
             path = out_dir / "sheet.png"
