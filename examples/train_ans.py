@@ -11,107 +11,169 @@ Readable top to bottom: arguments, environments, model, callbacks, training, sav
     # write the shipped inference copy (no Adam state) of a finished run
     python examples/train_ans.py --export runs/ans/final.zip checkpoints/ans_cpu.pt
 
-Environments: :class:`gleam_ms.rl.global_goal_env.GlobalGoalEnv` (observation (4, G, G) map, action
-``Discrete(G * G)`` long-term goal) over CPU envs as ``examples/train_ppo.py`` builds them (forkserver
-processes, scene pool, random starts, stagnation termination). Outputs under ``--out`` as there:
-``tb/``, ``episodes.csv``, ``checkpoints/`` (atomic, resumable), ``final.zip`` + ``final.json``.
+Every setting is a flag (``--help``): the command line is derived from :class:`Args` with tyro, as
+``examples/train_ppo.py``'s is, a field's docstring its help. Environments:
+:class:`gleam_ms.rl.global_goal_env.GlobalGoalEnv` (observation (4, G, G) map, action ``Discrete(G * G)`` long-term
+goal) over CPU envs as ``examples/train_ppo.py`` builds them (forkserver processes, scene pool, random starts,
+stagnation termination). Outputs under ``--out`` as there: ``tb/``, ``episodes.csv``, ``checkpoints/`` (atomic,
+resumable), ``final.zip`` + ``final.json``.
 """
 
-from __future__ import annotations
-
-import argparse
 import dataclasses
 import json
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Optional
+
+import tyro
+from tyro.conf import OmitArgPrefixes
+
+from gleam_ms.cli_common import DebugFlag, Overrides, overrides, shared_flag
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 @dataclass
 class Args:
-    out: str = field(default="runs/ans", metadata={"help": "output directory (TensorBoard, CSV, checkpoints)"})
-    seed: int = field(default=1, metadata={"help": "seed of the policy init, the trainer RNG and the env resets"})
-    total_timesteps: int = field(default=12_000, metadata={"help": "env steps (keyframes) in total, counting "
-                                                                    "a resumed run's"})
-    num_envs: int = field(default=2, metadata={"help": "parallel CPU envs (one process each)"})
-    scenes: str = field(default="procthor:train:10", metadata={"help": "scene spec(s), comma separated "
-                                                                       "(training split only)"})
-    camera_size: int = field(default=256, metadata={"help": "width = height of each depth camera"})
-    max_episode_steps: int = field(default=50, metadata={"help": "keyframes per training episode"})
-    stagnation_keyframes: int = field(default=10, metadata={"help": "end training episodes that gain < 1 point "
-                                                                   "of coverage over this many keyframes; 0 = off"})
-    grid_size: int = field(default=64, metadata={"help": "G: the global map is pooled to G x G (divisible by 8)"})
-    anticipation: Optional[str] = field(default=None, metadata={"help": "OccAnt: anticipation weights "
-                                                                        "(gleam_ms.predictors); the policy "
-                                                                        "reads the anticipated map"})
-    reward: Optional[str] = field(default=None, metadata={"help": "'area' (ANS default: explored-area gain), "
-                                                                  "'correct_area' (OccAnt default) or 'task'"})
-    resume: Optional[str] = field(default=None, metadata={"help": "continue from a checkpoint (zip, json or dir)"})
-    checkpoint_freq: int = field(default=1024, metadata={"help": "save a checkpoint every this many env steps"})
-    progress_bar: bool = field(default=True, metadata={"help": "show a tqdm progress bar"})
-    torch_threads: int = field(default=1, metadata={"help": "torch threads of the trainer process"})
+    """Every argument of a training run (saved as args.json and in each checkpoint; a field's docstring is its
+    ``--help``)."""
+
+    out: str = "runs/ans"
+    """Output directory (TensorBoard, CSV, checkpoints)."""
+    seed: int = 1
+    """Seed of the policy init, the trainer RNG and the env resets."""
+    total_timesteps: int = 12_000
+    """Env steps (keyframes) in total, counting a resumed run's."""
+    num_envs: int = 2
+    """Parallel CPU envs (one process each)."""
+    scenes: str = "procthor:train:10"
+    """Scene spec(s), comma separated (training split only)."""
+    camera_size: int = 256
+    """Width = height of each depth camera."""
+    max_episode_steps: Annotated[int, shared_flag("max_episode_steps", metavar="N")] = 50
+    """Keyframes per training episode."""
+    stagnation_keyframes: int = 10
+    """End training episodes that gain < 1 point of coverage over this many keyframes; 0 = off."""
+    grid_size: int = 64
+    """G: the global map is pooled to G x G (a positive multiple of 8)."""
+    anticipation: Optional[str] = None
+    """OccAnt: anticipation weights (gleam_ms.predictors); the policy reads the anticipated map."""
+    reward: Optional[str] = None
+    """'area' (ANS default: explored-area gain), 'correct_area' (OccAnt default) or 'task'."""
+    resume: Optional[str] = None
+    """Continue from a checkpoint (zip, json or checkpoint dir); the run's saved arguments are the defaults."""
+    checkpoint_freq: int = 1024
+    """Save a checkpoint every this many env steps."""
+    progress_bar: bool = True
+    """Show a tqdm progress bar."""
+    torch_threads: Annotated[int, shared_flag("torch_threads", metavar="N")] = 1
+    """Torch threads of the trainer process."""
     # The 4096-way goal categorical barely moved at lr 2.5e-4 / gamma 0.99 (approx. KL ~1e-4 per update,
     # entropy pinned at ln 4096) and 5e-4 / 0.9 (~1e-3); these are the shipped runs' settings.
-    learning_rate: float = field(default=1.5e-3, metadata={"help": "Adam learning rate"})
-    n_steps: int = field(default=128, metadata={"help": "steps per env per rollout"})
-    batch_size: int = field(default=128, metadata={"help": "minibatch size"})
-    n_epochs: int = field(default=4, metadata={"help": "epochs per rollout"})
-    gamma: float = field(default=0.9, metadata={"help": "discount (short: a goal's credit is its own gain)"})
-    gae_lambda: float = field(default=0.95, metadata={"help": "GAE lambda"})
-    ent_coef: float = field(default=0.01, metadata={"help": "entropy coefficient"})
-    features_dim: int = field(default=256, metadata={"help": "pooled features of the critic / map context"})
-    env_kwargs: Optional[str] = field(default=None, metadata={"help": "extra gym.make keywords as JSON (any "
-                                                                      "ExploreConfig field)"})
+    learning_rate: Annotated[float, shared_flag("learning_rate")] = 1.5e-3
+    """Adam learning rate."""
+    n_steps: int = 128
+    """Steps per env per rollout."""
+    batch_size: int = 128
+    """Minibatch size."""
+    n_epochs: int = 4
+    """Epochs per rollout."""
+    gamma: float = 0.9
+    """Discount (short: a goal's credit is its own gain)."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    ent_coef: float = 0.01
+    """Entropy coefficient."""
+    features_dim: int = 256
+    """Pooled features of the critic / map context."""
+    env_kwargs: Optional[str] = None
+    """Extra gym.make keywords as JSON (any ExploreConfig field), e.g. '{"pose_history_length": 10}'."""
 
 
-def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, Optional[list[str]]]:
-    """Arguments (a resumed run's saved ones are the defaults) and ``--export SRC DST`` if given."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     epilog="--max-episode-steps is an old name of --budget.")
-    from gleam_ms.cli_common import add_dataclass_arguments, add_overrides, overrides
+@dataclass
+class TrainCommand:
+    """The command line: :class:`Args` under their own flags, and the options that are no training argument."""
 
-    add_dataclass_arguments(parser, Args, globals())
-    add_overrides(parser, help="ExploreConfig override (JSON value), repeatable, e.g. --set pose_history_length=10; "
-                               "merged into --env-kwargs (and wins over it)")
-    parser.add_argument("--export", nargs=2, metavar=("CHECKPOINT", "OUT"), default=None,
-                        help="write an inference copy of CHECKPOINT (no Adam state) to OUT and exit")
-    from gleam_ms.cli_errors import add_debug_flag
+    args: OmitArgPrefixes[Args] = field(default_factory=Args)
+    """The training arguments (saved as args.json)."""
+    set: Overrides = ()
+    """ExploreConfig override (JSON value), e.g. --set pose_history_length=10;
+    merged into --env-kwargs (and wins over it)."""
+    export: Annotated[Optional[tuple[str, str]], tyro.conf.arg(metavar="CHECKPOINT OUT")] = None
+    """Write an inference copy of CHECKPOINT (no Adam state) to OUT and exit."""
+    debug: DebugFlag = False
 
-    add_debug_flag(parser)
-    parsed = vars(parser.parse_args(argv))
-    export = parsed.pop("export")
-    given = {k: v for k, v in parsed.items() if v is not None and k != "debug"}
-    items = given.pop("set")
-    if items:  # --set FIELD=VALUE joins the env keywords, saved in args.json as --env-kwargs
+
+DESCRIPTION = (__doc__.split("\n\n")[0] + "\n--resume sets the defaults (the run's own arguments, e.g. --resume "
+               "runs/ans/checkpoints --help); flags given explicitly win.")
+"""The ``--help`` text above the flags."""
+
+
+def _parse(argv: list[str], defaults: Args) -> TrainCommand:
+    """tyro's parse of ``argv`` over ``defaults``; bad flags print tyro's error and exit 2 (``DisallowNone``: an
+    optional flag takes a value or is left out: no ``--resume None``)."""
+    return tyro.cli(TrainCommand, args=argv, default=TrainCommand(args=defaults), description=DESCRIPTION,
+                    config=(tyro.conf.DisallowNone,))
+
+
+def layered_defaults(argv: list[str]) -> Args:
+    """The defaults the flags given override: a resumed run's own arguments, else the dataclass's.
+
+    tyro cannot tell a flag given from its default, so ``--resume`` is read first, by parsing ``argv`` (less
+    ``--help``) over the dataclass's defaults."""
+    peek = [arg for arg in argv if arg not in ("-h", "--help")]
+    first = _parse(peek, Args()).args
+    return Args(**_saved_args(first.resume)) if first.resume else Args()
+
+
+def parse_args(argv: Optional[list[str]] = None) -> tuple[Args, Optional[tuple[str, str]]]:
+    """The run's :class:`Args` (the flags given over :func:`layered_defaults`, ``--set`` joined to the env keywords;
+    checked: :func:`validate`) and ``--export CHECKPOINT OUT`` if given."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    command = _parse(argv, layered_defaults(argv))
+    args = command.args
+    if command.set:  # --set FIELD=VALUE joins the env keywords, saved in args.json as --env-kwargs
         try:
-            given["env_kwargs"] = json.dumps({**json.loads(given.get("env_kwargs") or "{}"), **overrides(items)})
+            extra = {**json.loads(args.env_kwargs or "{}"), **overrides(command.set)}
         except (ValueError, TypeError) as err:
-            parser.error(f"--set / --env-kwargs: {err}")
-    saved = _saved_args(given["resume"], parser) if given.get("resume") else {}
-    args = Args(**{**saved, **given})
-    if args.grid_size < 8 or args.grid_size % 8:
-        parser.error(f"--grid-size must be a positive multiple of 8, got {args.grid_size}")
-    if args.num_envs * args.n_steps % args.batch_size:
-        parser.error(f"num_envs * n_steps ({args.num_envs * args.n_steps}) must be a multiple of --batch-size")
-    for name in ("anticipation", "resume"):
-        if getattr(args, name) and not Path(getattr(args, name)).exists():
-            parser.error(f"--{name} {getattr(args, name)!r} does not exist")
-    return args, export
+            raise ValueError(f"--set / --env-kwargs: {err}") from None
+        args = dataclasses.replace(args, env_kwargs=json.dumps(extra))
+    validate(args)
+    return args, command.export
 
 
-def _saved_args(path: str, parser: argparse.ArgumentParser) -> dict:
+def _saved_args(path: str) -> dict:
+    """The arguments a checkpoint's run was started with (less --resume)."""
     from gleam_ms.rl.checkpoints import CheckpointError, resolve_checkpoint
 
     try:
         _, meta = resolve_checkpoint(path)
     except CheckpointError as err:
-        parser.error(f"--resume: {err}")
+        raise ValueError(f"--resume: {err}") from None
     names = {f.name for f in dataclasses.fields(Args)} - {"resume"}
     return {k: v for k, v in meta.get("args", {}).items() if k in names}
+
+
+def validate(args: Args) -> None:
+    """ValueError (one line: ``run_cli`` prints it) for arguments that cannot work together; tyro has checked each
+    flag's type."""
+    if args.grid_size < 8 or args.grid_size % 8:
+        raise ValueError(f"--grid-size must be a positive multiple of 8, got {args.grid_size}")
+    if args.num_envs * args.n_steps % args.batch_size:
+        raise ValueError(f"num_envs * n_steps ({args.num_envs * args.n_steps}) must be a multiple of --batch-size "
+                         f"({args.batch_size})")
+    for name in ("anticipation", "resume"):
+        if getattr(args, name) and not Path(getattr(args, name)).exists():
+            raise ValueError(f"--{name} {getattr(args, name)!r} does not exist")
+    if args.env_kwargs:
+        try:
+            extra = json.loads(args.env_kwargs)
+        except json.JSONDecodeError as err:
+            raise ValueError(f"--env-kwargs must be a JSON object: {err}") from None
+        if not isinstance(extra, dict):
+            raise ValueError("--env-kwargs must be a JSON object")
 
 
 def env_kwargs(args: Args) -> dict:

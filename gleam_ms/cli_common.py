@@ -8,18 +8,16 @@ command breaks. :func:`configure_logging` shows a
 command's log messages: the library logs its progress and warnings rather than printing them.
 
 Two flavours of the same vocabulary. The command lines that mirror a dataclass (``python -m gleam_ms.evaluate``,
-``examples/train_ppo.py``) are derived from it with tyro, its fields annotated with :data:`Device`, :data:`Overrides`,
-:data:`DebugFlag` and :func:`shared_flag`; the other entry points build argparse parsers with the ``add_*`` helpers
-and :func:`add_dataclass_arguments`.
+``examples/train_ppo.py``, ``examples/train_ans.py``) are derived from it with tyro, its fields annotated with
+:data:`Device`, :data:`Overrides`, :data:`DebugFlag` and :func:`shared_flag`; the other entry points build argparse
+parsers with the ``add_*`` helpers.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
-import typing
-from typing import Any, Annotated, Callable, Optional, Sequence, Union
+from typing import Any, Annotated, Callable, Optional, Sequence
 
 import tyro
 
@@ -109,57 +107,10 @@ def positive_int(text: str) -> int:
     return value
 
 
-def _flag_options(name: str, hint: Any) -> dict:
-    """``add_argument`` options for a field annotated ``hint``: bool, int, float, str, list of those, or Optional."""
-    if typing.get_origin(hint) is Union:
-        members = [a for a in typing.get_args(hint) if a is not type(None)]
-        if len(members) != 1:
-            raise TypeError(f"field {name!r}: a union of several types ({hint}) has no command-line form")
-        hint = members[0]
-    if hint is bool:
-        return dict(action=argparse.BooleanOptionalAction)
-    if typing.get_origin(hint) in (list, tuple) and typing.get_args(hint):
-        item = typing.get_args(hint)[0]
-        if item not in (int, float, str):
-            raise TypeError(f"field {name!r}: list items of type {item} have no command-line form")
-        return dict(type=item, nargs="+", metavar=item.__name__.upper())
-    if hint in (int, float, str):
-        return dict(type=hint, metavar=hint.__name__.upper())
-    raise TypeError(f"field {name!r}: type {hint} has no command-line form (use bool, int, float, str or a list)")
-
-
 SHARED_FLAGS = {"max_episode_steps": ("--budget", ("--max-episode-steps",)),
                 "learning_rate": ("--learning-rate", ("--lr",)), "torch_threads": ("--torch-threads", ("--threads",))}
-"""Dataclass fields whose flag is a shared name: field -> (flag, hidden former flags). The field keeps its name,
-so saved arguments (``args.json``, checkpoints) still load."""
-
-
-def add_dataclass_arguments(parser: argparse.ArgumentParser, cls: type, namespace: Optional[dict] = None,
-                            extra_help: Optional[dict] = None, types: Optional[dict] = None,
-                            defaults: Optional[dict] = None) -> None:
-    """Add a flag for every field of dataclass ``cls``: ``--field-name``, or its shared name (:data:`SHARED_FLAGS`)
-    with the old one as a hidden alias; help from ``metadata["help"]`` (plus ``extra_help[field]``), default None
-    so a caller can tell the flags given from the defaults. ``types``: a field's ``type=`` instead of its annotation;
-    ``defaults``: the default ``--help`` shows for a field, where the caller's layering replaces the dataclass's.
-
-    ``namespace``: the globals the annotations are written in (e.g. ``globals()`` of a script loaded from a file,
-    which ``sys.modules`` may not hold); by default those of ``cls``'s module.
-    """
-    hints = typing.get_type_hints(cls, globalns=namespace)
-    for f in dataclasses.fields(cls):
-        options = _flag_options(f.name, hints[f.name])
-        if types and f.name in types:
-            options = dict(options, type=types[f.name])
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
-        default = (defaults or {}).get(f.name, default)
-        help_text = f.metadata.get("help", "")
-        if "action" not in options:
-            help_text = f"{help_text} (default: {default})"
-        if extra_help and f.name in extra_help:
-            help_text = f"{help_text}; {extra_help[f.name]}"
-        flag, old = SHARED_FLAGS.get(f.name, ("--" + f.name.replace("_", "-"), ()))
-        parser.add_argument(flag, dest=f.name, default=None, help=help_text, **options)
-        add_alias(parser, old, f.name, default=None, **options)
+"""Dataclass fields whose flag is a shared name: field -> (flag, former flags), read by :func:`shared_flag`. The
+field keeps its name, so saved arguments (``args.json``, checkpoints) still load."""
 
 
 # --- tyro: the same vocabulary as annotations of a command's dataclass fields ---------------------------------------

@@ -1,5 +1,7 @@
-"""examples/train_ppo.py end to end on the real env (tiny settings): train, save, resume, load, drive."""
+"""examples/train_ppo.py end to end on the real env (tiny settings): train, save, resume, load, drive; the command
+lines of train_ppo.py and train_ans.py, derived from their dataclasses."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -97,31 +99,38 @@ def test_cell_action_space_trains_and_drives(tmp_path):
         env.close()
 
 
-def test_dataclass_flags_follow_the_annotations():
-    """Types come from the annotations themselves (not their spelling): Optional, lists and booleans work, and a type
-    without a command-line form is refused by name."""
-    import argparse
-    from dataclasses import dataclass, field
-    from typing import Optional
+def _field_docstrings(script: str, cls: str) -> dict:
+    """{field: its docstring} of dataclass ``cls`` in examples/<script>.py, read from the source as tyro reads it."""
+    import ast
+    import inspect
 
-    from gleam_ms.cli_common import add_dataclass_arguments
+    tree = ast.parse((REPO / "examples" / f"{script}.py").read_text())
+    body = next(node for node in tree.body if isinstance(node, ast.ClassDef) and node.name == cls).body
+    return {node.target.id: inspect.cleandoc(after.value.value) for node, after in zip(body, body[1:])
+            if isinstance(node, ast.AnnAssign) and isinstance(after, ast.Expr) and isinstance(after.value, ast.Constant)}
 
-    @dataclass
-    class Options:
-        seeds: list[int] = field(default_factory=lambda: [1, 2])
-        rate: Optional[float] = None
-        name: str = "x"
-        fast: bool = False
 
-    parser = argparse.ArgumentParser()
-    add_dataclass_arguments(parser, Options)
-    given = vars(parser.parse_args(["--seeds", "3", "4", "--rate", "0.5", "--fast"]))
-    assert given == {"seeds": [3, 4], "rate": 0.5, "name": None, "fast": True}
-    assert vars(parser.parse_args(["--no-fast"]))["fast"] is False
+@pytest.mark.parametrize("script", ["train_ans", "train_ppo"])
+def test_command_line_is_derived_from_the_dataclass(script, capsys):
+    """The trainers' flags come from their dataclasses with tyro: ``--help`` shows every field's docstring as its help,
+    an unknown flag exits 2 naming it, and a value the script's own checks refuse is one ``error:`` line and exit 2."""
+    from example_scripts import load_example
+    from gleam_ms.cli_errors import run_cli
 
-    @dataclass
-    class Bad:
-        mapping: dict = field(default_factory=dict)
+    module = load_example(script, f"{script}_for_command_line_tests")
+    with pytest.raises(SystemExit) as stop:
+        module.main(["--help"])
+    assert stop.value.code == 0
+    text = " ".join(word for word in capsys.readouterr().out.split() if word != "\u2502")  # less the boxes' borders
+    docs = {**_field_docstrings(script, "Args"), **_field_docstrings(script, "TrainCommand")}
+    fields = {f.name for cls in (module.Args, module.TrainCommand) for f in dataclasses.fields(cls)}
+    assert set(docs) == fields - {"debug"}  # every field has its help (--debug's is the shared DEBUG_HELP)
+    for name, doc in docs.items():
+        assert " ".join(doc.split()) in text, name
 
-    with pytest.raises(TypeError, match="mapping"):
-        add_dataclass_arguments(argparse.ArgumentParser(), Bad)
+    with pytest.raises(SystemExit) as stop:  # tyro's own error
+        run_cli(module.main, ["--no-such-flag"])
+    assert stop.value.code == 2 and "Unrecognized options: --no-such-flag" in capsys.readouterr().err
+    assert run_cli(module.main, ["--num-envs", "3", "--n-steps", "10", "--batch-size", "128"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "multiple of --batch-size" in err, err
