@@ -233,12 +233,13 @@ class ANMPolicy(ExplorationPolicy):
     def select_goal(self, view: ExplorerView) -> torch.Tensor:
         """The action to the best viewpoint on the fields as they are (goal selection of one keyframe)."""
         self._blacklist_done_targets(view)
-        frontiers = frontier_targets(view, view.planner().inflation_cells(self.settings.goal.extra_clearance_m) + 1)
-        safe, distance = view.planner().safe_reachable(self.settings.goal.extra_clearance_m, targets=frontiers)
+        planner = view.planner()
+        frontiers = frontier_targets(view, planner.inflation_cells(self.settings.goal.extra_clearance_m) + 1)
+        safe, distance = planner.safe_reachable(self.settings.goal.extra_clearance_m, targets=frontiers)
         start = view.believed_cells()
         target, has_goal = self.choose_targets(view, distance)
         candidates, valid = self._path_waypoints(view, safe, distance, start, target)
-        waypoint, found, _ = view.planner().first_safe_goal(candidates, valid & has_goal[:, None], safe)
+        waypoint, found, _ = planner.first_safe_goal(candidates, valid & has_goal[:, None], safe)
         unusable = has_goal & ~found
         if bool(unusable.any()):
             self._blacklist_around(target, unusable, view.cfg.map_cell_size_m)

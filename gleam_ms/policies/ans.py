@@ -155,7 +155,7 @@ class ANSPolicy(ExplorationPolicy):
 
     @classmethod
     def from_checkpoint(cls, path: str, view: ExplorerView, seed: Optional[int] = None, deterministic: bool = True) -> "ANSPolicy":
-        """Load ``path`` (PPO zip from examples/train_ans.py) for the unwrapped ``env``."""
+        """Load ``path`` (PPO zip from examples/train_ans.py) for the policy's ``view``."""
         model = _load_ppo(path)
         recorded = getattr(model, "gleam_global_map", {"source": "observed"}).get("source")
         if recorded != "observed":

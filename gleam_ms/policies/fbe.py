@@ -131,10 +131,11 @@ class FrontierPolicy(ExplorationPolicy):
         in_cluster = clusters.labels > 0
         # Frontier cells border unknown space, so they are never safe themselves: a frontier is approached
         # to a safe cell within `radius` cells; its cost is the geodesic distance of that cell.
-        radius = view.planner().inflation_cells(self.extra_clearance_m) + 1
+        planner = view.planner()  # the maps only change at keyframes: one planner per step
+        radius = planner.inflation_cells(self.extra_clearance_m) + 1
         self._approach_radius = radius
         approach = approach_cells(in_cluster & ~self.blacklist, radius)
-        safe, distance = view.planner().safe_reachable(self.extra_clearance_m, targets=approach)  # distance: cells
+        safe, distance = planner.safe_reachable(self.extra_clearance_m, targets=approach)  # distance: cells
         cost = self._frontier_cost(view, in_cluster, start, distance, radius, self.blacklist,
                                    self.min_goal_distance_m / cell_m)
         close = torch.zeros(b, dtype=torch.bool, device=device)
@@ -147,7 +148,7 @@ class FrontierPolicy(ExplorationPolicy):
                 todo = nothing_safe & ~close
                 if not bool(todo.any()):
                     break
-                loose = view.planner().traversable(narrow=narrow)
+                loose = planner.traversable(narrow=narrow)
                 loose_distance = geodesic_distance(loose, start, connectivity=cfg.path_connectivity)
                 close_cost = self._frontier_cost(view, given_up & todo[:, None, None], start, loose_distance, 1,
                                                  self.close_blacklist, 1.0)
@@ -175,7 +176,7 @@ class FrontierPolicy(ExplorationPolicy):
                                 self._nearest_reachable_around(target, distance, radius))
         goal_cell = torch.where(has_goal[:, None], goal_cell, start)
         candidates, valid = self._path_candidates(view, safe, distance, start, goal_cell)
-        waypoint, found, _ = view.planner().first_safe_goal(candidates, valid & has_goal[:, None], safe)
+        waypoint, found, _ = planner.first_safe_goal(candidates, valid & has_goal[:, None], safe)
         unusable = has_goal & ~found  # no safe way even one cell towards it
         if bool(unusable.any()):
             self._blacklist_around(target, unusable & ~close, cell_m, self.blacklist, radius)

@@ -103,15 +103,16 @@ def global_goal_action(view: ExplorerView, action: torch.Tensor, grid: GlobalGri
     centre, or the reachable cell nearest the block (:func:`~gleam_ms.policies.global_map.goal_cell_in_block`);
     the action is the farthest waypoint towards it whose path, as the task will plan it, stays safe.
     """
-    frontiers = frontier_targets(view, view.planner().inflation_cells(extra_clearance_m) + 1)
-    safe, distance = view.planner().safe_reachable(extra_clearance_m, fall_back_to_planner=True, targets=frontiers)
+    planner = view.planner()
+    frontiers = frontier_targets(view, planner.inflation_cells(extra_clearance_m) + 1)
+    safe, distance = planner.safe_reachable(extra_clearance_m, fall_back_to_planner=True, targets=frontiers)
     reachable = safe & torch.isfinite(distance)
     goal = goal_cell_in_block(torch.as_tensor(action, device=safe.device), reachable, grid)
     h, w = safe.shape[1:]
     inside = (goal[:, 0] >= 0) & (goal[:, 0] < h) & (goal[:, 1] >= 0) & (goal[:, 1] < w)
     clamped = torch.stack([goal[:, 0].clamp(0, h - 1), goal[:, 1].clamp(0, w - 1)], -1)
     candidates, valid = path_waypoints(view, clamped, safe, distance)
-    waypoint, found, _ = view.planner().first_safe_goal(candidates, valid & inside[:, None], safe)
+    waypoint, found, _ = planner.first_safe_goal(candidates, valid & inside[:, None], safe)
     # No safe waypoint: the farthest candidate if there is one, else the goal, for the task to judge.
     fallback = torch.where((valid[:, 0] & inside)[:, None], candidates[:, 0], goal)
     waypoint = torch.where(found[:, None], waypoint, fallback)

@@ -184,7 +184,7 @@ class UPENPolicy(ExplorationPolicy):
         device = view.device
         tier_of = tier_of.to(device)[:, None, None]
         safe = torch.where(tier_of == 0, tiers[0], torch.where(tier_of == 1, tiers[1], tiers[2]))
-        goal, found, _ = view.planner().first_safe_goal(candidates.to(device), valid.to(device), safe)
+        goal, found, _ = planner.first_safe_goal(candidates.to(device), valid.to(device), safe)
         goal = torch.where(found[:, None], goal, self._random_goal(view))
         self.goal_cell = goal
         goal_xy = view.frame.origin_xy + (goal.float() + 0.5) * cfg.map_cell_size_m

@@ -104,7 +104,8 @@ class VacuumPolicy(ExplorationPolicy):
         turns = torch.where(turns <= -math.pi + 1e-6, torch.full_like(turns, math.pi), turns)
         heading_now = self._current_heading(view)
         headings = heading_now[:, None] + turns[None]
-        safe_map = view.planner().own_traversable(self.extra_clearance_m, unknown_is_obstacle=True)
+        planner = view.planner()
+        safe_map = planner.own_traversable(self.extra_clearance_m, unknown_is_obstacle=True)
         reach = cfg.translation_range_m  # forward-only moves always fit in the action box
         runs = straight_run_lengths(safe_map, view.frame.origin_xy, cfg.map_cell_size_m, view.believed_xy, headings, reach,
                                     step_m=cfg.map_cell_size_m / 2)
@@ -132,7 +133,7 @@ class VacuumPolicy(ExplorationPolicy):
                              torch.full((b, 1), cfg.map_cell_size_m, device=device).minimum(distance[:, None])], 1)
         points = view.believed_xy[:, None] + lengths[..., None] * direction[:, None]
         cells = torch.floor((points - view.frame.origin_xy[:, None]) / cfg.map_cell_size_m).long()
-        _, found, index = view.planner().first_safe_goal(cells, (lengths > 0) & (distance[:, None] > 0), safe_map)
+        _, found, index = planner.first_safe_goal(cells, (lengths > 0) & (distance[:, None] > 0), safe_map)
         flown = torch.where(found, lengths[env_ix, index.clamp(min=0)], torch.zeros_like(distance))
         self._force_turn = (distance > 0) & ~found  # no safe way ahead: pick a new direction next time
         goal = view.believed_xy + flown[:, None] * direction
