@@ -70,6 +70,11 @@ def test_the_static_check_sees_a_planted_violation():
     assert any(".ground_truth" in r for r in reads) and any("getattr(view)" in r for r in reads)
 
 
+def test_a_policy_cannot_take_the_env_by_overriding_act():
+    with pytest.raises(TypeError, match="overrides act: override _act"):
+        type("EnvReader", (ExplorationPolicy,), {"act": lambda self, obs, env: env.gt.collision})
+
+
 class PeekingPolicy(ExplorationPolicy):
     """Stays put, after looking at the real collision map: legal only when it says it is privileged."""
 

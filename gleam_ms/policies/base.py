@@ -69,6 +69,14 @@ class ExplorationPolicy:
     :meth:`~gleam_ms.explorer.view.ExplorerView.privileged_inputs`; such rows are labelled privileged and never
     ranked."""
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        # act/reset turn the env into the policy's view; a subclass that replaced them would get the env itself.
+        replaced = [name for name in ("act", "reset", "view_of") if name in vars(cls)]
+        if replaced:
+            raise TypeError(f"{cls.__name__} overrides {', '.join(replaced)}: override _act(obs, view) and "
+                            "_reset(view, env_idx, seed) instead (a policy gets an ExplorerView, never the env)")
+
     def __init__(self, seed: Optional[int] = None) -> None:
         self.seed = seed
         self.rng = policy_rng(seed)
