@@ -30,7 +30,7 @@ from typing import Annotated, Optional
 import tyro
 from tyro.conf import OmitArgPrefixes
 
-from gleam_ms.cli_common import DebugFlag, Overrides, overrides, shared_flag
+from gleam_ms.cli_common import DebugFlag, Overrides, check_json_object, overrides, shared_flag
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -168,12 +168,7 @@ def validate(args: Args) -> None:
         if getattr(args, name) and not Path(getattr(args, name)).exists():
             raise ValueError(f"--{name} {getattr(args, name)!r} does not exist")
     if args.env_kwargs:
-        try:
-            extra = json.loads(args.env_kwargs)
-        except json.JSONDecodeError as err:
-            raise ValueError(f"--env-kwargs must be a JSON object: {err}") from None
-        if not isinstance(extra, dict):
-            raise ValueError("--env-kwargs must be a JSON object")
+        check_json_object(args.env_kwargs, "--env-kwargs")
 
 
 def env_kwargs(args: Args) -> dict:

@@ -30,7 +30,8 @@ from typing import Annotated, Any, Literal, Optional
 import tyro
 from tyro.conf import OmitArgPrefixes
 
-from gleam_ms.cli_common import DebugFlag, Device, Overrides, device_value, overrides, resolve_device, shared_flag
+from gleam_ms.cli_common import (DebugFlag, Device, Overrides, check_json_object, device_value, overrides,
+                                 resolve_device, shared_flag)
 from gleam_ms.protocol import PROTOCOLS, ProtocolName, protocol_training_values
 
 REPO = Path(__file__).resolve().parents[1]
@@ -247,12 +248,7 @@ def validate(args: Args) -> None:
     if args.rotate_scenes_every is not None and args.rotate_scenes_every < 0:
         raise ValueError("--rotate-scenes-every must be >= 0")
     if args.env_kwargs:
-        try:
-            extra = json.loads(args.env_kwargs)
-        except json.JSONDecodeError as err:
-            raise ValueError(f"--env-kwargs must be a JSON object: {err}") from None
-        if not isinstance(extra, dict):
-            raise ValueError("--env-kwargs must be a JSON object")
+        check_json_object(args.env_kwargs, "--env-kwargs")
 
 
 def scene_specs(args: Args) -> list[str]:

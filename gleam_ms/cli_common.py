@@ -16,6 +16,7 @@ parsers with the ``add_*`` helpers.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 from typing import Any, Annotated, Callable, Optional, Sequence
 
@@ -94,6 +95,17 @@ def add_torch_threads(parser: argparse.ArgumentParser, default: Optional[int], h
     parser.add_argument("--torch-threads", dest="torch_threads", type=positive_int, default=default, metavar="N",
                         help=help or "torch threads of this process")
     add_alias(parser, old, "torch_threads", type=positive_int)
+
+
+def check_json_object(text: str, flag: str) -> dict:
+    """``text`` parsed as a JSON object, or a ValueError naming ``flag`` (e.g. ``--env-kwargs``)."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{flag} must be a JSON object: {err}") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{flag} must be a JSON object")
+    return value
 
 
 def positive_int(text: str) -> int:

@@ -126,8 +126,8 @@ class CountingRandom(RandomPolicy):
         super().__init__(**kw)
         self.episodes = 0
 
-    def reset(self, env, env_idx=None, seed=None):
-        super().reset(env, env_idx, seed)
+    def _reset(self, view, env_idx=None, seed=None):
+        super()._reset(view, env_idx, seed)
         self.episodes += 1
 
 
@@ -217,11 +217,11 @@ def test_a_scene_that_fails_to_load_is_reported_and_skipped(tmp_path, caplog):
 class FlakyRandom(CountingRandom):
     """Raises in the first step of its first episode (stands in for an env error mid-episode)."""
 
-    def act(self, obs, env):
+    def _act(self, obs, view):
         if self.episodes == 1 and not getattr(self, "raised", False):
             self.raised = True
             raise FloatingPointError("simulated failure")
-        return super().act(obs, env)
+        return super()._act(obs, view)
 
 
 @pytest.mark.render

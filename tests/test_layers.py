@@ -111,28 +111,18 @@ def test_imports_go_down_the_layers(tmp_path):
     assert "0 broken" in result.stdout, result.stdout[-2000:]
 
 
-def test_an_upward_import_breaks_the_contract(tmp_path):
-    """The check is not vacuous: core importing the task is reported, with the line."""
+@pytest.mark.parametrize("module, line, reported", [
+    ("core/constants.py", "from gleam_ms.tasks import explore", "gleam_ms.core.constants -> gleam_ms.tasks"),
+    # Policies get an ExplorerView: one that imports the task (to read the env) is reported.
+    ("policies/fbe.py", "from gleam_ms.tasks.explore import GleamExploreEnv",
+     "policies and their predictors never import the task BROKEN"),
+    ("explorer/core.py", "import sapien", "gleam_ms.explorer.core -> sapien"),
+])
+def test_a_planted_import_breaks_its_contract(tmp_path, module, line, reported):
+    """The checks are not vacuous: an upward import, a policy importing the task and the core importing the
+    simulator are each reported."""
     layout = _installed_layout(tmp_path)
-    constants = layout / "gleam_ms" / "core" / "constants.py"
-    constants.write_text(constants.read_text() + "\nfrom gleam_ms.tasks import explore  # noqa\n")
+    path = layout / "gleam_ms" / module
+    path.write_text(path.read_text() + f"\n{line}  # noqa\n")
     result = _lint_imports(layout)
-    assert result.returncode != 0 and "gleam_ms.core.constants -> gleam_ms.tasks" in result.stdout, result.stdout[-4000:]
-
-
-def test_a_policy_importing_the_task_breaks_the_contract(tmp_path):
-    """Policies get an ExplorerView: one that imports the task (to read the env) is reported."""
-    layout = _installed_layout(tmp_path)
-    fbe = layout / "gleam_ms" / "policies" / "fbe.py"
-    fbe.write_text(fbe.read_text() + "\nfrom gleam_ms.tasks.explore import GleamExploreEnv  # noqa\n")
-    result = _lint_imports(layout)
-    assert result.returncode != 0 and "policies and their predictors never import the task BROKEN" in result.stdout, \
-        result.stdout[-4000:]
-
-
-def test_the_explorer_core_importing_the_simulator_breaks_the_contract(tmp_path):
-    layout = _installed_layout(tmp_path)
-    core = layout / "gleam_ms" / "explorer" / "core.py"
-    core.write_text(core.read_text() + "\nimport sapien  # noqa\n")
-    result = _lint_imports(layout)
-    assert result.returncode != 0 and "gleam_ms.explorer.core -> sapien" in result.stdout, result.stdout[-4000:]
+    assert result.returncode != 0 and reported in result.stdout, result.stdout[-4000:]
