@@ -107,6 +107,9 @@ class Args:
     (locotransformer only)."""
     short_range_m: float = 0.5
     """Translation range of --action-space short (m)."""
+    goal_mask: bool = False
+    """--action-space cell: the head masks its logits with the task's goal mask (the safe goals the planner
+    reaches, observed as goal_mask), in rollouts and updates alike; evaluation then acts with the same mask."""
     random_starts: bool = True
     """Random initial poses (paper); --no-random-starts: a fixed start per scene (ablation)."""
     scene_update_prob: float = 1.0
@@ -231,6 +234,8 @@ def _checkpoint_args(path: str) -> dict:
 def validate(args: Args) -> None:
     """ValueError (one line: ``run_cli`` prints it) for arguments that cannot work together; tyro has checked each
     flag's type and choices."""
+    if args.goal_mask and args.action_space != "cell":
+        raise ValueError("--goal-mask masks the cell head's logits: use it with --action-space cell")
     if args.action_space == "cell" and args.encoder != "locotransformer":
         raise ValueError("--action-space cell builds its spatial head on the LocoTransformer; use --encoder "
                          "locotransformer")
@@ -270,6 +275,8 @@ def env_kwargs(args: Args) -> dict:
                   control_mode="goal_cell" if args.action_space == "cell" else "goal_se2")
     if args.action_space == "short":
         kwargs["translation_range_m"] = args.short_range_m
+    if args.goal_mask:
+        kwargs["observe_goal_mask"] = True
     kwargs.update(json.loads(args.env_kwargs) if args.env_kwargs else {})
     # max_episode_steps counts steps: one fewer than keyframes where the protocol counts the start keyframe.
     counts_start = ExploreConfig.from_kwargs(None, dict(kwargs)).count_start_keyframe

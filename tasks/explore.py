@@ -252,7 +252,10 @@ class GleamExploreEnv(BaseEnv, ViewHost):
 
     def _get_obs_extra(self, info: dict):
         self._fuse_pending_keyframe()
-        return dict(ego_map=self.explorer.ego_map())
+        extra = dict(ego_map=self.explorer.ego_map())
+        if self.cfg.observe_goal_mask:  # the goals a goal_cell policy may choose, for heads that mask with it
+            extra["goal_mask"] = self.explorer.goal_mask().reshape(extra["ego_map"].shape).to(torch.uint8)
+        return extra
 
     def _get_obs_sensor_data(self, apply_texture_transforms: bool = True) -> dict:
         # The keyframe's images, as fused (_fuse_pending_keyframe); rendered here only if nothing cached them.

@@ -87,6 +87,8 @@ def _pose_history_bounds(shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray
 def _leaf_bounds(path: str, space: gym.spaces.Box, far_mm: int) -> gym.spaces.Box:
     if path == "extra/ego_map":
         return gym.spaces.Box(0, NUM_MAP_STATES - 1, space.shape, np.uint8)
+    if path == "extra/goal_mask":
+        return gym.spaces.Box(0, 1, space.shape, np.uint8)
     if path == "agent/pose_history":
         low, high = _pose_history_bounds(space.shape)
         return gym.spaces.Box(low, high, space.shape, np.float32)

@@ -3,13 +3,14 @@ render of the two-room scene; the masked policy only ever picks allowed cells.""
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
 
 from gleam_ms.ops.navigation import decode_goal_cell, plan_moves, planner_options
 from gleam_ms.policies import load_policy
-from gleam_ms.policies.goal_mask import reachable_goal_mask
+
 
 from test_policies import START_A, make_test_env
 
@@ -20,7 +21,7 @@ def test_every_allowed_goal_is_accepted_by_the_planner_and_the_masked_policy_kee
     try:
         obs, _ = env.reset(seed=0, options={"start_pose": START_A})
         base = env.unwrapped
-        mask = reachable_goal_mask(base.policy_view())[0]
+        mask = base.policy_view().goal_mask()[0]
         allowed = torch.nonzero(mask)[:, 0]
         assert 0 < len(allowed) < mask.numel()
         rng = np.random.default_rng(0)
@@ -35,12 +36,44 @@ def test_every_allowed_goal_is_accepted_by_the_planner_and_the_masked_policy_kee
         policy = load_policy("gleam", base, seed=0, deterministic=False, goal_mask=True)
         policy.reset(base)
         for _ in range(3):
-            allowed_now = reachable_goal_mask(base.policy_view())[0]
+            allowed_now = base.policy_view().goal_mask()[0]
             action = policy.act(obs, base)
             assert bool(allowed_now[int(action[0])])
             obs, _, _, _, info = env.step(action)
             assert int(info["rejected_goal"][0]) == 0
         with pytest.raises(ValueError, match="goal-mask"):
             load_policy("fbe", base, goal_mask=True)
+    finally:
+        env.close()
+
+
+@pytest.mark.render
+def test_a_checkpoint_trained_with_the_mask_acts_with_it(tmp_path):
+    """A head trained on the goal_mask observation is evaluated with the same mask: the evaluator's policy gives it
+    the view's mask, and every goal it picks is one the mask allows."""
+    from stable_baselines3 import PPO
+
+    from gleam_ms.policies.flat_observation import flat_observation_space
+    from gleam_ms.rl.spatial_policy import SpatialGoalPolicy, spatial_policy_kwargs
+
+    class MaskedSpaces(gym.Env):
+        observation_space = flat_observation_space(128, 30, goal_mask=True)
+        action_space = gym.spaces.Discrete(128 * 128)
+
+    model = PPO(SpatialGoalPolicy, MaskedSpaces(), policy_kwargs=spatial_policy_kwargs(), n_steps=16, batch_size=16,
+                seed=0, device="cpu")
+    model.save(tmp_path / "masked.zip")
+    env = make_test_env(control_mode="goal_cell", max_episode_steps=4)
+    try:
+        base = env.unwrapped
+        policy = load_policy(str(tmp_path / "masked.zip"), base, seed=0, deterministic=False, trust_checkpoint=True)
+        obs, _ = env.reset(seed=3, options={"start_pose": START_A})
+        for _ in range(3):
+            allowed = base.policy_view().goal_mask()[0]
+            assert not allowed.all()  # a real mask: some goals are ruled out
+            action = policy.act(obs, base)
+            assert bool(allowed[int(action[0])])
+            obs, _, _, _, info = env.step(action)
+            assert not bool(info["rejected_goal"][0])
     finally:
         env.close()

@@ -153,3 +153,59 @@ def test_the_chosen_cell_is_where_the_task_flies():
         assert torch.allclose(base.agent_xy[0], expected, atol=1e-4), (base.agent_xy, expected)
     finally:
         env.close()
+
+
+MASKED_SPACE = flat_observation_space(128, 30, goal_mask=True)
+
+
+class MaskedFlatEnv(FlatEnv):
+    observation_space = MASKED_SPACE
+
+
+def test_the_goal_mask_is_part_of_the_policy(tmp_path):
+    """With goal_mask in the observation, no masked cell is chosen, sampled or given probability, in predict and in
+    PPO's evaluate_actions alike; the mask survives save / load."""
+    model = PPO(SpatialGoalPolicy, MaskedFlatEnv(), policy_kwargs=spatial_policy_kwargs(), n_steps=16, batch_size=16,
+                seed=0, device="cpu")
+    g = torch.Generator().manual_seed(3)
+    mask = torch.zeros(2, 128, 128, dtype=torch.uint8)
+    allowed = [(10, 20), (64, 70), (100, 5)]
+    for r, c in allowed:
+        mask[0, r, c] = 1
+    mask[1, 40:44, 90:92] = 1
+    obs = {"ego_map": torch.randint(0, 4, (2, 128, 128), generator=g).to(torch.uint8).numpy(),
+           "pose_history": torch.randn(2, 30, 3, generator=g).numpy(), "goal_mask": mask.numpy()}
+    allowed_index = {r * 128 + c for r, c in allowed}
+    for deterministic in (True, False):
+        for _ in range(20):
+            action, _ = model.predict(obs, deterministic=deterministic)
+            assert int(action[0]) in allowed_index and 40 <= int(action[1]) // 128 < 44
+    tensors, _ = model.policy.obs_to_tensor(obs)
+    actions = torch.tensor([0, 40 * 128 + 90])  # a masked cell, an allowed one
+    _, log_prob, entropy = model.policy.evaluate_actions(tensors, actions)
+    assert log_prob[0] < -1e6 and log_prob[1] > -np.log(8) - 0.1 and torch.isfinite(entropy).all()
+    assert entropy[0] <= np.log(3) + 1e-4
+    model.save(tmp_path / "masked.zip")
+    loaded = PPO.load(tmp_path / "masked.zip", device="cpu")
+    assert int(loaded.predict(obs, deterministic=True)[0][0]) in allowed_index
+
+
+def test_the_task_observes_the_goal_mask_the_view_gives():
+    import gleam_ms  # noqa: F401 - registers the task
+
+    env = gym.make("GLEAM-Explore-v0", scenes="procthor-4-room:test:1", render_backend="cpu", camera_width=32,
+                   camera_height=32, control_mode="goal_cell", observe_goal_mask=True)
+    try:
+        obs, _ = env.reset(seed=2)
+        base = env.unwrapped
+        space = base.single_observation_space["extra"]["goal_mask"]
+        assert space.dtype == np.uint8 and space.high.max() == 1 and space.shape == (128, 128)
+        for _ in range(2):
+            mask = obs["extra"]["goal_mask"]
+            assert torch.equal(mask.bool().reshape(1, -1), base.policy_view().goal_mask())
+            assert 0 < int(mask.sum()) < 128 * 128  # some goals are safe, most are not
+            cell = int(torch.nonzero(mask.reshape(-1))[0, 0])
+            obs, _, _, _, info = env.step(torch.tensor([cell]))
+            assert not bool(info["rejected_goal"][0])  # a goal the mask allows is one the planner accepts
+    finally:
+        env.close()

@@ -75,6 +75,10 @@ class ExploreConfig:
     """Side of the egocentric map crop in the observation, in cells."""
     ego_cell_size_m: float = 0.1
     """Cell size of the egocentric map crop."""
+    observe_goal_mask: bool = False
+    """The observation also holds ``extra/goal_mask`` (S, S) uint8: 1 on the egocentric cells a ``goal_cell`` policy
+    may choose, the safe goals the planner reaches (gleam_ms.explorer.goal_mask). A policy whose head masks its
+    logits with it acts with the same mask in training rollouts and in evaluation."""
     frontier_variant: Literal["yamauchi", "gleam_reference"] = "yamauchi"
     """"yamauchi" (free cells next to unknown) or "gleam_reference" (the reference code's rule)."""
     coverage_3d_pixel_stride: int = 2

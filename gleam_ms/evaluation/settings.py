@@ -109,7 +109,7 @@ class EvalSettings:
     stochastic: bool = False
     """Trained (SB3) policies sample their actions instead of acting with the mean (no effect on baselines)."""
     goal_mask: bool = False
-    """A GLEAM (SB3 goal_cell) policy chooses only among reachable, safe goals (gleam_ms.policies.goal_mask)."""
+    """A GLEAM (SB3 goal_cell) policy chooses only among reachable, safe goals (gleam_ms.explorer.goal_mask)."""
     skip_failed_episodes: Suppress[bool] = True
     """An episode whose env step raises is reported (stderr, ``summary.json["failed_episodes"]``) and left
     out instead of ending the run; ``--resume`` retries it. False: the exception propagates."""

@@ -27,6 +27,7 @@ from gleam_ms.core.config import ExploreConfig
 from gleam_ms.explorer.belief import PoseBelief
 from gleam_ms.explorer.coverage import Coverage
 from gleam_ms.explorer.frame import EnvMapFrame
+from gleam_ms.explorer.goal_mask import reachable_goal_mask
 from gleam_ms.explorer.mapper import Mapper
 from gleam_ms.explorer.planner import Planner
 from gleam_ms.explorer.state import EpisodeState
@@ -170,6 +171,11 @@ class Explorer:
     def planner(self) -> Planner:
         """The planner on the current maps, from the believed cells."""
         return Planner(self.cfg, self.map_state(), self.believed_cells())
+
+    def goal_mask(self) -> torch.Tensor:
+        """(B, S * S) bool the egocentric cells a ``goal_cell`` policy may choose: safe goals the planner reaches
+        (:func:`gleam_ms.explorer.goal_mask.reachable_goal_mask`)."""
+        return reachable_goal_mask(self.planner(), self.frame, self.believed_xy, self.believed_yaw)
 
     def ego_map(self) -> torch.Tensor:
         """(B, S, S) uint8 egocentric map of the current maps and poses (the observation's ``extra/ego_map``),

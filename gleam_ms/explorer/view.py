@@ -157,6 +157,10 @@ class ExplorerView:
         """The task's planner on the agents' maps from their believed cells: paths, reachable cells, goals."""
         return self._explorer.planner()
 
+    def goal_mask(self) -> torch.Tensor:
+        """(B, S * S) bool the egocentric cells a ``goal_cell`` policy may choose (safe goals the planner reaches)."""
+        return self._explorer.goal_mask()
+
     # ------------------------------------------------------------------ ground truth
     @property
     def grants_privileged(self) -> bool:

@@ -132,7 +132,7 @@ def load_policy(name_or_path: str, env: PolicyHost, seed: Optional[int] = None, 
         seed: seed of the policy's random draws.
         deterministic: trained models act greedily (the reference evaluation's ``deterministic=True``).
         goal_mask: an SB3 ``goal_cell`` model chooses only among reachable, safe goals
-            (:mod:`gleam_ms.policies.goal_mask`); other policies refuse it.
+            (:mod:`gleam_ms.explorer.goal_mask`); other policies refuse it.
         trust_checkpoint: an SB3 zip without a policy card is loaded by SB3 (cloudpickle, which can run code in
             the file) without the warning that says so (docs/security.md).
         kwargs: baseline constructor options (e.g. ``std`` for random).

@@ -17,7 +17,7 @@ import torch
 
 from gleam_ms.explorer.view import ExplorerView, PolicyHost, as_view
 from gleam_ms.policies.base import ExplorationPolicy
-from gleam_ms.policies.flat_observation import flatten_observation
+from gleam_ms.policies.flat_observation import MASK_KEY, flatten_observation
 
 __all__ = ["SB3Policy", "env_flat_observation_space", "load_sb3_policy"]
 
@@ -26,10 +26,13 @@ def env_flat_observation_space(view: ExplorerView) -> gym.spaces.Dict:
     """The single-env flat observation space ``env``'s observations convert to (its own shapes)."""
     space = view.single_observation_space
     try:
-        return gym.spaces.Dict({"ego_map": space["extra"]["ego_map"], "pose_history": space["agent"]["pose_history"]})
+        flat = {"ego_map": space["extra"]["ego_map"], "pose_history": space["agent"]["pose_history"]}
     except KeyError as error:
         raise ValueError("the env's observation space lacks agent/pose_history or extra/ego_map; "
                          "SB3 policies need obs_mode='state_dict' (or 'depth')") from error
+    if view.control_mode == "goal_cell":  # the view gives the goal mask whether or not the task observes it
+        flat[MASK_KEY] = gym.spaces.Box(0, 1, flat["ego_map"].shape, np.uint8)
+    return gym.spaces.Dict(flat)
 
 
 def _to_numpy(x: Any) -> np.ndarray:
@@ -47,13 +50,15 @@ class SB3Policy(ExplorationPolicy):
         self.name = name
         self.observation_space = model.observation_space
         self.goal_mask = goal_mask
-        """In ``goal_cell``: choose only among the goals of :func:`gleam_ms.policies.goal_mask.reachable_goal_mask`
+        """In ``goal_cell``: choose only among the goals of :func:`gleam_ms.explorer.goal_mask.reachable_goal_mask`
         (the arg-max, or a sample, of the policy's distribution renormalised over them)."""
 
     def check_compatible(self, view: ExplorerView) -> None:
         """Raise ValueError unless the model's observation and action spaces fit ``env``'s."""
         expected = self.observation_space
         flat = env_flat_observation_space(view)
+        if isinstance(expected, gym.spaces.Dict) and MASK_KEY not in expected.spaces:  # a head without the mask: the mask is not part of its observation
+            flat = gym.spaces.Dict({k: v for k, v in flat.spaces.items() if k != MASK_KEY})
         if not isinstance(expected, gym.spaces.Dict) or set(expected.spaces) != set(flat.spaces):
             raise ValueError(f"checkpoint {self.name!r} was trained for observations {expected}, but this env gives "
                              f"{flat}; it was trained for another observation space")
@@ -73,6 +78,9 @@ class SB3Policy(ExplorationPolicy):
 
     def _act(self, obs: Any, view: ExplorerView) -> torch.Tensor:
         flat = flatten_observation(obs)
+        if MASK_KEY in self.observation_space.spaces and MASK_KEY not in flat:
+            # The head masks its logits itself: the view gives the mask the task would observe.
+            flat[MASK_KEY] = view.goal_mask().reshape(flat["ego_map"].shape).to(torch.uint8)
         batch = {}
         for key, space in self.observation_space.spaces.items():
             value = _to_numpy(flat[key])
@@ -88,14 +96,12 @@ class SB3Policy(ExplorationPolicy):
 
 
     def _masked_goal_cells(self, batch: dict, view: ExplorerView) -> np.ndarray:
-        from gleam_ms.policies.goal_mask import reachable_goal_mask
-
         policy = self.model.policy
         policy.set_training_mode(False)
         obs, _ = policy.obs_to_tensor(batch)
         with torch.no_grad():
             logits = policy.get_distribution(obs).distribution.logits
-        mask = reachable_goal_mask(view).to(logits.device)
+        mask = view.goal_mask().to(logits.device)
         logits = logits.masked_fill(~mask, float("-inf"))
         if self.deterministic:
             return logits.argmax(-1).cpu().numpy()

@@ -17,6 +17,10 @@ policy can instead score every cell in place, "spatial action maps" style: the s
 
 The critic reads the LocoTransformer's pooled features as in :class:`LocoTransformerExtractor`.
 
+With the task's ``observe_goal_mask``, the observation carries ``goal_mask`` (the safe goals the planner reaches)
+and the head sets every other cell's logit to :data:`MASKED_LOGIT`: the mask is part of the policy, in training
+rollouts, in PPO's update (the masked log-probabilities) and in evaluation alike.
+
 SB3 plumbing: :class:`SpatialGoalExtractor` returns ``[cell logits | pooled features]`` as one flat
 feature vector; :class:`SpatialGoalPolicy` (a ``MultiInputActorCriticPolicy``) takes the first
 ``H * W`` entries as the categorical logits and puts its value head on the rest. Nothing else in
@@ -36,9 +40,13 @@ from torch.nn import functional as F
 from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
 from gleam_ms.policies.feature_slice import FeatureSlice
+from gleam_ms.policies.flat_observation import MASK_KEY
 from gleam_ms.rl.encoders import LocoTransformerExtractor, extractor_policy_kwargs
 
-__all__ = ["SpatialGoalExtractor", "SpatialGoalPolicy", "spatial_policy_kwargs"]
+__all__ = ["MASKED_LOGIT", "SpatialGoalExtractor", "SpatialGoalPolicy", "spatial_policy_kwargs"]
+
+MASKED_LOGIT = -1e9
+"""The logit of a cell outside the goal mask: finite (the entropy stays a number), far below any real logit."""
 
 
 class SpatialGoalExtractor(LocoTransformerExtractor):
@@ -93,8 +101,10 @@ class SpatialGoalExtractor(LocoTransformerExtractor):
         context = F.interpolate(context, size=local.shape[-2:], mode="bilinear", align_corners=False)
         coarse = self.cell_logit(torch.cat([local, context], 1))          # (B, 1, H/2, W/2)
         logits = F.interpolate(coarse, size=self.map_shape, mode="nearest") + self.cell_state_logit(image)
-        logits = self.logit_gain * logits
-        return torch.cat([logits.flatten(1), pooled], 1)
+        logits = (self.logit_gain * logits).flatten(1)
+        if MASK_KEY in observations:  # the mask is part of the policy: masked cells are never chosen or sampled
+            logits = logits.masked_fill(observations[MASK_KEY].flatten(1) < 0.5, MASKED_LOGIT)
+        return torch.cat([logits, pooled], 1)
 
 
 class SpatialGoalPolicy(MultiInputActorCriticPolicy):

@@ -14,35 +14,37 @@ from __future__ import annotations
 
 import torch
 
+from gleam_ms.core.config import ExploreConfig
+from gleam_ms.explorer.frame import EnvMapFrame
+from gleam_ms.explorer.planner import SAFE_EXTRA_CLEARANCE_M, Planner
 from gleam_ms.ops.navigation import decode_goal_cell
-from gleam_ms.explorer.planner import SAFE_EXTRA_CLEARANCE_M
-from gleam_ms.explorer.view import ExplorerView
 
 __all__ = ["ego_goal_cells", "reachable_goal_mask"]
 
 
-def ego_goal_cells(view: ExplorerView) -> torch.Tensor:
+def ego_goal_cells(cfg: ExploreConfig, frame: EnvMapFrame, believed_xy: torch.Tensor,
+                   believed_yaw: torch.Tensor) -> torch.Tensor:
     """(B, S * S, 2) long global-map cells of the goal each egocentric cell stands for (the task's decoding)."""
-    cfg = view.cfg
-    b, n = view.num_envs, cfg.ego_map_size ** 2
-    actions = torch.arange(n, device=view.device).repeat(b)
-    xy = view.believed_xy.repeat_interleave(n, 0)
-    yaw = view.believed_yaw.repeat_interleave(n, 0)
+    b, n = believed_xy.shape[0], cfg.ego_map_size ** 2
+    actions = torch.arange(n, device=believed_xy.device).repeat(b)
+    xy = believed_xy.repeat_interleave(n, 0)
+    yaw = believed_yaw.repeat_interleave(n, 0)
     goal_xy, _ = decode_goal_cell(actions, xy, yaw, cfg.ego_map_size, cfg.ego_cell_size_m)
-    cells = torch.floor((goal_xy - view.frame.origin_xy.repeat_interleave(n, 0)) / cfg.map_cell_size_m).long()
+    cells = torch.floor((goal_xy - frame.origin_xy.repeat_interleave(n, 0)) / cfg.map_cell_size_m).long()
     return cells.reshape(b, n, 2)
 
 
-def reachable_goal_mask(view: ExplorerView, extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M) -> torch.Tensor:
+def reachable_goal_mask(planner: Planner, frame: EnvMapFrame, believed_xy: torch.Tensor, believed_yaw: torch.Tensor,
+                        extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M) -> torch.Tensor:
     """(B, S * S) bool: the egocentric cells whose goal lies in the safe set, reachable within the path limit and
     not the agent's own cell. An env with no such cell gets all True (its policy's choice is left alone)."""
-    cfg = view.cfg
-    _, distance = view.planner().safe_reachable(extra_clearance_m, fall_back_to_planner=True)
+    cfg = planner.cfg
+    _, distance = planner.safe_reachable(extra_clearance_m, fall_back_to_planner=True)
     reachable = torch.isfinite(distance) & (distance > 0) & (distance <= cfg.max_path_length_m / cfg.map_cell_size_m)
-    cells = ego_goal_cells(view)
+    cells = ego_goal_cells(cfg, frame, believed_xy, believed_yaw)
     h, w = reachable.shape[1:]
     inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
     rows, cols = cells[..., 0].clamp(0, h - 1), cells[..., 1].clamp(0, w - 1)
-    env_idx = torch.arange(view.num_envs, device=view.device)[:, None]
+    env_idx = torch.arange(believed_xy.shape[0], device=believed_xy.device)[:, None]
     mask = inside & reachable[env_idx, rows, cols]
     return mask | ~mask.any(1, keepdim=True)
