@@ -39,7 +39,7 @@ import torch.nn.functional as F
 
 from gleam_ms.core.constants import FREE, OCCUPIED
 from gleam_ms.ops.masks import flat_nonzero
-from gleam_ms.ops.navigation import decode_goal_se2, first_collision, planner_cells_of
+from gleam_ms.ops.navigation import decode_goal_cell, decode_goal_se2, first_collision, planner_cells_of
 from gleam_ms.ops.planning import geodesic_distance
 from gleam_ms.explorer.view import ExplorerView
 from gleam_ms.policies.base import ExplorationPolicy, world_goal_to_action
@@ -49,9 +49,10 @@ from gleam_ms.policies.oracle_views import ViewSet, build_view_sets
 __all__ = ["OraclePolicy", "require_ground_truth"]
 
 
-def require_ground_truth(view: ExplorerView) -> None:
+def require_ground_truth(view: ExplorerView, teaches_goal_cell: bool = False) -> None:
     """Refuse, in one line, a view that cannot give the oracle its privileged inputs: one with the ground-truth
-    handle and a non-empty observable 3D target in every view."""
+    handle and a non-empty observable 3D target in every env, acting in ``goal_se2`` (or in ``goal_cell``, as the
+    teacher of a ``goal_cell`` student)."""
     if not view.grants_privileged:
         raise ValueError("--policy oracle is privileged: it reads the scene's ground truth, which this view does "
                          "not give; use an honest policy here")
@@ -61,7 +62,7 @@ def require_ground_truth(view: ExplorerView) -> None:
     if empty:
         raise ValueError(f"--policy oracle needs the scene's observable 3D surface, and {', '.join(empty)} has none "
                          f"(0 target voxels); check the scene with python -m gleam_ms.tools.scene_check")
-    if view.control_mode != "goal_se2":
+    if view.control_mode != "goal_se2" and not (teaches_goal_cell and view.control_mode == "goal_cell"):
         raise ValueError(f"--policy oracle acts in goal_se2 (it turns to the heading its views were rendered at), "
                          f"not {view.control_mode}; drop --control-mode")
 
@@ -74,8 +75,11 @@ class OraclePolicy(ExplorationPolicy):
 
     def __init__(self, lookahead: int = 1, lookahead_width: int = 8, spacing_m: float = 0.5, max_views: int = 1500,
                  reach_m: float = 6.0, candidates_checked: int = 12, commitment: float = 0.8,
-                 cache_dir: Optional[str] = None, seed: Optional[int] = None) -> None:
+                 cache_dir: Optional[str] = None, teaches_goal_cell: bool = False, seed: Optional[int] = None) -> None:
         super().__init__(seed)
+        self.teaches_goal_cell = bool(teaches_goal_cell)
+        """Also act in ``goal_cell``: a ``goal_cell`` student's label is the cell of the oracle's goal (that control
+        mode keeps the heading, so the turn to the views' heading is dropped)."""
         if lookahead not in (1, 2):
             raise ValueError(f"lookahead must be 1 (greedy) or 2 (two goals deep), got {lookahead}")
         self.lookahead = int(lookahead)
@@ -97,7 +101,7 @@ class OraclePolicy(ExplorationPolicy):
 
     # ------------------------------------------------------------------ episodes
     def _reset(self, view: ExplorerView, env_idx=None, seed: Optional[int] = None) -> None:
-        require_ground_truth(view)
+        require_ground_truth(view, self.teaches_goal_cell)
         inputs = view.privileged_inputs()
         self.fallback.reset(view, env_idx, seed)
         surface = inputs.surface.surface.reshape(view.num_envs, -1)
@@ -135,7 +139,7 @@ class OraclePolicy(ExplorationPolicy):
         needs_fallback = torch.as_tensor([c < 0 for c in chosen], device=device)
         if bool(needs_fallback.any()):
             fbe = self._without_collision(view, self.fallback.act(obs, view), plan)
-            action = torch.where(needs_fallback[:, None], fbe, action)
+            action = torch.where(_rows(needs_fallback, action), fbe, action)
         else:
             self.fallback.target_cell[:] = -1  # FBE's rejection bookkeeping concerns its own goals only
         return action
@@ -245,19 +249,23 @@ class OraclePolicy(ExplorationPolicy):
 
     @staticmethod
     def _without_collision(view: ExplorerView, action: torch.Tensor, plan) -> torch.Tensor:
-        """``action`` (B, 3) ``goal_se2``, where the task's path to its goal would touch the real geometry replaced
-        by staying (privileged: FBE, which the oracle falls back on, cannot see what its path grazes). ``plan`` is
-        this step's :meth:`~gleam_ms.explorer.planner.Planner.candidate_paths`."""
+        """``action`` (of ``view.control_mode``), where the task's path to its goal would touch the real geometry
+        replaced by staying (privileged: FBE, which the oracle falls back on, cannot see what its path grazes).
+        ``plan`` is this step's :meth:`~gleam_ms.explorer.planner.Planner.candidate_paths`."""
         cfg = view.cfg
-        goal_xy, _ = decode_goal_se2(action, view.believed_xy, view.believed_yaw, cfg.translation_range_m,
-                                     cfg.rotation_range_rad)
+        if view.control_mode == "goal_se2":
+            goal_xy, _ = decode_goal_se2(action, view.believed_xy, view.believed_yaw, cfg.translation_range_m,
+                                         cfg.rotation_range_rad)
+        else:
+            goal_xy, _ = decode_goal_cell(action, view.believed_xy, view.believed_yaw, cfg.ego_map_size,
+                                          cfg.ego_cell_size_m)
         h, w = view.frame.shape
         cells = torch.floor((goal_xy - view.frame.origin_xy) / cfg.map_cell_size_m).long()
         cells = torch.stack([cells[:, 0].clamp(0, h - 1), cells[:, 1].clamp(0, w - 1)], -1)
         paths, lengths, accepted = plan(cells)
         unsafe = accepted & (first_collision(paths, lengths, view.privileged_inputs().ground_truth.collision) >= 0)
         stay = world_goal_to_action(view, view.believed_xy.clone())
-        return torch.where(unsafe[:, None], stay, action)
+        return torch.where(_rows(unsafe, action), stay, action)
 
     def _first_safe(self, view: ExplorerView, ranked: list[list[int]], start: torch.Tensor,
                     plan) -> tuple[torch.Tensor, list[int]]:
@@ -281,6 +289,11 @@ class OraclePolicy(ExplorationPolicy):
                     chosen[e] = ranked[e][r]
                     goal[e] = trial[e]
         return goal, chosen
+
+
+def _rows(flags: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """(B,) ``flags`` shaped to select whole rows of ``action`` ((B, 3) ``goal_se2`` or (B,) ``goal_cell``)."""
+    return flags.reshape((-1,) + (1,) * (action.dim() - 1))
 
 
 def _gains(views: ViewSet, unseen: np.ndarray, rows: np.ndarray) -> np.ndarray:
