@@ -136,6 +136,15 @@ class Args:
     log_std_init: float = 0.0
     """Initial log std of the Gaussian action head
     (SB3: 0, i.e. std 1 on the [-1, 1] action box; -0.7 starts near the Random baseline's std 0.5)."""
+    # --- learning from the privileged oracle (before PPO; --action-space cell) ------------------
+    imitation_rounds: int = 0
+    """Rounds of learning from the oracle explorer before PPO: round 0 clones the oracle's own episodes, every
+    later round is a DAgger round (the student flies, with probability 1 - beta, beta halving each round) whose
+    oracle-labelled states join the earlier ones (imitation/demos.npz); 0 = PPO only."""
+    imitation_episodes: int = 8
+    """Episodes collected per imitation round (one CPU env in this process)."""
+    imitation_epochs: int = 4
+    """Behaviour-cloning epochs over all demonstrations after each round."""
     # --- PPO (paper / reference values) -----------------------------------------------------
     learning_rate: Annotated[float, shared_flag("learning_rate")] = 1e-4
     """Adam learning rate (constant)."""
@@ -234,6 +243,8 @@ def _checkpoint_args(path: str) -> dict:
 def validate(args: Args) -> None:
     """ValueError (one line: ``run_cli`` prints it) for arguments that cannot work together; tyro has checked each
     flag's type and choices."""
+    if args.imitation_rounds and args.action_space != "cell":
+        raise ValueError("--imitation-rounds teaches the cell head the oracle's goals: use --action-space cell")
     if args.goal_mask and args.action_space != "cell":
         raise ValueError("--goal-mask masks the cell head's logits: use it with --action-space cell")
     if args.action_space == "cell" and args.encoder != "locotransformer":
@@ -323,6 +334,10 @@ def main(argv: Optional[list[str]] = None) -> int:
         return 2
     n_params = sum(p.numel() for p in model.policy.parameters())
     print(f"[train] policy: {args.encoder}/{args.map_input}{' + spatial cell head' if args.action_space == 'cell' else ''}, {n_params / 1e6:.3f} M parameters", flush=True)
+    if args.imitation_rounds:
+        from gleam_ms.rl.imitation_stage import imitate
+
+        imitate(model, dataclasses.asdict(args), scenes, env_kwargs(args), out / "imitation")
     interrupt, checkpoints, callbacks = build_callbacks(args, out, n_scenes)
     status, elapsed, steps = learn(model, args, interrupt, callbacks)
     extra = dict(status=status, wall_s=round(elapsed, 1), env_steps_per_s=round(steps / max(elapsed, 1e-9), 2))

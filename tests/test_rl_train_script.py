@@ -3,6 +3,7 @@ lines of train_ppo.py and train_ans.py, derived from their dataclasses."""
 
 import dataclasses
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -97,6 +98,26 @@ def test_cell_action_space_trains_and_drives(tmp_path):
         env.step(action)
     finally:
         env.close()
+
+
+def test_imitation_rounds_then_ppo_resume_and_masked_head(tmp_path):
+    """--imitation-rounds: oracle behaviour cloning, then a DAgger round, then PPO, with the goal mask in the head;
+    a resumed run skips the rounds already done."""
+    out = tmp_path / "bc"
+    _train(out, "--total-timesteps", "8", "--action-space", "cell", "--goal-mask", "--imitation-rounds", "2",
+           "--imitation-episodes", "1", "--imitation-epochs", "2")
+    state = json.loads((out / "imitation" / "state.json").read_text())
+    assert state["rounds_done"] == 2 and [r["beta"] for r in state["rounds"]] == [1.0, 0.5]
+    assert state["rounds"][1]["demonstrations"] > state["rounds"][0]["demonstrations"]
+    assert all(len(r["losses"]) == 2 and all(math.isfinite(x) for x in r["losses"]) for r in state["rounds"])
+    assert (out / "imitation" / "bc_loss.png").stat().st_size > 1000 and (out / "imitation" / "round_001.zip").exists()
+    from stable_baselines3 import PPO
+    model = PPO.load(out / "final.zip", device="cpu")
+    assert "goal_mask" in model.observation_space.spaces  # the head masks with it
+    # Resuming from the stage's last round runs no round again (its state is kept) and carries on with PPO.
+    _train(out, "--total-timesteps", "16", "--action-space", "cell", "--goal-mask", "--imitation-rounds", "2",
+           "--imitation-episodes", "1", "--imitation-epochs", "2", "--resume", str(out / "imitation"))
+    assert json.loads((out / "imitation" / "state.json").read_text()) == state
 
 
 def _field_docstrings(script: str, cls: str) -> dict:
