@@ -15,6 +15,10 @@ pair it builds the vector env as training does (``make_vec_env``: ``SubprocVecEn
 * end to end at the recipe's n_steps: ``S / (S / rollout rate + S / update rate)`` with ``S = n_steps * envs``
   (both parts are linear in the samples: the rollout per step, the update per minibatch).
 
+With ``--bc N`` it also times behaviour cloning (``gleam_ms.rl.imitation.behaviour_clone``, the imitation stage's
+update) on N demonstrations of the recipe's observation with the goal mask, as samples per second per trainer
+thread count: what one epoch over a round's demonstrations costs.
+
 Env creation and the first reset are not timed. Numbers are wall time (what training waits for); the load
 average is printed with the table. ``--quick`` (< 1 min): 2 envs, 1 thread, 16 steps per env, one epoch.
 """
@@ -99,6 +103,38 @@ def measure(train, scenes: str, envs: int, threads: int, rollout_steps: int, bat
                 update=update_rate, end_to_end=end_to_end, rollout_s=rollout_s, update_s=update_s)
 
 
+def measure_bc(train, samples: int, threads: int, batch_size: int, seed: int) -> dict:
+    """Behaviour-cloning samples/s of the recipe's cell head on ``samples`` random masked demonstrations."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    from stable_baselines3 import PPO
+
+    from gleam_ms.core.config import ExploreConfig
+    from gleam_ms.policies.flat_observation import flat_observation_space
+    from gleam_ms.rl.imitation import Demonstrations, behaviour_clone
+
+    torch.set_num_threads(threads)
+    args = train.Args(**{**RECIPE, "goal_mask": True, "seed": seed, "batch_size": batch_size})
+    space = flat_observation_space(ExploreConfig().ego_map_size, ExploreConfig().pose_history_length, goal_mask=True)
+
+    class Spaces(gym.Env):
+        observation_space = space
+        action_space = gym.spaces.Discrete(128 * 128)
+
+    model = PPO(train._policy_class(args), Spaces(), policy_kwargs=train._policy_kwargs(args), seed=seed,
+                device="cpu", batch_size=batch_size, n_steps=batch_size)
+    rng = np.random.default_rng(seed)
+    demos = Demonstrations()
+    demos.append({key: rng.integers(0, 2 if key == "goal_mask" else 4, (samples,) + box.shape).astype(box.dtype)
+                  if key != "pose_history" else rng.normal(size=(samples,) + box.shape).astype(np.float32)
+                  for key, box in space.spaces.items()}, rng.integers(0, space["ego_map"].shape[0] ** 2, samples))
+    demos.obs["goal_mask"][np.arange(samples), demos.actions // 128, demos.actions % 128] = 1  # labels allowed
+    start = time.perf_counter()
+    behaviour_clone(model, demos, epochs=1, batch_size=batch_size, seed=seed)
+    return dict(threads=threads, samples=samples, bc=samples / (time.perf_counter() - start))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="< 1 min: 2 envs, 1 thread, 16 steps, 1 epoch")
@@ -109,6 +145,7 @@ def main() -> None:
     parser.add_argument("--n-epochs", type=int, default=2, help="epochs of the timed update (scaled to 4)")
     parser.add_argument("--scenes", default="procthor-4-room:train:2")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--bc", type=int, default=0, metavar="N", help="also time behaviour cloning on N samples")
     args = parser.parse_args()
     if args.quick:
         args.envs, args.threads, args.rollout_steps, args.n_epochs, args.batch_size = [2], [1], 16, 1, 32
@@ -131,6 +168,12 @@ def main() -> None:
     for r in rows:
         print(f"| {r['envs']} | {r['threads']} | {r['rollout']:.1f} | {100 * r['policy_share']:.0f} % | "
               f"{r['update']:.1f} | **{r['end_to_end']:.2f}** |")
+    if args.bc:
+        bc_rows = [measure_bc(train, args.bc, threads, args.batch_size, args.seed) for threads in args.threads]
+        print("\n| trainer threads | behaviour cloning samples/s (masked cell head, batch "
+              f"{args.batch_size}) |\n|---|---|")
+        for r in bc_rows:
+            print(f"| {r['threads']} | **{r['bc']:.1f}** |")
 
 
 if __name__ == "__main__":

@@ -30,8 +30,8 @@ from typing import Annotated, Any, Literal, Optional
 import tyro
 from tyro.conf import OmitArgPrefixes
 
-from gleam_ms.cli_common import (DebugFlag, Device, Overrides, check_json_object, device_value, overrides,
-                                 resolve_device, shared_flag)
+from gleam_ms.cli_common import (DebugFlag, Device, Overrides, check_json_object, configure_logging, device_value,
+                                 overrides, resolve_device, shared_flag)
 from gleam_ms.protocol import PROTOCOLS, ProtocolName, protocol_training_values
 
 REPO = Path(__file__).resolve().parents[1]
@@ -298,6 +298,7 @@ def env_kwargs(args: Args) -> dict:
 def main(argv: Optional[list[str]] = None) -> int:
     """Parse, check the scenes, build the envs and the model, train, save (a signal saves too)."""
     args = parse_args(argv)
+    configure_logging()  # the library's progress (imitation rounds, warnings) on stderr
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
