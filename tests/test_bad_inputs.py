@@ -101,7 +101,10 @@ def test_ctrl_c_says_what_was_saved_and_how_to_resume(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "gleam_ms.evaluate", "--policy", "random", "--scenes",
                              "procthor-4-room:test:1", "--episodes-per-scene", "20", "--budget", "5", "--no-progress",
                              "--set", "camera_width=32", "--set", "camera_height=32", "--out", str(out)],
-                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=REPO)
+                            stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, cwd=REPO,
+                            # A shell's background job starts with SIGINT ignored, and Python then never raises
+                            # KeyboardInterrupt: give the command the default disposition, as a terminal does.
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 240
     while time.time() < deadline and proc.poll() is None:
         episodes = out / "episodes.csv"

@@ -114,10 +114,12 @@ def test_imitation_rounds_then_ppo_resume_and_masked_head(tmp_path):
     from stable_baselines3 import PPO
     model = PPO.load(out / "final.zip", device="cpu")
     assert "goal_mask" in model.observation_space.spaces  # the head masks with it
-    # Resuming from the stage's last round runs no round again (its state is kept) and carries on with PPO.
-    _train(out, "--total-timesteps", "16", "--action-space", "cell", "--goal-mask", "--imitation-rounds", "2",
-           "--imitation-episodes", "1", "--imitation-epochs", "2", "--resume", str(out / "imitation"))
-    assert json.loads((out / "imitation" / "state.json").read_text()) == state
+    # A resumed run finds the rounds done: the stage returns its state without collecting or cloning again.
+    from gleam_ms.rl.imitation_stage import imitate
+    args = json.loads((out / "args.json").read_text())
+    weights = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    assert imitate(model, args, ["default"], {}, out / "imitation") == state
+    assert all(torch.equal(v, model.policy.state_dict()[k]) for k, v in weights.items())
 
 
 def _field_docstrings(script: str, cls: str) -> dict:
