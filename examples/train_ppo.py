@@ -143,8 +143,11 @@ class Args:
     oracle-labelled states join the earlier ones (imitation/demos.npz); 0 = PPO only."""
     imitation_episodes: int = 8
     """Episodes collected per imitation round (one CPU env in this process)."""
-    imitation_epochs: int = 4
+    imitation_epochs: int = 20
     """Behaviour-cloning epochs over all demonstrations after each round."""
+    imitation_learning_rate: float = 1e-3
+    """Adam's learning rate while cloning (PPO's own is restored for PPO): a round's few hundred states need larger
+    steps than PPO's clipped updates take."""
     # --- PPO (paper / reference values) -----------------------------------------------------
     learning_rate: Annotated[float, shared_flag("learning_rate")] = 1e-4
     """Adam learning rate (constant)."""

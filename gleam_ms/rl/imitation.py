@@ -127,12 +127,17 @@ def bc_loss(policy: Any, obs: dict[str, torch.Tensor], actions: torch.Tensor) ->
     return -log_prob.mean()
 
 
-def behaviour_clone(model: Any, demos: Demonstrations, epochs: int = 1, batch_size: int = 32,
-                    seed: int = 0) -> list[float]:
-    """Fit the SB3 ``model``'s policy to ``demos`` with its own optimiser; the mean loss of each epoch."""
+def behaviour_clone(model: Any, demos: Demonstrations, epochs: int = 1, batch_size: int = 32, seed: int = 0,
+                    learning_rate: Optional[float] = None) -> list[float]:
+    """Fit the SB3 ``model``'s policy to ``demos`` with its own optimiser (at ``learning_rate`` when given, PPO's
+    own rate restored afterwards); the mean loss of each epoch."""
     if not len(demos):
         raise ValueError("no demonstrations to clone: collect some first")
     policy = model.policy
+    ppo_rates = [group["lr"] for group in policy.optimizer.param_groups]
+    if learning_rate is not None:
+        for group in policy.optimizer.param_groups:
+            group["lr"] = learning_rate
     policy.set_training_mode(True)
     rng = np.random.default_rng(seed)
     losses = []
@@ -151,4 +156,6 @@ def behaviour_clone(model: Any, demos: Demonstrations, epochs: int = 1, batch_si
             total += float(loss.detach()) * len(rows)
         losses.append(total / len(order))
     policy.set_training_mode(False)
+    for group, rate in zip(policy.optimizer.param_groups, ppo_rates):
+        group["lr"] = rate
     return losses

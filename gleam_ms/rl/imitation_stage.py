@@ -39,7 +39,7 @@ def dagger_beta(round_index: int) -> float:
 
 def imitate(model: Any, args: dict, scenes: Sequence[str], env_kwargs: dict, folder: Path) -> dict:
     """Run the imitation rounds ``args`` asks for (``imitation_rounds``, ``imitation_episodes``,
-    ``imitation_epochs``, ``batch_size``, ``seed``) on ``model`` (an SB3 PPO with the cell head); rounds already in
+    ``imitation_epochs``, ``imitation_learning_rate``, ``batch_size``, ``seed``) on ``model`` (an SB3 PPO with the cell head); rounds already in
     ``folder`` are skipped. Returns the stage's state."""
     import gleam_ms  # noqa: F401 - registers the task
     from gleam_ms.policies.oracle import OraclePolicy
@@ -67,7 +67,7 @@ def imitate(model: Any, args: dict, scenes: Sequence[str], env_kwargs: dict, fol
             demos.extend(round_demos)
             demos.save(demos_path)
             losses = behaviour_clone(model, demos, epochs=args["imitation_epochs"], batch_size=args["batch_size"],
-                                     seed=args["seed"] + r)
+                                     seed=args["seed"] + r, learning_rate=args["imitation_learning_rate"])
             cloned = time.time()
             state["rounds_done"] = r + 1
             state["rounds"].append(dict(beta=beta, new_states=len(round_demos), demonstrations=len(demos),
