@@ -71,26 +71,31 @@ from gleam_ms.scene_builders.catalog import resolve_scenes
 from gleam_ms.scene_builders.ground_truth import env_ground_truth_config
 from gleam_ms.scene_builders.scene_tensors import stack_ground_truth
 
-data = np.load(sys.argv[1])
+def replay(path):
+    data = np.load(path)
+    core = Explorer(cfg, gt, [scene.ground_truth])
+    start = torch.as_tensor(data["start"], dtype=torch.float32)
+    core.reset(torch.arange(1), start[None, :2], start[None, 2])
+    out = []
+    for k in range(len(data["depth_m"])):
+        if k:
+            core.move(torch.as_tensor(data["actions"][k - 1])[None], gt.collision)
+        rays = [torch.as_tensor(data[name][k])[None] for name in ("depth_m", "intrinsic", "cam2world")]
+        core.integrate(*rays)
+        s, state = core.state, core.map_state()[0]
+        out.append({{"coverage": float(s.coverage[0]), "coverage_3d": float(s.coverage_3d[0]),
+                    "free": int((state == FREE).sum()), "occupied": int((state == OCCUPIED).sum()),
+                    "agent": s.agent_xy[0].tolist() + [float(s.agent_yaw[0])], "collision": bool(s.collision[0]),
+                    "rejected": bool(s.rejected_goal[0] != 0)}})
+    return out
+
+
 cfg = ExploreConfig(camera_width={camera}, camera_height={camera})
 scene = resolve_scenes({scene!r})[0].load(gt_config=env_ground_truth_config(cfg))
 gt = stack_ground_truth([scene.ground_truth], coverage_protocol=cfg.coverage_protocol,
                         drone_radius_m=cfg.drone_radius_m, device="cpu", geometries=[scene.geometry],
                         height_band_m=cfg.height_band_m)
-core = Explorer(cfg, gt, [scene.ground_truth])
-start = torch.as_tensor(data["start"], dtype=torch.float32)
-core.reset(torch.arange(1), start[None, :2], start[None, 2])
-out = []
-for k in range(len(data["depth_m"])):
-    if k:
-        core.move(torch.as_tensor(data["actions"][k - 1])[None], gt.collision)
-    rays = [torch.as_tensor(data[name][k])[None] for name in ("depth_m", "intrinsic", "cam2world")]
-    core.integrate(*rays)
-    s, state = core.state, core.map_state()[0]
-    out.append({{"coverage": float(s.coverage[0]), "coverage_3d": float(s.coverage_3d[0]),
-                "free": int((state == FREE).sum()), "occupied": int((state == OCCUPIED).sum()),
-                "agent": s.agent_xy[0].tolist() + [float(s.agent_yaw[0])], "collision": bool(s.collision[0]),
-                "rejected": bool(s.rejected_goal[0] != 0)}})
+out = [replay(path) for path in sys.argv[1:]]
 loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("sapien", "mani_skill"))
 assert not loaded, loaded
 print(json.dumps(out))
@@ -98,29 +103,29 @@ print(json.dumps(out))
 
 
 @pytest.fixture(scope="module")
-def recording(tmp_path_factory):
-    path = tmp_path_factory.mktemp("explorer_core") / "keyframes.npz"
-    return path, _record(path)
-
-
-def _replay(path) -> list:
-    code = REPLAY.format(camera=CAMERA, scene=SCENE).replace("sys.argv[1]", repr(str(path)))
-    result = _run_blocked(code)
-    assert result.returncode == 0, result.stderr[-3000:]
-    return json.loads(result.stdout.strip().splitlines()[-1])
-
-
-def test_the_core_replays_the_task_from_depth_images_without_the_simulator(recording):
-    path, task = recording
-    assert any(r["free"] for r in task["reports"]) and task["reports"][-1]["coverage"] > task["reports"][0]["coverage"]
-    assert _replay(path) == task["reports"]
-
-
-def test_the_replay_can_fail(recording, tmp_path):
-    """A wrong image (a wall pushed 1 m closer in one camera) changes what the core reports."""
-    path, task = recording
-    data = dict(np.load(path))
-    path = tmp_path / "changed.npz"
+def replays(tmp_path_factory):
+    """The task's reports, and the core's replays of its recording and of a copy with one wrong image (a wall
+    pushed 1 m closer in one camera), in one interpreter with the simulator blocked."""
+    folder = tmp_path_factory.mktemp("explorer_core")
+    task = _record(folder / "keyframes.npz")
+    data = dict(np.load(folder / "keyframes.npz"))
     data["depth_m"][1, 0] = np.where(data["depth_m"][1, 0] > 1.5, data["depth_m"][1, 0] - 1.0, data["depth_m"][1, 0])
-    np.savez(path, **data)
-    assert _replay(path) != task["reports"]
+    np.savez(folder / "changed.npz", **data)
+    code = REPLAY.format(camera=CAMERA, scene=SCENE)
+    result = _run_blocked(code.replace("sys.argv[1:]", repr([str(folder / "keyframes.npz"),
+                                                               str(folder / "changed.npz")])))
+    assert result.returncode == 0, result.stderr[-3000:]
+    replayed, changed = json.loads(result.stdout.strip().splitlines()[-1])
+    return task["reports"], replayed, changed
+
+
+def test_the_core_replays_the_task_from_depth_images_without_the_simulator(replays):
+    task, replayed, _ = replays
+    assert any(r["free"] for r in task) and task[-1]["coverage"] > task[0]["coverage"]
+    assert replayed == task
+
+
+def test_the_replay_can_fail(replays):
+    """The wrong image changes what the core reports."""
+    task, _, changed = replays
+    assert changed != task
