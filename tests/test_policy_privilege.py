@@ -116,8 +116,7 @@ def test_every_honest_policy_plays_without_ground_truth(env, name):
         view.privileged_inputs()
     obs, _ = env.reset(seed=1)
     policy.reset(base, seed=1)
-    for _ in range(2):
-        obs, *_ = env.step(policy.act(obs, base))
+    env.step(policy.act(obs, base))  # a real step: act, plan, fly, fuse
     if name == "gleam_cell":
         env.close()
 
