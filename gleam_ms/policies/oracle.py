@@ -270,11 +270,12 @@ class OraclePolicy(ExplorationPolicy):
     def _first_safe(self, view: ExplorerView, ranked: list[list[int]], start: torch.Tensor,
                     plan) -> tuple[torch.Tensor, list[int]]:
         """Per env the first ranked viewpoint that the task's planner (``plan``: this step's
-        :meth:`~gleam_ms.explorer.planner.Planner.candidate_paths`) accepts and whose path the real collision map does not stop: its
-        cell (the agent's own where none) and its index (-1 where none)."""
+        :meth:`~gleam_ms.explorer.planner.Planner.candidate_paths`) accepts and whose path the real collision map
+        does not stop: its cell (the agent's own where none) and its index (-1 where none)."""
         b = len(ranked)
         chosen = [-1] * b
         goal = start.clone()
+        walls = view.privileged_inputs().ground_truth.collision  # privileged: the real geometry
         for r in range(self.candidates_checked):
             todo = [e for e in range(b) if chosen[e] < 0 and r < len(ranked[e])]
             if not todo:
@@ -283,7 +284,7 @@ class OraclePolicy(ExplorationPolicy):
             for e in todo:
                 trial[e] = torch.as_tensor(self.views[e].cells[ranked[e][r]], device=start.device)
             paths, lengths, accepted = plan(trial)
-            clear = first_collision(paths, lengths, view.privileged_inputs().ground_truth.collision) < 0  # privileged: the real geometry
+            clear = first_collision(paths, lengths, walls) < 0
             for e in todo:
                 if bool(accepted[e]) and bool(clear[e]):
                     chosen[e] = ranked[e][r]
