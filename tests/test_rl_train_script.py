@@ -157,3 +157,15 @@ def test_command_line_is_derived_from_the_dataclass(script, capsys):
     assert run_cli(module.main, ["--num-envs", "3", "--n-steps", "10", "--batch-size", "128"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and "multiple of --batch-size" in err, err
+
+
+@pytest.mark.parametrize("flags, says", [(["--goal-mask"], "--goal-mask masks the cell head"),
+                                         (["--imitation-rounds", "2"], "--imitation-rounds teaches the cell head")])
+def test_cell_head_options_without_the_cell_head_are_one_clear_error(flags, says, capsys):
+    from example_scripts import load_example
+    from gleam_ms.cli_errors import run_cli
+
+    module = load_example("train_ppo", "train_ppo_for_cell_option_tests")
+    assert run_cli(module.main, ["--action-space", "long", *flags]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and says in err, err
