@@ -1,5 +1,6 @@
-"""Goal masking for goal-cell policies: every goal it allows is one the task's planner accepts, on a real
-render of the two-room scene; the masked policy only ever picks allowed cells."""
+"""Goal masking for goal-cell policies: every goal it allows is one the task's planner accepts, along a path clear of
+unknown cells as of obstacles, on a real render of the two-room scene; the masked policy only ever picks allowed
+cells."""
 
 from __future__ import annotations
 
@@ -7,12 +8,37 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from scipy.ndimage import distance_transform_edt
 
+from gleam_ms.core.constants import OCCUPIED, UNKNOWN
+from gleam_ms.explorer.planner import Planner
 from gleam_ms.ops.navigation import decode_goal_cell, plan_moves, planner_options
 from gleam_ms.policies import load_policy
 
 
 from test_policies import START_A, make_test_env
+
+
+def assert_paths_keep_clear_of_unknown(base) -> None:
+    """Every allowed goal's task path keeps the planner's clearance from unknown cells as well as from obstacles
+    (the agent's own cell excepted); SciPy's distance transform of the hazards is the independent check."""
+    view = base.policy_view()
+    allowed = torch.nonzero(view.goal_mask()[0])[:, 0]
+    allowed = allowed[torch.randperm(len(allowed), generator=torch.Generator().manual_seed(0))[:100]]
+    goal_xy, _ = decode_goal_cell(allowed, base.agent_xy.expand(len(allowed), 2),
+                                  base.agent_yaw.expand(len(allowed)), base.cfg.ego_map_size, base.cfg.ego_cell_size_m)
+    state = base.map_state()
+    hazard_distance = distance_transform_edt((state[0] != OCCUPIED).numpy() & (state[0] != UNKNOWN).numpy())
+    planner = base.explorer.planner()
+    start = base.agent_cells()
+    paths, lengths, accepted = Planner(base.cfg, state.expand(len(allowed), -1, -1),
+                                       start.expand(len(allowed), -1)).candidate_paths()(
+        base.explorer.frame.cell_of(goal_xy))
+    assert bool(accepted.all())
+    clearance = planner.inflation_cells()
+    for path, length in zip(paths.tolist(), lengths.tolist()):
+        for cell in path[1:length]:
+            assert hazard_distance[tuple(cell)] > clearance, cell
 
 
 @pytest.mark.render
@@ -41,6 +67,7 @@ def test_every_allowed_goal_is_accepted_by_the_planner_and_the_masked_policy_kee
             assert bool(allowed_now[int(action[0])])
             obs, _, _, _, info = env.step(action)
             assert int(info["rejected_goal"][0]) == 0
+            assert_paths_keep_clear_of_unknown(base)
         with pytest.raises(ValueError, match="goal-mask"):
             load_policy("fbe", base, goal_mask=True)
     finally:

@@ -1,4 +1,5 @@
-"""gleam_ms.ops.planning: distances equal to a heap Dijkstra, valid shortest paths, disc inflation."""
+"""gleam_ms.ops.planning: distances equal to a heap Dijkstra, valid shortest paths, which paths keep to a set of
+cells, disc inflation."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import pytest
 import torch
 from conftest import devices
 
-from gleam_ms.ops.planning import geodesic_distance, inflate_obstacles, path_length_m, shortest_path
+from gleam_ms.ops.planning import geodesic_distance, inflate_obstacles, path_length_m, paths_stay_within, shortest_path
 
 SQRT2 = math.sqrt(2.0)
 
@@ -141,6 +142,33 @@ def test_shortest_paths_are_valid_and_as_long_as_the_distance(device, connectivi
     assert torch.equal(again[1], lengths) and torch.allclose(again[2], cost)
     metres = path_length_m(paths, lengths, 0.1)
     assert torch.allclose(metres[:3], cost[:3] * 0.1, atol=1e-5) and float(metres[3]) == 0.0
+
+
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_paths_stay_within_says_which_shortest_paths_keep_to_the_allowed_cells(connectivity):
+    """Every cell's answer equals walking the path :func:`shortest_path` returns to it, cell by cell."""
+    size = 18
+    trav = rooms_map(size, 3)
+    start = (4, 4)
+    trav[start] = True
+    rng = np.random.default_rng(1)
+    allowed = rng.random((size, size)) > 0.08
+    allowed[start] = False  # the start cell need not be allowed
+    t, s = torch.tensor(trav)[None], torch.tensor([start])
+    field = geodesic_distance(t, s, connectivity)
+    got = paths_stay_within(t, s, torch.tensor(allowed)[None], field, connectivity)[0].numpy()
+    cells = np.argwhere(np.ones((size, size), bool))
+    n = len(cells)
+    paths, lengths, _ = shortest_path(t.expand(n, -1, -1), s.expand(n, -1), torch.tensor(cells), connectivity,
+                                      distance=field.expand(n, -1, -1))
+    for k, (i, j) in enumerate(cells):
+        walk = paths[k, : int(lengths[k])].tolist()
+        want = bool(walk) and all(allowed[a, b] or (a, b) == start for a, b in walk)
+        assert bool(got[i, j]) == want, (i, j, walk)
+    closed = trav & ~allowed
+    closed[start] = False
+    assert got.any() and got[start] and not got[closed].any()  # a path ends at its own cell
+    assert not got[~trav].any()
 
 
 def test_planning_rejects_bad_input():

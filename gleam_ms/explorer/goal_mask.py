@@ -6,7 +6,9 @@ protocol ends the episode, or ones it accepts along a path that grazes an obstac
 :func:`reachable_goal_mask` keeps the cells a frontier explorer would call safe to aim at
 (:meth:`gleam_ms.explorer.planner.Planner.safe_reachable`: known free, the planner's clearance plus ``extra_clearance_m``
 from obstacles and unknown cells, reachable within the path limit; the planner's own cells where that leaves
-nothing), so a masked policy chooses only among goals it can reach. It reads the agent's own map only.
+nothing), so a masked policy chooses only among goals it can reach. Of those it keeps, where any is left, the
+goals whose path, as the task plans it, keeps the planner's clearance from unknown cells as well as from obstacles,
+which keeps a far goal's path off geometry the map has not resolved. It reads the agent's own map only.
 """
 
 from __future__ import annotations
@@ -35,11 +37,14 @@ def ego_goal_cells(cfg: ExploreConfig, frame: EnvMapFrame, believed_xy: torch.Te
 
 
 def reachable_goal_mask(planner: Planner, frame: EnvMapFrame, believed_xy: torch.Tensor, believed_yaw: torch.Tensor,
-                        extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M) -> torch.Tensor:
+                        extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M,
+                        path_extra_clearance_m: float = 0.0) -> torch.Tensor:
     """(B, S * S) bool: the egocentric cells whose goal lies in the safe set, reachable within the path limit and
-    not the agent's own cell. An env with no such cell gets all True (its policy's choice is left alone)."""
+    not the agent's own cell; of those, where any is left, the ones whose task path keeps the planner's clearance
+    plus ``path_extra_clearance_m`` from obstacles and unknown cells. An env with no such cell gets all True (its
+    policy's choice is left alone)."""
     cfg = planner.cfg
-    _, distance = planner.safe_reachable(extra_clearance_m, fall_back_to_planner=True)
+    safe, distance = planner.safe_reachable(extra_clearance_m, fall_back_to_planner=True)
     reachable = torch.isfinite(distance) & (distance > 0) & (distance <= cfg.max_path_length_m / cfg.map_cell_size_m)
     cells = ego_goal_cells(cfg, frame, believed_xy, believed_yaw)
     h, w = reachable.shape[1:]
@@ -47,4 +52,11 @@ def reachable_goal_mask(planner: Planner, frame: EnvMapFrame, believed_xy: torch
     rows, cols = cells[..., 0].clamp(0, h - 1), cells[..., 1].clamp(0, w - 1)
     env_idx = torch.arange(believed_xy.shape[0], device=believed_xy.device)[:, None]
     mask = inside & reachable[env_idx, rows, cols]
+    # A safe goal can still be flown to along a path that hugs unseen space, where unresolved geometry waits: prefer
+    # the goals whose path, as the task plans it, keeps the planner's clearance from unknown cells as well as from
+    # obstacles. (The goal set's extra clearance on the whole path too, FBE's rule, leaves a goal-cell policy
+    # mostly near goals that add nothing: on the awkward set it ended 34 of 55 episodes by stagnation.)
+    clear = planner.own_traversable(path_extra_clearance_m, unknown_is_obstacle=True)
+    flown_safely = mask & planner.goals_flown_within(clear)[env_idx, rows, cols]
+    mask = torch.where(flown_safely.any(1, keepdim=True), flown_safely, mask)
     return mask | ~mask.any(1, keepdim=True)

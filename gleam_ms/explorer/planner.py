@@ -28,7 +28,7 @@ from gleam_ms.ops.navigation import (
     traversable_cells,
     unknown_clearance_cells,
 )
-from gleam_ms.ops.planning import geodesic_distance, shortest_path
+from gleam_ms.ops.planning import geodesic_distance, paths_stay_within, shortest_path
 
 __all__ = ["Planner", "CandidatePaths", "SAFE_EXTRA_CLEARANCE_M"]
 
@@ -122,6 +122,25 @@ class Planner:
             safe[which] = loose
             distance[which] = geodesic_distance(loose, self.start[which], connectivity=connectivity)
         return safe, distance
+
+    def goals_flown_within(self, allowed: torch.Tensor) -> torch.Tensor:
+        """(B, H, W) bool: the goals the task accepts on its first search and flies to along a path that keeps to
+        ``allowed`` (B, H, W) bool cells (the start cell excepted): :meth:`first_safe_goal`'s test, for every
+        cell at once.
+
+        The task's path to a goal its first search reaches is the descent of that search's distance field
+        (:meth:`candidate_paths`), so one field and one tree of predecessors answer for all goals
+        (:func:`~gleam_ms.ops.planning.paths_stay_within`). Goals only the second, narrow search reaches, or
+        known-free goals the unknown-cell rule closes, are left out: this is a preference, not the whole
+        accepted set.
+        """
+        cfg = self.cfg
+        traversable = traversable_cells(self.state, self.start, planner_inflation_cells(cfg),
+                                        unknown_clearance_cells=unknown_clearance_cells(cfg))
+        distance = geodesic_distance(traversable, self.start, connectivity=cfg.path_connectivity)
+        within_limit = distance <= cfg.max_path_length_m / cfg.map_cell_size_m
+        return within_limit & paths_stay_within(traversable, self.start, allowed, distance,
+                                                connectivity=cfg.path_connectivity)
 
     # ------------------------------------------------------------------ many goals
     def candidate_paths(self) -> CandidatePaths:

@@ -54,8 +54,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-__all__ = ["inflate_obstacles", "geodesic_distance", "shortest_path", "bounded_shortest_path", "connected",
-           "path_length_m"]
+__all__ = ["inflate_obstacles", "geodesic_distance", "shortest_path", "paths_stay_within", "bounded_shortest_path",
+           "connected", "path_length_m"]
 
 _MAX_SIDE = 4096
 _EXACT_LIMIT = 2.0**52
@@ -488,6 +488,39 @@ def shortest_path(
     cost = path_length_m(paths, lengths, 1.0)
     cost = torch.where(reachable, cost, math.inf)
     return paths, lengths, cost
+
+
+def paths_stay_within(traversable: torch.Tensor, start: torch.Tensor, allowed: torch.Tensor,
+                      distance: torch.Tensor, connectivity: int = 8) -> torch.Tensor:
+    """(B, H, W) bool: the cells whose :func:`shortest_path` from ``start`` (the same descent of ``distance``, the
+    same tie rule) runs through ``allowed`` (B, H, W) bool cells only; the start cell itself need not be allowed.
+    Unreachable cells are False.
+
+    One descent gives every cell its predecessor, so all paths form one tree rooted at the start. Pointer
+    doubling then ANDs ``allowed`` along every root path at once: after k rounds each cell holds the AND over
+    itself and its next 2^k - 1 ancestors, and the start is a fixed point, so log2 of the longest path suffices.
+    """
+    _check_grid(traversable)
+    _check_grid(allowed, "allowed")
+    _check_connectivity(connectivity)
+    B, H, W = traversable.shape
+    _check_cells(start, (B, H, W), "start")
+    field = distance.to(traversable.device, torch.float64)
+    reachable = (torch.isfinite(field) & traversable).view(B, -1)
+    flat_start = (start[:, 0] * W + start[:, 1]).to(traversable.device)[:, None]
+    parent = _descent_parents(field, traversable, connectivity).to(traversable.device)
+    itself = torch.arange(H * W, device=traversable.device).expand(B, -1)
+    parent = torch.where(reachable, parent, itself)  # an unreachable cell's "predecessor" may lie off the grid
+    parent.scatter_(1, flat_start, flat_start)
+    within = allowed.reshape(B, -1) & reachable
+    within.scatter_(1, flat_start, reachable.gather(1, flat_start))
+    longest = float(field.view(B, -1)[reachable].max()) if bool(reachable.any()) else 0.0
+    span = 1
+    while span <= longest + 1:  # a path of distance d has at most floor(d) + 1 cells
+        within = within & within.gather(1, parent)
+        parent = parent.gather(1, parent)
+        span *= 2
+    return within.view(B, H, W)
 
 
 def _descent_parents(field: torch.Tensor, traversable: torch.Tensor, connectivity: int) -> torch.Tensor:
