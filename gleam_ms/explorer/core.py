@@ -27,7 +27,7 @@ from gleam_ms.core.config import ExploreConfig
 from gleam_ms.explorer.belief import PoseBelief
 from gleam_ms.explorer.coverage import Coverage
 from gleam_ms.explorer.frame import EnvMapFrame
-from gleam_ms.explorer.goal_mask import reachable_goal_mask
+from gleam_ms.explorer.goal_mask import reachable_goal_mask, revisits
 from gleam_ms.explorer.mapper import Mapper
 from gleam_ms.explorer.planner import Planner
 from gleam_ms.explorer.state import EpisodeState
@@ -174,8 +174,11 @@ class Explorer:
 
     def goal_mask(self) -> torch.Tensor:
         """(B, S * S) bool the egocentric cells a ``goal_cell`` policy may choose: safe goals the planner reaches
-        (:func:`gleam_ms.explorer.goal_mask.reachable_goal_mask`)."""
-        return reachable_goal_mask(self.planner(), self.frame, self.believed_xy, self.believed_yaw)
+        (:func:`gleam_ms.explorer.goal_mask.reachable_goal_mask`), and of those the ones that revisit no pose of
+        the agent's history (:func:`~gleam_ms.explorer.goal_mask.revisits`)."""
+        revisited = revisits(self.cfg, self.relative_pose_history(), self.state.history_filled)
+        return reachable_goal_mask(self.planner(), self.frame, self.believed_xy, self.believed_yaw,
+                                   revisited=revisited)
 
     def ego_map(self) -> torch.Tensor:
         """(B, S, S) uint8 egocentric map of the current maps and poses (the observation's ``extra/ego_map``),

@@ -8,20 +8,28 @@ protocol ends the episode, or ones it accepts along a path that grazes an obstac
 from obstacles and unknown cells, reachable within the path limit; the planner's own cells where that leaves
 nothing), so a masked policy chooses only among goals it can reach. Of those it keeps, where any is left, the
 goals whose path, as the task plans it, keeps the planner's clearance from unknown cells as well as from obstacles,
-which keeps a far goal's path off geometry the map has not resolved. It reads the agent's own map only.
+which keeps a far goal's path off geometry the map has not resolved; and of those, the goals that are not revisits
+(:func:`revisits`: within 1 m of the agent or of a keyframe pose it has flown). It reads the agent's own map and pose
+history only.
 """
 
 from __future__ import annotations
 
+from typing import Optional
 
 import torch
 
 from gleam_ms.core.config import ExploreConfig
 from gleam_ms.explorer.frame import EnvMapFrame
 from gleam_ms.explorer.planner import SAFE_EXTRA_CLEARANCE_M, Planner
+from gleam_ms.ops.egocentric import ego_cell_to_agent_offset
 from gleam_ms.ops.navigation import decode_goal_cell
 
-__all__ = ["ego_goal_cells", "reachable_goal_mask"]
+__all__ = ["ego_goal_cells", "reachable_goal_mask", "revisits", "REVISIT_RADIUS_M"]
+
+REVISIT_RADIUS_M = 1.0
+"""A goal closer than this to the agent or to a keyframe pose of its history is a revisit: the four cameras see
+all round, so its views are ones the map already has."""
 
 
 def ego_goal_cells(cfg: ExploreConfig, frame: EnvMapFrame, believed_xy: torch.Tensor,
@@ -36,13 +44,32 @@ def ego_goal_cells(cfg: ExploreConfig, frame: EnvMapFrame, believed_xy: torch.Te
     return cells.reshape(b, n, 2)
 
 
+def revisits(cfg: ExploreConfig, relative_history: torch.Tensor, filled: torch.Tensor,
+             radius_m: float = REVISIT_RADIUS_M) -> torch.Tensor:
+    """(B, S * S) bool: the egocentric cells within ``radius_m`` of the agent or of one of its past keyframe poses,
+    ``relative_history`` (B, K, 3) in the agent's frame (forward, left, yaw) with ``filled`` (B,) rows real."""
+    size = cfg.ego_map_size
+    index = torch.arange(size, device=relative_history.device, dtype=torch.float32)
+    forward, left = ego_cell_to_agent_offset(index[:, None].expand(size, size), index[None].expand(size, size), size,
+                                             cfg.ego_cell_size_m)
+    cells = torch.stack([forward.reshape(-1), left.reshape(-1)], -1)  # (S * S, 2)
+    k = relative_history.shape[1]
+    real = torch.arange(k, device=relative_history.device)[None] < filled[:, None]
+    poses = torch.cat([torch.zeros_like(relative_history[:, :1, :2]), relative_history[..., :2]], 1)  # the agent too
+    real = torch.cat([torch.ones_like(real[:, :1]), real], 1)
+    near = torch.cdist(cells[None].expand(len(poses), -1, -1), poses) < radius_m  # (B, S * S, K + 1)
+    return (near & real[:, None]).any(-1)
+
+
 def reachable_goal_mask(planner: Planner, frame: EnvMapFrame, believed_xy: torch.Tensor, believed_yaw: torch.Tensor,
                         extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M,
-                        path_extra_clearance_m: float = 0.0) -> torch.Tensor:
+                        path_extra_clearance_m: float = 0.0,
+                        revisited: Optional[torch.Tensor] = None) -> torch.Tensor:
     """(B, S * S) bool: the egocentric cells whose goal lies in the safe set, reachable within the path limit and
     not the agent's own cell; of those, where any is left, the ones whose task path keeps the planner's clearance
     plus ``path_extra_clearance_m`` from obstacles and unknown cells. An env with no such cell gets all True (its
-    policy's choice is left alone)."""
+    policy's choice is left alone). ``revisited`` (B, S * S) bool (:func:`revisits`) are the cells left out after
+    that, again only where that leaves any."""
     cfg = planner.cfg
     safe, distance = planner.safe_reachable(extra_clearance_m, fall_back_to_planner=True)
     reachable = torch.isfinite(distance) & (distance > 0) & (distance <= cfg.max_path_length_m / cfg.map_cell_size_m)
@@ -58,5 +85,14 @@ def reachable_goal_mask(planner: Planner, frame: EnvMapFrame, believed_xy: torch
     # mostly near goals that add nothing: on the awkward set it ended 34 of 55 episodes by stagnation.)
     clear = planner.own_traversable(path_extra_clearance_m, unknown_is_obstacle=True)
     flown_safely = mask & planner.goals_flown_within(clear)[env_idx, rows, cols]
-    mask = torch.where(flown_safely.any(1, keepdim=True), flown_safely, mask)
+    mask = _where_any_left(flown_safely, mask)
+    if revisited is not None:
+        # An arg-max whose best goal is a pose it has flown already loops there until the stagnation rule ends the
+        # episode (seen on procedural houses: two poses 6.5 m apart, alternated for five keyframes).
+        mask = _where_any_left(mask & ~revisited, mask)
     return mask | ~mask.any(1, keepdim=True)
+
+
+def _where_any_left(preferred: torch.Tensor, fallback: torch.Tensor) -> torch.Tensor:
+    """``preferred`` (B, N) bool for the envs where it allows any cell, ``fallback`` for the others."""
+    return torch.where(preferred.any(1, keepdim=True), preferred, fallback)
