@@ -139,7 +139,8 @@ class Args:
     # --- learning from the privileged oracle (before PPO; --action-space cell) ------------------
     imitation_rounds: int = 0
     """Rounds of learning from the oracle explorer before PPO: round 0 clones the oracle's own episodes, every
-    later round is a DAgger round (the student flies, with probability 1 - beta, beta halving each round) whose
+    later round is a DAgger round (the student flies, with probability 1 - beta, beta halving each round down to
+    --imitation-beta-floor) whose
     oracle-labelled states join the earlier ones (imitation/demos.npz); 0 = PPO only."""
     imitation_episodes: int = 8
     """Episodes collected per imitation round (one CPU env in this process)."""
@@ -148,6 +149,9 @@ class Args:
     imitation_learning_rate: float = 1e-3
     """Adam's learning rate while cloning (PPO's own is restored for PPO): a round's few hundred states need larger
     steps than PPO's clipped updates take."""
+    imitation_beta_floor: float = 0.0
+    """The lowest DAgger beta (the chance that a step flies the oracle's goal): max(0.5 ** round, floor). A floor
+    keeps oracle flights in the later rounds, whose labels alone show paths that keep clear."""
     # --- PPO (paper / reference values) -----------------------------------------------------
     learning_rate: Annotated[float, shared_flag("learning_rate")] = 1e-4
     """Adam learning rate (constant)."""

@@ -104,3 +104,23 @@ def test_a_checkpoint_trained_with_the_mask_acts_with_it(tmp_path):
             assert not bool(info["rejected_goal"][0])
     finally:
         env.close()
+
+
+def test_revisits_are_the_cells_near_the_agent_or_a_real_history_pose():
+    """A scalar loop over cells and poses is the oracle; unfilled history rows never count."""
+    from gleam_ms.core.config import ExploreConfig
+    from gleam_ms.explorer.goal_mask import REVISIT_RADIUS_M, revisits
+
+    cfg = ExploreConfig(ego_map_size=16, ego_cell_size_m=0.4)
+    rng = np.random.default_rng(3)
+    history = torch.tensor(rng.uniform(-3, 3, (2, 5, 3)), dtype=torch.float32)
+    filled = torch.tensor([3, 0])
+    got = revisits(cfg, history, filled).reshape(2, 16, 16).numpy()
+    for b in range(2):
+        poses = [(0.0, 0.0)] + [tuple(history[b, k, :2].tolist()) for k in range(int(filled[b]))]
+        for r in range(16):
+            for c in range(16):
+                forward, left = (r - 8) * 0.4, (c - 8) * 0.4
+                want = any(np.hypot(forward - x, left - y) < REVISIT_RADIUS_M for x, y in poses)
+                assert bool(got[b, r, c]) == want, (b, r, c)
+    assert got[0].sum() > got[1].sum() > 0  # env 1: only the agent's own neighbourhood

@@ -1,7 +1,7 @@
 """The imitation stage of ``examples/train_ppo.py``: rounds of oracle demonstrations and behaviour cloning.
 
 Round 0 clones the privileged oracle's own episodes; round ``r > 0`` is a DAgger round in which the student flies
-with probability ``1 - 0.5 ** r`` and the oracle labels every state. All rounds' labels are kept
+with probability ``1 - max(0.5 ** r, floor)`` and the oracle labels every state. All rounds' labels are kept
 (``demos.npz``) and the student is cloned on all of them after each round. Everything a round produces is written
 atomically to the stage's folder:
 
@@ -32,15 +32,17 @@ __all__ = ["imitate", "dagger_beta"]
 log = logging.getLogger(__name__)
 
 
-def dagger_beta(round_index: int) -> float:
-    """Probability that round ``round_index``'s steps fly the oracle's goal (1 in round 0, then halving)."""
-    return 0.5 ** round_index
+def dagger_beta(round_index: int, floor: float = 0.0) -> float:
+    """Probability that round ``round_index``'s steps fly the oracle's goal (1 in round 0, then halving, never
+    below ``floor``)."""
+    return max(0.5 ** round_index, float(floor))
 
 
 def imitate(model: Any, args: dict, scenes: Sequence[str], env_kwargs: dict, folder: Path) -> dict:
     """Run the imitation rounds ``args`` asks for (``imitation_rounds``, ``imitation_episodes``,
-    ``imitation_epochs``, ``imitation_learning_rate``, ``batch_size``, ``seed``) on ``model`` (an SB3 PPO with the cell head); rounds already in
-    ``folder`` are skipped. Returns the stage's state."""
+    ``imitation_epochs``, ``imitation_learning_rate``, ``imitation_beta_floor``, ``batch_size``, ``seed``) on
+    ``model`` (an SB3 PPO with the cell head); rounds already in ``folder`` are skipped. Returns the stage's
+    state."""
     import gleam_ms  # noqa: F401 - registers the task
     from gleam_ms.policies.oracle import OraclePolicy
     from gleam_ms.policies.sb3_policy import SB3Policy
@@ -59,7 +61,7 @@ def imitate(model: Any, args: dict, scenes: Sequence[str], env_kwargs: dict, fol
     try:
         for r in range(state["rounds_done"], args["imitation_rounds"]):
             start = time.time()
-            beta = dagger_beta(r)
+            beta = dagger_beta(r, args["imitation_beta_floor"])
             round_demos = collect_demonstrations(env, teacher, student if beta < 1 else None,
                                                  episodes=args["imitation_episodes"], beta=beta,
                                                  seed=args["seed"] + 1000 * r)
