@@ -110,6 +110,9 @@ class Args:
     goal_mask: bool = False
     """--action-space cell: the head masks its logits with the task's goal mask (the safe goals the planner
     reaches, observed as goal_mask), in rollouts and updates alike; evaluation then acts with the same mask."""
+    coarse_map: bool = False
+    """The LocoTransformer also reads the whole map at 1.6 m cells around the agent (the task's observe_coarse_map:
+    64 more tokens), to see the frontiers beyond its 12.8 m egocentric crop."""
     random_starts: bool = True
     """Random initial poses (paper); --no-random-starts: a fixed start per scene (ablation)."""
     scene_update_prob: float = 1.0
@@ -254,6 +257,8 @@ def validate(args: Args) -> None:
         raise ValueError("--imitation-rounds teaches the cell head the oracle's goals: use --action-space cell")
     if args.goal_mask and args.action_space != "cell":
         raise ValueError("--goal-mask masks the cell head's logits: use it with --action-space cell")
+    if args.coarse_map and args.encoder != "locotransformer":
+        raise ValueError("--coarse-map adds tokens to the LocoTransformer; use --encoder locotransformer")
     if args.action_space == "cell" and args.encoder != "locotransformer":
         raise ValueError("--action-space cell builds its spatial head on the LocoTransformer; use --encoder "
                          "locotransformer")
@@ -295,6 +300,8 @@ def env_kwargs(args: Args) -> dict:
         kwargs["translation_range_m"] = args.short_range_m
     if args.goal_mask:
         kwargs["observe_goal_mask"] = True
+    if args.coarse_map:
+        kwargs["observe_coarse_map"] = True
     kwargs.update(json.loads(args.env_kwargs) if args.env_kwargs else {})
     # max_episode_steps counts steps: one fewer than keyframes where the protocol counts the start keyframe.
     counts_start = ExploreConfig.from_kwargs(None, dict(kwargs)).count_start_keyframe

@@ -255,6 +255,8 @@ class GleamExploreEnv(BaseEnv, ViewHost):
         extra = dict(ego_map=self.explorer.ego_map())
         if self.cfg.observe_goal_mask:  # the goals a goal_cell policy may choose, for heads that mask with it
             extra["goal_mask"] = self.explorer.goal_mask().reshape(extra["ego_map"].shape).to(torch.uint8)
+        if self.cfg.observe_coarse_map:  # the whole map at a coarse scale, beyond the egocentric crop
+            extra["coarse_map"] = self.explorer.coarse_map()
         return extra
 
     def _get_obs_sensor_data(self, apply_texture_transforms: bool = True) -> dict:

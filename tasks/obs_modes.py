@@ -89,6 +89,8 @@ def _leaf_bounds(path: str, space: gym.spaces.Box, far_mm: int) -> gym.spaces.Bo
         return gym.spaces.Box(0, NUM_MAP_STATES - 1, space.shape, np.uint8)
     if path == "extra/goal_mask":
         return gym.spaces.Box(0, 1, space.shape, np.uint8)
+    if path == "extra/coarse_map":
+        return gym.spaces.Box(0, 1, space.shape, np.float32)
     if path == "agent/pose_history":
         low, high = _pose_history_bounds(space.shape)
         return gym.spaces.Box(low, high, space.shape, np.float32)

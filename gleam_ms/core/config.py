@@ -79,6 +79,10 @@ class ExploreConfig:
     """The observation also holds ``extra/goal_mask`` (S, S) uint8: 1 on the egocentric cells a ``goal_cell`` policy
     may choose, the safe goals the planner reaches (gleam_ms.explorer.goal_mask). A policy whose head masks its
     logits with it acts with the same mask in training rollouts and in evaluation."""
+    observe_coarse_map: bool = False
+    """The observation also holds ``extra/coarse_map`` (4, 32, 32) float32: the whole map around the agent at 1.6 m
+    cells (51.2 m a side), each cell's fraction of unknown, free, occupied and frontier (gleam_ms.explorer.coarse_map),
+    for policies that look beyond the 12.8 m egocentric crop."""
     frontier_variant: Literal["yamauchi", "gleam_reference"] = "yamauchi"
     """"yamauchi" (free cells next to unknown) or "gleam_reference" (the reference code's rule)."""
     coverage_3d_pixel_stride: int = 2

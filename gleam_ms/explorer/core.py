@@ -27,6 +27,7 @@ from gleam_ms.core.config import ExploreConfig
 from gleam_ms.explorer.belief import PoseBelief
 from gleam_ms.explorer.coverage import Coverage
 from gleam_ms.explorer.frame import EnvMapFrame
+from gleam_ms.explorer.coarse_map import coarse_map
 from gleam_ms.explorer.goal_mask import reachable_goal_mask, revisits
 from gleam_ms.explorer.mapper import Mapper
 from gleam_ms.explorer.planner import Planner
@@ -179,6 +180,13 @@ class Explorer:
         revisited = revisits(self.cfg, self.relative_pose_history(), self.state.history_filled)
         return reachable_goal_mask(self.planner(), self.frame, self.believed_xy, self.believed_yaw,
                                    revisited=revisited)
+
+    def coarse_map(self) -> torch.Tensor:
+        """(B, 4, 32, 32) float32 the whole map around the believed pose at 1.6 m cells (the observation's
+        ``extra/coarse_map``; :func:`gleam_ms.explorer.coarse_map.coarse_map`)."""
+        cfg = self.cfg
+        return coarse_map(self.map_state(), self.frame.origin_xy, cfg.map_cell_size_m, self.believed_xy,
+                          self.believed_yaw, frontier_variant=cfg.frontier_variant)
 
     def ego_map(self) -> torch.Tensor:
         """(B, S, S) uint8 egocentric map of the current maps and poses (the observation's ``extra/ego_map``),

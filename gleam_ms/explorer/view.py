@@ -161,6 +161,10 @@ class ExplorerView:
         """(B, S * S) bool the egocentric cells a ``goal_cell`` policy may choose (safe goals the planner reaches)."""
         return self._explorer.goal_mask()
 
+    def coarse_map(self) -> torch.Tensor:
+        """(B, 4, 32, 32) float32 the agent's own map at 1.6 m cells around it (gleam_ms.explorer.coarse_map)."""
+        return self._explorer.coarse_map()
+
     # ------------------------------------------------------------------ ground truth
     @property
     def grants_privileged(self) -> bool:

@@ -15,23 +15,32 @@ import numpy as np
 import torch
 
 from gleam_ms.core.constants import NUM_MAP_STATES
+from gleam_ms.explorer.coarse_map import coarse_map_shape
 
-__all__ = ["MASK_KEY", "OBS_KEYS", "flat_observation_space", "flatten_observation"]
+__all__ = ["COARSE_KEY", "MASK_KEY", "OBS_KEYS", "OPTIONAL_KEYS", "flat_observation_space", "flatten_observation"]
 
 OBS_KEYS = ("ego_map", "pose_history")
 """Keys of the flat observation, in this order."""
 MASK_KEY = "goal_mask"
 """The optional key of the goals a ``goal_cell`` head may choose (the task's ``observe_goal_mask``)."""
+COARSE_KEY = "coarse_map"
+"""The optional key of the whole map at a coarse scale (the task's ``observe_coarse_map``)."""
+OPTIONAL_KEYS = (MASK_KEY, COARSE_KEY)
+"""Keys the task observes only when asked, kept under ``extra/`` in its nested observation."""
 
 
-def flat_observation_space(map_size: int = 128, history_length: int = 30, goal_mask: bool = False) -> gym.spaces.Dict:
-    """The single-env flat observation space the GLEAM encoders expect (with ``goal_mask``, the mask as well)."""
+def flat_observation_space(map_size: int = 128, history_length: int = 30, goal_mask: bool = False,
+                           coarse_map: bool = False) -> gym.spaces.Dict:
+    """The single-env flat observation space the GLEAM encoders expect (with ``goal_mask``, the mask as well; with
+    ``coarse_map``, the coarse whole map)."""
     spaces = {
         "ego_map": gym.spaces.Box(0, NUM_MAP_STATES - 1, (map_size, map_size), np.uint8),
         "pose_history": gym.spaces.Box(-np.inf, np.inf, (history_length, 3), np.float32),
     }
     if goal_mask:
         spaces[MASK_KEY] = gym.spaces.Box(0, 1, (map_size, map_size), np.uint8)
+    if coarse_map:
+            spaces[COARSE_KEY] = gym.spaces.Box(0, 1, coarse_map_shape(), np.float32)
     return gym.spaces.Dict(spaces)
 
 
@@ -40,19 +49,17 @@ def flatten_observation(obs: Mapping[str, Any]) -> dict[str, Any]:
 
     Accepts the env's ``state_dict`` observation (``obs["extra"]["ego_map"]``,
     ``obs["agent"]["pose_history"]``), batched or not, as torch tensors or numpy arrays (values are passed
-    through, not copied or converted; ``ego_map`` is cast to uint8 if needed; ``extra/goal_mask`` is kept when
-    the task observes it). An already flat
+    through, not copied or converted; ``ego_map`` is cast to uint8 if needed; ``extra/goal_mask`` and ``extra/coarse_map``
+    are kept when the task observes them). An already flat
     observation is returned as is (a shallow copy), so calling this twice is harmless.
     """
     if "ego_map" in obs and "pose_history" in obs:
         flat = {"ego_map": obs["ego_map"], "pose_history": obs["pose_history"]}
-        if MASK_KEY in obs:
-            flat[MASK_KEY] = obs[MASK_KEY]
+        flat.update({key: obs[key] for key in OPTIONAL_KEYS if key in obs})
     else:
         try:
             flat = {"ego_map": obs["extra"]["ego_map"], "pose_history": obs["agent"]["pose_history"]}
-            if MASK_KEY in obs["extra"]:
-                flat[MASK_KEY] = obs["extra"][MASK_KEY]
+            flat.update({key: obs["extra"][key] for key in OPTIONAL_KEYS if key in obs["extra"]})
         except (KeyError, TypeError) as err:
             keys = list(obs.keys()) if isinstance(obs, Mapping) else type(obs).__name__
             raise KeyError("expected a GLEAM-Explore-v0 observation with extra/ego_map and agent/pose_history "

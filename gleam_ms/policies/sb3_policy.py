@@ -15,9 +15,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from gleam_ms.explorer.coarse_map import coarse_map_shape
 from gleam_ms.explorer.view import ExplorerView, PolicyHost, as_view
 from gleam_ms.policies.base import ExplorationPolicy
-from gleam_ms.policies.flat_observation import MASK_KEY, flatten_observation
+from gleam_ms.policies.flat_observation import COARSE_KEY, MASK_KEY, OPTIONAL_KEYS, flatten_observation
 
 __all__ = ["SB3Policy", "env_flat_observation_space", "load_sb3_policy"]
 
@@ -32,6 +33,7 @@ def env_flat_observation_space(view: ExplorerView) -> gym.spaces.Dict:
                          "SB3 policies need obs_mode='state_dict' (or 'depth')") from error
     if view.control_mode == "goal_cell":  # the view gives the goal mask whether or not the task observes it
         flat[MASK_KEY] = gym.spaces.Box(0, 1, flat["ego_map"].shape, np.uint8)
+    flat[COARSE_KEY] = gym.spaces.Box(0, 1, coarse_map_shape(), np.float32)  # so does the coarse map
     return gym.spaces.Dict(flat)
 
 
@@ -57,8 +59,9 @@ class SB3Policy(ExplorationPolicy):
         """Raise ValueError unless the model's observation and action spaces fit ``env``'s."""
         expected = self.observation_space
         flat = env_flat_observation_space(view)
-        if isinstance(expected, gym.spaces.Dict) and MASK_KEY not in expected.spaces:  # a head without the mask: the mask is not part of its observation
-            flat = gym.spaces.Dict({k: v for k, v in flat.spaces.items() if k != MASK_KEY})
+        if isinstance(expected, gym.spaces.Dict):  # what the view offers but the model does not read is left out
+            flat = gym.spaces.Dict({k: v for k, v in flat.spaces.items()
+                                    if k not in OPTIONAL_KEYS or k in expected.spaces})
         if not isinstance(expected, gym.spaces.Dict) or set(expected.spaces) != set(flat.spaces):
             raise ValueError(f"checkpoint {self.name!r} was trained for observations {expected}, but this env gives "
                              f"{flat}; it was trained for another observation space")
@@ -81,6 +84,8 @@ class SB3Policy(ExplorationPolicy):
         if MASK_KEY in self.observation_space.spaces and MASK_KEY not in flat:
             # The head masks its logits itself: the view gives the mask the task would observe.
             flat[MASK_KEY] = view.goal_mask().reshape(flat["ego_map"].shape).to(torch.uint8)
+        if COARSE_KEY in self.observation_space.spaces and COARSE_KEY not in flat:
+            flat[COARSE_KEY] = view.coarse_map()
         batch = {}
         for key, space in self.observation_space.spaces.items():
             value = _to_numpy(flat[key])

@@ -24,7 +24,9 @@ Encoders (``encoder``):
 - ``locotransformer`` (:class:`LocoTransformerExtractor`): conv tokenizer -> 12 x 12 map tokens with
   learned 2D positional encodings, plus one pose-history token -> Transformer encoder -> pooling over
   *all* tokens (mean or attention) concatenated with the pose token -> MLP. Fixes two bugs of the
-  reference (its readout pooled only 32 of the 144 map tokens, and it had no positional encoding).
+  reference (its readout pooled only 32 of the 144 map tokens, and it had no positional encoding). With a
+  ``coarse_map`` input (the task's ``observe_coarse_map``) 64 more tokens join, each of a 6.4 m block of the whole
+  map (:class:`CoarseMapTokens`), so attention reaches the frontiers beyond the 12.8 m crop.
 - ``unet`` (:class:`UNetExtractor`): a small U-Net over the map (the paper's UNet ablation, after
   Ramakrishnan et al.'s occupancy anticipation), a strided conv head, and the same pose MLP.
 - ``cnn`` (:class:`CNNExtractor`): the Nature-CNN tokenizer flattened into an MLP, no attention.
@@ -44,6 +46,7 @@ from torch import nn
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 from gleam_ms.core.constants import FREE, FRONTIER, NUM_MAP_STATES, OCCUPIED, UNKNOWN
+from gleam_ms.policies.flat_observation import COARSE_KEY
 
 __all__ = [
     "MAP_INPUTS",
@@ -77,6 +80,28 @@ def _check_spaces(observation_space: gym.spaces.Dict) -> tuple[tuple[int, int], 
     if len(poses.shape) != 2 or poses.shape[1] != 3:
         raise ValueError(f"pose_history must be (K, 3), got shape {poses.shape}")
     return tuple(ego.shape), tuple(poses.shape)
+
+
+class CoarseMapTokens(nn.Module):
+    """(B, codes, S, S) coarse map fractions -> (B, (S / 4)^2, token_dim) tokens, each of a 4 x 4 block of coarse
+    cells (6.4 m at 1.6 m cells), with their own learned row and column positions and a type embedding."""
+
+    def __init__(self, shape: tuple[int, int, int], token_dim: int, hidden: int = 32):
+        super().__init__()
+        codes, size, _ = shape
+        if size % 4:
+            raise ValueError(f"the coarse map's side must be a multiple of 4, got {size}")
+        self.net = nn.Sequential(nn.Conv2d(codes, hidden, 3, padding=1), nn.ReLU(),
+                                 nn.Conv2d(hidden, token_dim, 4, stride=4))
+        side = size // 4
+        self.row_embedding = nn.Parameter(torch.randn(side, token_dim) * 0.02)
+        self.col_embedding = nn.Parameter(torch.randn(side, token_dim) * 0.02)
+        self.type_embedding = nn.Parameter(torch.randn(token_dim) * 0.02)
+
+    def forward(self, coarse: torch.Tensor) -> torch.Tensor:
+        grid = self.net(coarse.float()).permute(0, 2, 3, 1)             # (B, s, s, D)
+        position = self.row_embedding[:, None, :] + self.col_embedding[None, :, :] + self.type_embedding
+        return (grid + position).flatten(1, 2)
 
 
 class MapInput(nn.Module):
@@ -175,6 +200,8 @@ class LocoTransformerExtractor(BaseFeaturesExtractor):
         self.col_embedding = nn.Parameter(torch.randn(self.grid_shape[1], token_dim) * 0.02)
         self.pose_type_embedding = nn.Parameter(torch.randn(token_dim) * 0.02)
         self.pose_encoder = PoseHistoryMLP(history_length, token_dim, pose_hidden_dim, depth=2)
+        self.coarse_tokens = CoarseMapTokens(observation_space[COARSE_KEY].shape, token_dim) \
+            if COARSE_KEY in observation_space.spaces else None
         layer = nn.TransformerEncoderLayer(token_dim, num_heads, dim_feedforward=ff_dim, dropout=0.0,
                                            activation="gelu", batch_first=True, norm_first=True)
         self.transformer = nn.TransformerEncoder(layer, num_layers, norm=nn.LayerNorm(token_dim),
@@ -187,16 +214,20 @@ class LocoTransformerExtractor(BaseFeaturesExtractor):
                                   nn.Linear(head_hidden_dim, features_dim), nn.ReLU())
 
     def tokens(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
-        """(B, 1 + h*w, token_dim) input tokens: the pose token first, then the map tokens row-major."""
+        """(B, 1 + h*w [+ coarse], token_dim) input tokens: the pose token first, then the map tokens row-major,
+        then (with a ``coarse_map`` input) the coarse map's tokens."""
         grid = self.tokenizer(self.map_encoding(observations["ego_map"]))   # (B, D, h, w)
-        return self.tokens_from_grid(grid, observations["pose_history"])
+        return self.tokens_from_grid(grid, observations)
 
-    def tokens_from_grid(self, grid: torch.Tensor, pose_history: torch.Tensor) -> torch.Tensor:
-        """Tokenizer output (B, D, h, w) and poses (B, K, 3) -> the (B, 1 + h*w, D) input tokens."""
+    def tokens_from_grid(self, grid: torch.Tensor, observations: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Tokenizer output (B, D, h, w) and the other inputs -> the input tokens (:meth:`tokens`)."""
         position = self.row_embedding[:, None, :] + self.col_embedding[None, :, :]   # (h, w, D)
         map_tokens = grid.permute(0, 2, 3, 1) + position                 # (B, h, w, D)
-        pose_token = self.pose_encoder(pose_history) + self.pose_type_embedding
-        return torch.cat([pose_token[:, None], map_tokens.flatten(1, 2)], 1)
+        pose_token = self.pose_encoder(observations["pose_history"]) + self.pose_type_embedding
+        tokens = [pose_token[:, None], map_tokens.flatten(1, 2)]
+        if self.coarse_tokens is not None:
+            tokens.append(self.coarse_tokens(observations[COARSE_KEY]))
+        return torch.cat(tokens, 1)
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.readout(self.tokens(observations))

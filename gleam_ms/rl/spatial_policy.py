@@ -93,10 +93,11 @@ class SpatialGoalExtractor(LocoTransformerExtractor):
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         image = self.map_encoding(observations["ego_map"])               # (B, C, H, W)
         grid = self.tokenizer(image)                                     # (B, D, h, w)
-        out = self.transformer(self.tokens_from_grid(grid, observations["pose_history"]))   # (B, 1 + h*w, D)
+        out = self.transformer(self.tokens_from_grid(grid, observations))  # (B, 1 + h*w [+ coarse], D)
         pooled = self.pooled_features(out)
         h, w = self.grid_shape
-        context = self.token_context(out[:, 1:]).transpose(1, 2).reshape(out.shape[0], -1, h, w)
+        map_tokens = out[:, 1 : 1 + h * w]
+        context = self.token_context(map_tokens).transpose(1, 2).reshape(out.shape[0], -1, h, w)
         local = self.local_scorer(image)                                 # (B, c, H/2, W/2)
         context = F.interpolate(context, size=local.shape[-2:], mode="bilinear", align_corners=False)
         coarse = self.cell_logit(torch.cat([local, context], 1))          # (B, 1, H/2, W/2)

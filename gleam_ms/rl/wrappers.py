@@ -19,14 +19,14 @@ from typing import Optional
 import gymnasium as gym
 import torch
 
-from gleam_ms.policies.flat_observation import MASK_KEY, flat_observation_space, flatten_observation
+from gleam_ms.policies.flat_observation import COARSE_KEY, MASK_KEY, flat_observation_space, flatten_observation
 
 __all__ = ["FlattenGleamObservation", "EpisodeCoverageAUC", "FixedStartWrapper", "fixed_start_pose"]
 
 
 class FlattenGleamObservation(gym.ObservationWrapper):
     """Flat Dict observation ``{"ego_map": (B, H, W) uint8, "pose_history": (B, K, 3) float32}`` (and ``goal_mask``
-    (B, H, W) uint8 when the task observes it).
+    (B, H, W) uint8 and ``coarse_map`` (B, 4, 32, 32) float32 when the task observes them).
 
     Fixes the env's (single and batched) observation spaces through ``base_env.update_obs_space`` and
     then declares ``ego_map`` as ``Box(0, 3, uint8)`` (ManiSkill would infer 0..255 from the dtype).
@@ -42,7 +42,8 @@ class FlattenGleamObservation(gym.ObservationWrapper):
         if ego_shape[0] != ego_shape[1]:
             raise ValueError(f"expected a square ego map, got {ego_shape}")
         base.single_observation_space = flat_observation_space(ego_shape[0], pose_shape[0],
-                                                               goal_mask=MASK_KEY in single.spaces)
+                                                               goal_mask=MASK_KEY in single.spaces,
+                                                               coarse_map=COARSE_KEY in single.spaces)
         base.observation_space = gym.vector.utils.batch_space(base.single_observation_space, base.num_envs)
         self.observation_space = base.observation_space
 
