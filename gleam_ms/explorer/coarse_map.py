@@ -5,7 +5,8 @@ The egocentric map (:func:`gleam_ms.ops.egocentric.egocentric_map`, 128 cells of
 ends by stagnation with much of the home unseen. :func:`coarse_map` gives the policy a second, heading-aligned
 view of the same map, 32 x 32 cells of 1.6 m (51.2 m a side), as ANS's global policy sees the whole map: each
 coarse cell holds the fraction of its area that is unknown, free, occupied and frontier (the egocentric map's
-codes, sampled every 0.4 m and averaged over 4 x 4 samples).
+codes, sampled every 0.1 m, the global map's cell, and averaged over 16 x 16 samples: a sparser sampling misses
+the one-cell lines of frontier and thin walls).
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ COARSE_MAP_SIZE = 32
 """Coarse cells a side."""
 COARSE_CELL_SIZE_M = 1.6
 """Edge of a coarse cell, metres (the crop spans 51.2 m)."""
-COARSE_SAMPLES = 4
-"""Samples a side per coarse cell (every 0.4 m)."""
+COARSE_SAMPLES = 16
+"""Samples a side per coarse cell (every 0.1 m)."""
 
 
 def coarse_map_shape() -> tuple[int, int, int]:

@@ -200,8 +200,10 @@ class LocoTransformerExtractor(BaseFeaturesExtractor):
         self.col_embedding = nn.Parameter(torch.randn(self.grid_shape[1], token_dim) * 0.02)
         self.pose_type_embedding = nn.Parameter(torch.randn(token_dim) * 0.02)
         self.pose_encoder = PoseHistoryMLP(history_length, token_dim, pose_hidden_dim, depth=2)
-        self.coarse_tokens = CoarseMapTokens(observation_space[COARSE_KEY].shape, token_dim) \
-            if COARSE_KEY in observation_space.spaces else None
+        self.coarse_tokens = None
+        if COARSE_KEY in observation_space.spaces:
+            with torch.random.fork_rng():  # the other layers' draws stay those of a model without it (ablations)
+                self.coarse_tokens = CoarseMapTokens(observation_space[COARSE_KEY].shape, token_dim)
         layer = nn.TransformerEncoderLayer(token_dim, num_heads, dim_feedforward=ff_dim, dropout=0.0,
                                            activation="gelu", batch_first=True, norm_first=True)
         self.transformer = nn.TransformerEncoder(layer, num_layers, norm=nn.LayerNorm(token_dim),
