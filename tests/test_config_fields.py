@@ -38,6 +38,7 @@ CASES = dict(
     plan_clear_of_unknown=(False, ["yes", None]),
     fence_to_interior=(False, ["no"]),
     observe_goal_mask=(True, ["yes", 1]),
+    observe_coarse_map=(True, ["no", 0]),
     map_cell_size_m=(0.2, [0, -0.1]),
     map_height_band_m=(0.2, [0]),
     ego_map_size=(64, [0, 64.5]),

@@ -12,7 +12,7 @@ from scipy.ndimage import distance_transform_edt
 
 from gleam_ms.core.constants import OCCUPIED, UNKNOWN
 from gleam_ms.explorer.planner import Planner
-from gleam_ms.ops.navigation import decode_goal_cell, plan_moves, planner_options
+from gleam_ms.ops.navigation import decode_goal_cell, narrow_inflation_cells, plan_moves, planner_options
 from gleam_ms.policies import load_policy
 
 
@@ -20,8 +20,8 @@ from test_policies import START_A, make_test_env
 
 
 def assert_paths_keep_clear_of_unknown(base) -> None:
-    """Every allowed goal's task path keeps the planner's clearance from unknown cells as well as from obstacles
-    (the agent's own cell excepted); SciPy's distance transform of the hazards is the independent check."""
+    """Every allowed goal's task path keeps clear of unknown cells as well as of obstacles (the agent's own cell
+    excepted); SciPy's distance transform of the hazards is the independent check."""
     view = base.policy_view()
     allowed = torch.nonzero(view.goal_mask()[0])[:, 0]
     allowed = allowed[torch.randperm(len(allowed), generator=torch.Generator().manual_seed(0))[:100]]
@@ -35,10 +35,15 @@ def assert_paths_keep_clear_of_unknown(base) -> None:
                                        start.expand(len(allowed), -1)).candidate_paths()(
         base.explorer.frame.cell_of(goal_xy))
     assert bool(accepted.all())
-    clearance = planner.inflation_cells()
+    # A path of the first search keeps the planner's clearance; one of the narrow second search (a doorway), the
+    # drone radius with its whole square known free.
+    narrow = narrow_inflation_cells(base.cfg)
+    wide = 0
     for path, length in zip(paths.tolist(), lengths.tolist()):
-        for cell in path[1:length]:
-            assert hazard_distance[tuple(cell)] > clearance, cell
+        clearance = min(hazard_distance[tuple(cell)] for cell in path[1:length]) if length > 1 else np.inf
+        assert clearance > narrow, path
+        wide += clearance > planner.inflation_cells()
+    assert wide > 0
 
 
 @pytest.mark.render

@@ -23,6 +23,7 @@ from gleam_ms.core.config import ExploreConfig
 from gleam_ms.explorer.frame import EnvMapFrame
 from gleam_ms.explorer.planner import SAFE_EXTRA_CLEARANCE_M, Planner
 from gleam_ms.ops.egocentric import ego_cell_to_agent_offset
+from gleam_ms.ops.frontier import approach_cells, frontier_mask
 from gleam_ms.ops.navigation import decode_goal_cell
 
 __all__ = ["ego_goal_cells", "reachable_goal_mask", "revisits", "REVISIT_RADIUS_M"]
@@ -71,21 +72,34 @@ def reachable_goal_mask(planner: Planner, frame: EnvMapFrame, believed_xy: torch
     policy's choice is left alone). ``revisited`` (B, S * S) bool (:func:`revisits`) are the cells left out after
     that, again only where that leaves any."""
     cfg = planner.cfg
-    safe, distance = planner.safe_reachable(extra_clearance_m, fall_back_to_planner=True)
-    reachable = torch.isfinite(distance) & (distance > 0) & (distance <= cfg.max_path_length_m / cfg.map_cell_size_m)
+    _, distance = planner.safe_reachable(extra_clearance_m, fall_back_to_planner=True)
+    max_cells = cfg.max_path_length_m / cfg.map_cell_size_m
+    safe_goals = torch.isfinite(distance) & (distance > 0) & (distance <= max_cells)
+    flown_clear = planner.goals_flown_clear(path_extra_clearance_m)
+    # The safe rule is a preference, never a wall (as for FBE): where no safe goal approaches a frontier (within the
+    # safe clearance + 1 of a frontier cell) that the agent has not already hovered by, the frontiers behind doorways
+    # narrower than the safe rule (about 0.8 m) are approached from safe cells the planner reaches along a clear
+    # path, the narrow passage included. Without them a greedy policy never left a corridor of 0.5-0.9 m doors.
+    near_frontier = approach_cells(frontier_mask(planner.state, cfg.frontier_variant),
+                                   planner.inflation_cells(extra_clearance_m) + 1)
+    safe_cells = planner.own_traversable(extra_clearance_m, unknown_is_obstacle=True)
+    beyond_doorways = safe_cells & flown_clear & near_frontier
     cells = ego_goal_cells(cfg, frame, believed_xy, believed_yaw)
-    h, w = reachable.shape[1:]
+    h, w = safe_goals.shape[1:]
     inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
     rows, cols = cells[..., 0].clamp(0, h - 1), cells[..., 1].clamp(0, w - 1)
     env_idx = torch.arange(believed_xy.shape[0], device=believed_xy.device)[:, None]
-    mask = inside & reachable[env_idx, rows, cols]
+    start = planner.start[:, None]
+    elsewhere = inside & ((rows != start[..., 0]) | (cols != start[..., 1]))
+    mask = elsewhere & safe_goals[env_idx, rows, cols]
+    fresh = ~revisited if revisited is not None else torch.ones_like(mask)
+    approaches = (mask & near_frontier[env_idx, rows, cols] & fresh).any(1, keepdim=True)
+    mask = mask | (~approaches & elsewhere & beyond_doorways[env_idx, rows, cols])
     # A safe goal can still be flown to along a path that hugs unseen space, where unresolved geometry waits: prefer
     # the goals whose path, as the task plans it, keeps the planner's clearance from unknown cells as well as from
     # obstacles. (The goal set's extra clearance on the whole path too, FBE's rule, leaves a goal-cell policy
     # mostly near goals that add nothing: on the awkward set it ended 34 of 55 episodes by stagnation.)
-    clear = planner.own_traversable(path_extra_clearance_m, unknown_is_obstacle=True)
-    flown_safely = mask & planner.goals_flown_within(clear)[env_idx, rows, cols]
-    mask = _where_any_left(flown_safely, mask)
+    mask = _where_any_left(mask & flown_clear[env_idx, rows, cols], mask)
     if revisited is not None:
         # An arg-max whose best goal is a pose it has flown already loops there until the stagnation rule ends the
         # episode (seen on procedural houses: two poses 6.5 m apart, alternated for five keyframes).

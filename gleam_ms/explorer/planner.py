@@ -123,24 +123,31 @@ class Planner:
             distance[which] = geodesic_distance(loose, self.start[which], connectivity=connectivity)
         return safe, distance
 
-    def goals_flown_within(self, allowed: torch.Tensor) -> torch.Tensor:
-        """(B, H, W) bool: the goals the task accepts on its first search and flies to along a path that keeps to
-        ``allowed`` (B, H, W) bool cells (the start cell excepted): :meth:`first_safe_goal`'s test, for every
-        cell at once.
+    def goals_flown_clear(self, extra_clearance_m: float = 0.0) -> torch.Tensor:
+        """(B, H, W) bool: the known-free goals the task accepts and flies to along a path that keeps the planner's
+        clearance plus ``extra_clearance_m`` from unknown cells as well as from obstacles (the start cell
+        excepted): :meth:`first_safe_goal`'s test, for every cell at once.
 
         The task's path to a goal its first search reaches is the descent of that search's distance field
         (:meth:`candidate_paths`), so one field and one tree of predecessors answer for all goals
-        (:func:`~gleam_ms.ops.planning.paths_stay_within`). Goals only the second, narrow search reaches, or
-        known-free goals the unknown-cell rule closes, are left out: this is a preference, not the whole
-        accepted set.
+        (:func:`~gleam_ms.ops.planning.paths_stay_within`). A goal only the narrow second search reaches (a
+        doorway the drone fits through at its radius alone) counts as clear: that search's cells have the drone's
+        whole square known free. Known-free goals that the first search's unknown-cell rule closes are left out.
         """
-        cfg = self.cfg
-        traversable = traversable_cells(self.state, self.start, planner_inflation_cells(cfg),
-                                        unknown_clearance_cells=unknown_clearance_cells(cfg))
-        distance = geodesic_distance(traversable, self.start, connectivity=cfg.path_connectivity)
-        within_limit = distance <= cfg.max_path_length_m / cfg.map_cell_size_m
-        return within_limit & paths_stay_within(traversable, self.start, allowed, distance,
-                                                connectivity=cfg.path_connectivity)
+        cfg, state, start = self.cfg, self.state, self.start
+        connectivity, max_cells = cfg.path_connectivity, cfg.max_path_length_m / cfg.map_cell_size_m
+        inflate = planner_inflation_cells(cfg)
+        first_cells = traversable_cells(state, start, inflate, unknown_clearance_cells=unknown_clearance_cells(cfg))
+        first_distance = geodesic_distance(first_cells, start, connectivity=connectivity)
+        first = first_distance <= max_cells
+        clear = self.own_traversable(extra_clearance_m, unknown_is_obstacle=True)
+        flown_clear = first & paths_stay_within(first_cells, start, clear, first_distance, connectivity)
+        narrow = narrow_inflation_cells(cfg)
+        if narrow is not None and narrow < inflate:
+            narrow_distance = geodesic_distance(traversable_cells(state, start, narrow, narrow=True), start,
+                                                connectivity=connectivity)
+            flown_clear |= ~first & (state == FREE) & (narrow_distance <= max_cells)
+        return flown_clear
 
     # ------------------------------------------------------------------ many goals
     def candidate_paths(self) -> CandidatePaths:

@@ -24,7 +24,8 @@ from gleam_ms.core.config import CHOICES
 from gleam_ms.core.constants import FREE, FRONTIER, OCCUPIED, UNKNOWN
 from gleam_ms.ops.masks import code_equals
 
-__all__ = ["frontier_mask", "FrontierClusters", "frontier_clusters", "connected_components", "FRONTIER_VARIANTS"]
+__all__ = ["frontier_mask", "FrontierClusters", "frontier_clusters", "connected_components", "approach_cells",
+           "FRONTIER_VARIANTS"]
 
 FRONTIER_VARIANTS = CHOICES["frontier_variant"]  # written once, in ExploreConfig
 
@@ -162,3 +163,11 @@ def frontier_clusters(mask: torch.Tensor, connectivity: int = 8, min_size: int =
     denominator = sizes.clamp_min(1).to(torch.float32)
     centroids = torch.stack((sum_i[:, 1:] / denominator, sum_j[:, 1:] / denominator), dim=-1)
     return FrontierClusters(labels=labels.view(B, H, W), sizes=sizes, centroids=centroids, count=count)
+
+
+def approach_cells(frontier: torch.Tensor, radius_cells: int) -> torch.Tensor:
+    """(B, H, W) bool cells within ``radius_cells`` (Chebyshev) of a cell of ``frontier`` (B, H, W) bool: where
+    a frontier can be approached from (its cells border unknown space, so they are never safe themselves)."""
+    grown = F.max_pool2d(frontier[:, None].float(), kernel_size=2 * radius_cells + 1, stride=1,
+                                           padding=radius_cells)
+    return grown[:, 0] > 0.5

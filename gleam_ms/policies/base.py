@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from gleam_ms.explorer.view import ExplorerView, PolicyHost, as_view
-from gleam_ms.ops.frontier import frontier_clusters, frontier_mask
+from gleam_ms.ops.frontier import approach_cells, frontier_clusters, frontier_mask
 from gleam_ms.ops.navigation import wrap_angle
 
 __all__ = ["ExplorationPolicy", "EnvIndex", "as_env_index", "world_goal_to_action", "policy_rng",
@@ -146,14 +146,6 @@ def world_goal_to_action(view: ExplorerView, goal_xy: torch.Tensor,
     rows = torch.round(forward / cfg.ego_cell_size_m).long() + half
     cols = torch.round(left / cfg.ego_cell_size_m).long() + half
     return rows.clamp(0, size - 1) * size + cols.clamp(0, size - 1)
-
-
-def approach_cells(frontier: torch.Tensor, radius_cells: int) -> torch.Tensor:
-    """(B, H, W) bool cells within ``radius_cells`` (Chebyshev) of a cell of ``frontier`` (B, H, W) bool: where
-    a frontier can be approached from (its cells border unknown space, so they are never safe themselves)."""
-    grown = torch.nn.functional.max_pool2d(frontier[:, None].float(), kernel_size=2 * radius_cells + 1, stride=1,
-                                           padding=radius_cells)
-    return grown[:, 0] > 0.5
 
 
 def frontier_targets(view: ExplorerView, radius_cells: int, min_cluster_cells: int = 3) -> torch.Tensor:
