@@ -98,11 +98,11 @@ def reachable_goal_mask(planner: Planner, frame: EnvMapFrame, believed_xy: torch
     # A safe goal can still be flown to along a path that hugs unseen space, where unresolved geometry waits: prefer
     # the goals whose path, as the task plans it, keeps the planner's clearance from unknown cells as well as from
     # obstacles. (The goal set's extra clearance on the whole path too, FBE's rule, leaves a goal-cell policy
-    # mostly near goals that add nothing: on the awkward set it ended 34 of 55 episodes by stagnation.)
+    # mostly near goals that add nothing: on the awkward set it ended most episodes by stagnation.)
     mask = _where_any_left(mask & flown_clear[env_idx, rows, cols], mask)
     if revisited is not None:
         # An arg-max whose best goal is a pose it has flown already loops there until the stagnation rule ends the
-        # episode (seen on procedural houses: two poses 6.5 m apart, alternated for five keyframes).
+        # episode (seen on procedural houses: two poses several metres apart, alternated keyframe after keyframe).
         mask = _where_any_left(mask & ~revisited, mask)
     return mask | ~mask.any(1, keepdim=True)
 
