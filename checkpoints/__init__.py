@@ -22,6 +22,7 @@ SHIPPED = {
     "gleam": "gleam_ppo_cell_paper3d_cpu.zip",
     "gleam_2d": "gleam_ppo_cell_diverse_cpu.zip",
     "gleam_cell": "gleam_ppo_cell_cpu.zip",
+    "gleam_bc": "gleam_ppo_cell_bc_cpu.zip",
     "ans": "ans_cpu.pt",
     "occant": "occant_cpu.pt",
     "occant_anticipation": "occant_anticipation_cpu.pt",

@@ -72,7 +72,7 @@ LEARNED_BASELINES = {
 """The paper's learned active-mapping baselines (docs/baselines.md), by the name ``--policy`` takes."""
 
 
-TRAINED_GLEAM = ("gleam", "gleam_2d", "gleam_cell")
+TRAINED_GLEAM = ("gleam", "gleam_2d", "gleam_cell", "gleam_bc")
 """Names of shipped GLEAM (SB3) checkpoints ``--policy`` takes (the files: :data:`gleam_ms.checkpoints.SHIPPED`)."""
 
 
