@@ -63,7 +63,8 @@ class EvalCommand:
 
     policy: Annotated[Optional[str], _hint("(required unless --compare is given)")] = None
     """random, vacuum, fbe; ans, occant, upen, anm (shipped weights) or NAME:PATH;
-    gleam (the shipped GLEAM checkpoint, gleam_ms.checkpoints); or the path of an SB3 .zip."""
+    gleam (the shipped GLEAM checkpoint, gleam_ms.checkpoints), gleam_bc (learned from the oracle), gleam_2d,
+    gleam_cell; oracle (privileged); or the path of an SB3 .zip."""
     settings: OmitArgPrefixes[EvalSettings] = field(default_factory=EvalSettings)
     """The run's settings (EvalSettings), one flag a field."""
     pose_noise: Annotated[Optional[float], tyro.conf.arg(metavar="STD"),
