@@ -15,7 +15,7 @@ history only.
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Callable, Optional
 
 import torch
 
@@ -66,45 +66,49 @@ def reachable_goal_mask(planner: Planner, frame: EnvMapFrame, believed_xy: torch
                         extra_clearance_m: float = SAFE_EXTRA_CLEARANCE_M,
                         path_extra_clearance_m: float = 0.0,
                         revisited: Optional[torch.Tensor] = None) -> torch.Tensor:
-    """(B, S * S) bool: the egocentric cells whose goal lies in the safe set, reachable within the path limit and
-    not the agent's own cell; of those, where any is left, the ones whose task path keeps the planner's clearance
-    plus ``path_extra_clearance_m`` from obstacles and unknown cells. An env with no such cell gets all True (its
-    policy's choice is left alone). ``revisited`` (B, S * S) bool (:func:`revisits`) are the cells left out after
-    that, again only where that leaves any."""
+    """(B, S * S) bool: the egocentric cells a goal-cell policy may choose (the module's rules, in this order).
+
+    The safe goals, reachable within the path limit and not the agent's own cell; where none of them approaches a
+    frontier the agent has not hovered by, also the safe cells near frontiers that the planner reaches along a clear
+    path (beyond doorways too narrow for the safe rule). Of those, where any is left, the ones whose task path keeps the planner's clearance
+    plus ``path_extra_clearance_m`` from obstacles and unknown cells; of those, where any is left, the ones outside
+    ``revisited`` (B, S * S) bool (:func:`revisits`). An env with no such cell gets all True (its policy's choice
+    is left alone)."""
     cfg = planner.cfg
     _, distance = planner.safe_reachable(extra_clearance_m, fall_back_to_planner=True)
-    max_cells = cfg.max_path_length_m / cfg.map_cell_size_m
-    safe_goals = torch.isfinite(distance) & (distance > 0) & (distance <= max_cells)
+    safe_goals = torch.isfinite(distance) & (distance > 0) & (distance <= cfg.max_path_length_m / cfg.map_cell_size_m)
     flown_clear = planner.goals_flown_clear(path_extra_clearance_m)
-    # The safe rule is a preference, never a wall (as for FBE): where no safe goal approaches a frontier (within the
-    # safe clearance + 1 of a frontier cell) that the agent has not already hovered by, the frontiers behind doorways
-    # narrower than the safe rule (about 0.8 m) are approached from safe cells the planner reaches along a clear
-    # path, the narrow passage included. Without them a greedy policy never left a corridor of 0.5-0.9 m doors.
     near_frontier = approach_cells(frontier_mask(planner.state, cfg.frontier_variant),
                                    planner.inflation_cells(extra_clearance_m) + 1)
-    safe_cells = planner.own_traversable(extra_clearance_m, unknown_is_obstacle=True)
-    beyond_doorways = safe_cells & flown_clear & near_frontier
-    cells = ego_goal_cells(cfg, frame, believed_xy, believed_yaw)
-    h, w = safe_goals.shape[1:]
-    inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
-    rows, cols = cells[..., 0].clamp(0, h - 1), cells[..., 1].clamp(0, w - 1)
-    env_idx = torch.arange(believed_xy.shape[0], device=believed_xy.device)[:, None]
-    start = planner.start[:, None]
-    elsewhere = inside & ((rows != start[..., 0]) | (cols != start[..., 1]))
-    mask = elsewhere & safe_goals[env_idx, rows, cols]
+    at_goals = _goal_cell_reader(cfg, frame, planner.start, believed_xy, believed_yaw)
+    mask = at_goals(safe_goals)
     fresh = ~revisited if revisited is not None else torch.ones_like(mask)
-    approaches = (mask & near_frontier[env_idx, rows, cols] & fresh).any(1, keepdim=True)
-    mask = mask | (~approaches & elsewhere & beyond_doorways[env_idx, rows, cols])
+    approaches = (mask & at_goals(near_frontier) & fresh).any(1, keepdim=True)
+    doorway_goals = planner.own_traversable(extra_clearance_m, unknown_is_obstacle=True) & flown_clear & near_frontier
+    mask = mask | (~approaches & at_goals(doorway_goals))
     # A safe goal can still be flown to along a path that hugs unseen space, where unresolved geometry waits: prefer
     # the goals whose path, as the task plans it, keeps the planner's clearance from unknown cells as well as from
     # obstacles. (The goal set's extra clearance on the whole path too, FBE's rule, leaves a goal-cell policy
     # mostly near goals that add nothing: on the awkward set it ended most episodes by stagnation.)
-    mask = _where_any_left(mask & flown_clear[env_idx, rows, cols], mask)
+    mask = _where_any_left(mask & at_goals(flown_clear), mask)
     if revisited is not None:
         # An arg-max whose best goal is a pose it has flown already loops there until the stagnation rule ends the
         # episode (seen on procedural houses: two poses several metres apart, alternated keyframe after keyframe).
         mask = _where_any_left(mask & ~revisited, mask)
     return mask | ~mask.any(1, keepdim=True)
+
+
+def _goal_cell_reader(cfg: ExploreConfig, frame: EnvMapFrame, start: torch.Tensor, believed_xy: torch.Tensor,
+                      believed_yaw: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
+    """A function ``grid (B, H, W) bool -> (B, S * S) bool``: each egocentric cell's goal read on the global grid,
+    False for goals off the grid and at the agent's own cell ``start`` (B, 2)."""
+    cells = ego_goal_cells(cfg, frame, believed_xy, believed_yaw)
+    h, w = frame.shape
+    inside = (cells[..., 0] >= 0) & (cells[..., 0] < h) & (cells[..., 1] >= 0) & (cells[..., 1] < w)
+    rows, cols = cells[..., 0].clamp(0, h - 1), cells[..., 1].clamp(0, w - 1)
+    env_idx = torch.arange(believed_xy.shape[0], device=believed_xy.device)[:, None]
+    elsewhere = inside & ((rows != start[:, None, 0]) | (cols != start[:, None, 1]))
+    return lambda grid: elsewhere & grid[env_idx, rows, cols]
 
 
 def _where_any_left(preferred: torch.Tensor, fallback: torch.Tensor) -> torch.Tensor:
