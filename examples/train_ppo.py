@@ -142,9 +142,9 @@ class Args:
     # --- learning from the privileged oracle (before PPO; --action-space cell) ------------------
     imitation_rounds: int = 0
     """Rounds of learning from the oracle explorer before PPO: round 0 clones the oracle's own episodes, every
-    later round is a DAgger round (the student flies, with probability 1 - beta, beta halving each round down to
-    --imitation-beta-floor) whose
-    oracle-labelled states join the earlier ones (imitation/demos.npz); 0 = PPO only."""
+    later round is a DAgger round (the student flies with probability 1 - beta, beta halving each round down to
+    --imitation-beta-floor) whose oracle-labelled states join the earlier ones (imitation/demos.npz); 0 = PPO
+    only."""
     imitation_episodes: int = 8
     """Episodes collected per imitation round (one CPU env in this process)."""
     imitation_epochs: int = 20
@@ -257,6 +257,9 @@ def validate(args: Args) -> None:
         raise ValueError("--imitation-rounds teaches the cell head the oracle's goals: use --action-space cell")
     if args.goal_mask and args.action_space != "cell":
         raise ValueError("--goal-mask masks the cell head's logits: use it with --action-space cell")
+    if not 0.0 <= args.imitation_beta_floor <= 1.0:
+        raise ValueError(f"--imitation-beta-floor is a probability, got {args.imitation_beta_floor}; give a value "
+                         "in [0, 1]")
     if args.coarse_map and args.encoder != "locotransformer":
         raise ValueError("--coarse-map adds tokens to the LocoTransformer; use --encoder locotransformer")
     if args.action_space == "cell" and args.encoder != "locotransformer":

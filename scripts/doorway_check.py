@@ -54,10 +54,11 @@ def main() -> int:
             command += ["--trust-checkpoint", "--control-mode", "goal_cell"]
         if k:
             command += ["--starts", str(folders[0] / "starts.json")]
-        subprocess.run(command, check=True)
+        rc = subprocess.run(command).returncode
+        if rc:  # the evaluator has said what was wrong, in one line
+            return rc
         folders.append(out)
-    subprocess.run([sys.executable, "-m", "gleam_ms.evaluate", "--compare", *map(str, folders)], check=True)
-    return 0
+    return subprocess.run([sys.executable, "-m", "gleam_ms.evaluate", "--compare", *map(str, folders)]).returncode
 
 
 if __name__ == "__main__":

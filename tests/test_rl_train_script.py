@@ -169,3 +169,15 @@ def test_cell_head_options_without_the_cell_head_are_one_clear_error(flags, says
     assert run_cli(module.main, ["--action-space", "long", *flags]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and says in err, err
+
+
+@pytest.mark.parametrize("flags, says", [(["--coarse-map", "--encoder", "cnn"], "--coarse-map adds tokens"),
+                                         (["--imitation-beta-floor", "1.5"], "--imitation-beta-floor is a probability")])
+def test_imitation_and_coarse_map_options_that_cannot_work_are_one_clear_error(flags, says, capsys):
+    from example_scripts import load_example
+    from gleam_ms.cli_errors import run_cli
+
+    module = load_example("train_ppo", "train_ppo_for_option_tests")
+    assert run_cli(module.main, flags) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and says in err, err

@@ -168,6 +168,5 @@ def frontier_clusters(mask: torch.Tensor, connectivity: int = 8, min_size: int =
 def approach_cells(frontier: torch.Tensor, radius_cells: int) -> torch.Tensor:
     """(B, H, W) bool cells within ``radius_cells`` (Chebyshev) of a cell of ``frontier`` (B, H, W) bool: where
     a frontier can be approached from (its cells border unknown space, so they are never safe themselves)."""
-    grown = F.max_pool2d(frontier[:, None].float(), kernel_size=2 * radius_cells + 1, stride=1,
-                                           padding=radius_cells)
+    grown = F.max_pool2d(frontier[:, None].float(), kernel_size=2 * radius_cells + 1, stride=1, padding=radius_cells)
     return grown[:, 0] > 0.5

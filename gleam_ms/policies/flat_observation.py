@@ -40,7 +40,7 @@ def flat_observation_space(map_size: int = 128, history_length: int = 30, goal_m
     if goal_mask:
         spaces[MASK_KEY] = gym.spaces.Box(0, 1, (map_size, map_size), np.uint8)
     if coarse_map:
-            spaces[COARSE_KEY] = gym.spaces.Box(0, 1, coarse_map_shape(), np.float32)
+        spaces[COARSE_KEY] = gym.spaces.Box(0, 1, coarse_map_shape(), np.float32)
     return gym.spaces.Dict(spaces)
 
 
@@ -49,9 +49,9 @@ def flatten_observation(obs: Mapping[str, Any]) -> dict[str, Any]:
 
     Accepts the env's ``state_dict`` observation (``obs["extra"]["ego_map"]``,
     ``obs["agent"]["pose_history"]``), batched or not, as torch tensors or numpy arrays (values are passed
-    through, not copied or converted; ``ego_map`` is cast to uint8 if needed; ``extra/goal_mask`` and ``extra/coarse_map``
-    are kept when the task observes them). An already flat
-    observation is returned as is (a shallow copy), so calling this twice is harmless.
+    through, not copied or converted; ``ego_map`` is cast to uint8 if needed; ``extra/goal_mask`` and
+    ``extra/coarse_map`` are kept when the task observes them). An already flat observation is returned as is (a
+    shallow copy), so calling this twice is harmless.
     """
     if "ego_map" in obs and "pose_history" in obs:
         flat = {"ego_map": obs["ego_map"], "pose_history": obs["pose_history"]}
